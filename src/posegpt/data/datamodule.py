@@ -1,0 +1,245 @@
+"""MotionDataModule, the base of every dataset, and the per-clip dataset it serves.
+
+A subclass only says how to get its clips (:meth:`MotionDataModule.load_split`, plus
+:meth:`MotionDataModule.prepare_data` for one-off conversion); the base validates them,
+resamples them to ``fps``, and serves crops (random in training, centred in evaluation)
+that are canonicalised (first frame facing +z above the origin), augmented in training
+(random yaw, mirror with left/right swap), converted to 6D and collated into
+:class:`~posegpt.data.batch.MotionBatch` with a validity mask.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from posegpt.body.rotations import (
+    axis_angle_to_matrix,
+    matrix_to_rot6d,
+    yaw_matrix,
+)
+from posegpt.body.transforms import canonicalize, mirror, resample, rotate_global
+from posegpt.data.batch import collate_motion
+from posegpt.data.clips import Clip, SkipReport, validate_clips
+from posegpt.data.sampler import SeededSampler
+from posegpt.errors import BadInputError, ConfigError
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+
+
+class MotionDataset(Dataset):
+    """Crops of clips, as dicts for :func:`collate_motion`.
+
+    Indexed by ``(clip index, sample seed)`` from :class:`SeededSampler`: a seed means a
+    training sample (random crop and augmentation drawn from it), None an evaluation
+    sample (centre crop, no augmentation). A plain int index is an evaluation sample.
+    """
+
+    def __init__(
+        self,
+        clips: Sequence[Clip],
+        seq_len: int,
+        canonical: bool = True,
+        random_yaw: bool = False,
+        mirror_prob: float = 0.0,
+    ) -> None:
+        self.clips = list(clips)
+        self.seq_len = seq_len
+        self.canonical = canonical
+        self.random_yaw = random_yaw
+        self.mirror_prob = mirror_prob
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def labels(self) -> list:
+        return [clip.label for clip in self.clips]
+
+    def __getitem__(self, key: int | tuple[int, int | None]) -> dict:
+        index, seed = key if isinstance(key, tuple) else (key, None)
+        clip = self.clips[index]
+        rng = np.random.default_rng(seed) if seed is not None else None
+        n = clip.num_frames
+        length = min(n, self.seq_len)
+        start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
+        aa = torch.from_numpy(np.ascontiguousarray(clip.poses[start : start + length])).view(
+            length, 24, 3
+        )
+        trans = torch.from_numpy(np.ascontiguousarray(clip.trans[start : start + length]))
+        if rng is not None and rng.random() < self.mirror_prob:
+            aa, trans = mirror(aa, trans)
+        rotmat = axis_angle_to_matrix(aa)
+        if self.canonical:
+            rotmat, trans = canonicalize(rotmat, trans)
+        if rng is not None and self.random_yaw:
+            angle = torch.tensor(rng.uniform(-np.pi, np.pi), dtype=trans.dtype)
+            rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(angle))
+        return {
+            "rot6d": matrix_to_rot6d(rotmat),
+            "trans": trans,
+            "action": clip.label,
+            "index": index,
+            "fps": clip.fps,
+        }
+
+
+class MotionDataModule(L.LightningDataModule):
+    """Base datamodule: validation, resampling, crops, augmentation, batching.
+
+    Args:
+        num_classes: size of the label set; labels are 0..num_classes-1 (or multi-hot).
+        class_names: one name per class.
+        fps: frame rate every clip is resampled to.
+        seq_len: longest crop in frames; shorter clips are served whole and padded.
+        min_frames: clips shorter than this (after resampling) are bad input.
+        batch_size, eval_batch_size, num_workers: loader settings.
+        canonicalize: turn each crop so its first frame faces +z above the origin.
+        augment: ``{"random_yaw": bool, "mirror_prob": float}`` for training crops.
+        multi_label: labels are multi-hot vectors (BABEL).
+        on_bad: 'error' (stop with a message naming the clip) or 'skip' (count and go on).
+        seed: the seed of shuffling, crops and augmentation.
+    """
+
+    def __init__(
+        self,
+        *,
+        num_classes: int,
+        class_names: Sequence[str],
+        fps: float,
+        seq_len: int,
+        min_frames: int = 1,
+        batch_size: int = 32,
+        eval_batch_size: int | None = None,
+        num_workers: int = 0,
+        canonicalize: bool = True,
+        augment: dict | None = None,
+        multi_label: bool = False,
+        on_bad: str = "error",
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if len(class_names) != num_classes:
+            raise ConfigError(
+                f"data.class_names has {len(class_names)} names but data.num_classes is {num_classes}"
+            )
+        for key, value in (("fps", fps), ("seq_len", seq_len), ("batch_size", batch_size)):
+            if value <= 0:
+                raise ConfigError(f"data.{key} must be positive, got {value}")
+        augment = dict(augment or {})
+        unknown = set(augment) - {"random_yaw", "mirror_prob"}
+        if unknown:
+            raise ConfigError(
+                f"data.augment: unknown keys {sorted(unknown)} (known: random_yaw, mirror_prob)"
+            )
+        self.num_classes = num_classes
+        self.class_names = list(class_names)
+        self.fps = float(fps)
+        self.seq_len = int(seq_len)
+        self.min_frames = int(min_frames)
+        self.batch_size = batch_size
+        self.eval_batch_size = eval_batch_size or batch_size
+        self.num_workers = num_workers
+        self.canonicalize = canonicalize
+        self.random_yaw = bool(augment.get("random_yaw", False))
+        self.mirror_prob = float(augment.get("mirror_prob", 0.0))
+        self.multi_label = multi_label
+        self.on_bad = on_bad
+        self.seed = seed
+        self.datasets: dict[str, MotionDataset] = {}
+        self.skipped: dict[str, SkipReport] = {}
+
+    def load_split(self, split: str) -> list[Clip]:
+        """The raw clips of one split ('train', 'val' or 'test'); subclasses implement it."""
+        raise NotImplementedError(f"{type(self).__name__} must implement load_split")
+
+    def _resampled(self, clip: Clip) -> Clip:
+        if np.isclose(clip.fps, self.fps):
+            return clip
+        aa, trans = resample(
+            torch.from_numpy(clip.poses).view(-1, 24, 3),
+            torch.from_numpy(clip.trans),
+            clip.fps,
+            self.fps,
+        )
+        return Clip(clip.name, aa.reshape(-1, 72).numpy(), trans.numpy(), clip.label, self.fps)
+
+    def dataset(self, split: str) -> MotionDataset:
+        """The dataset of a split, built (validated and resampled) on first use."""
+        if split not in SPLITS:
+            raise ConfigError(f"unknown split {split!r}; splits: {', '.join(SPLITS)}")
+        if split not in self.datasets:
+            raw = self.load_split(split)
+            finite, report = validate_clips(
+                raw,
+                num_classes=self.num_classes,
+                min_frames=1,
+                multi_label=self.multi_label,
+                on_bad=self.on_bad,
+                source=f"{type(self).__name__} {split}",
+            )
+            resampled = [self._resampled(c) for c in finite]
+            clips, short = validate_clips(
+                resampled,
+                num_classes=self.num_classes,
+                min_frames=self.min_frames,
+                multi_label=self.multi_label,
+                on_bad=self.on_bad,
+                source=f"{type(self).__name__} {split} at {self.fps:g} fps",
+            )
+            report.merge(short)
+            if report.total:
+                log.warning("%s %s: %s", type(self).__name__, split, report.summary())
+            self.skipped[split] = report
+            self.datasets[split] = MotionDataset(
+                clips,
+                self.seq_len,
+                canonical=self.canonicalize,
+                random_yaw=self.random_yaw,
+                mirror_prob=self.mirror_prob,
+            )
+        return self.datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
+            stage, SPLITS
+        )
+        for split in needed:
+            self.dataset(split)
+
+    def _loader(self, split: str, train: bool) -> DataLoader:
+        dataset = self.dataset(split)
+        if len(dataset) == 0:
+            raise BadInputError(f"{type(self).__name__}: the {split} split has no clips")
+        sampler = SeededSampler(len(dataset), self.seed, shuffle=train, augment=train)
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size if train else self.eval_batch_size,
+            sampler=sampler,
+            num_workers=self.num_workers,
+            collate_fn=collate_motion,
+            # Its own generator: starting an epoch's iterator then draws nothing from the
+            # global RNG, whose state EpochSeed controls (exact resume).
+            generator=torch.Generator().manual_seed(self.seed),
+            drop_last=train and len(dataset) > self.batch_size,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", train=True)
+
+    def eval_dataloader(self, split: str) -> DataLoader:
+        """Centre crops of any split, in order, without augmentation."""
+        return self._loader(split, train=False)
+
+    def val_dataloader(self) -> DataLoader:
+        return self.eval_dataloader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self.eval_dataloader("test")

@@ -1,0 +1,134 @@
+"""Skeleton rendering: GIF/MP4 animations and still frame strips with matplotlib.
+
+Fixed camera and axis limits for the whole clip, a floor grid at y = 0, and bones
+coloured by side (left blue, right red, centre grey) so a reader can tell the sides apart.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import imageio.v3 as iio
+import matplotlib.pyplot as plt
+import numpy as np
+from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+from posegpt.body.skeleton import Skeleton, smpl_skeleton
+
+SIDE_COLOURS = {"left": "#1f77b4", "right": "#d62728", "center": "#555555"}
+
+
+def _bones(skeleton: Skeleton) -> tuple[list[tuple[int, int]], list[str]]:
+    pairs, colours = [], []
+    for j, p in enumerate(skeleton.parents):
+        if p >= 0:
+            pairs.append((p, j))
+            colours.append(SIDE_COLOURS[skeleton.side(j)])
+    return pairs, colours
+
+
+class SkeletonRenderer:
+    """Draws joints (T, J, 3) y-up frames from a fixed camera (elevation and azimuth in degrees)."""
+
+    def __init__(
+        self,
+        joints: np.ndarray,
+        title: str = "",
+        size: int = 320,
+        skeleton: Skeleton | None = None,
+        elev: float = 15.0,
+        azim: float = -20.0,
+    ) -> None:
+        joints = np.asarray(joints, dtype=np.float32)
+        if joints.ndim != 3 or joints.shape[-1] != 3:
+            raise ValueError(f"render: expected joints (T, J, 3), got {joints.shape}")
+        if not np.isfinite(joints).all():
+            raise ValueError("render: joints contain NaN or inf")
+        self.skeleton = skeleton or smpl_skeleton()
+        self.joints = joints
+        self.title = title
+        self.view = (elev, azim)
+        self.fig = plt.figure(figsize=(size / 80, size / 80), dpi=80)
+        self.fig.subplots_adjust(left=0, right=1, bottom=0, top=0.95)
+        self.ax = self.fig.add_subplot(projection="3d")
+        self.pairs, self.colours = _bones(self.skeleton)
+        centre = (joints[..., [0, 2]].max((0, 1)) + joints[..., [0, 2]].min((0, 1))) / 2
+        half = max(1.0, float(np.abs(joints[..., [0, 2]] - centre).max()) + 0.2)
+        self.limits = (centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half)
+        self.height = max(2.0, float(joints[..., 1].max()) + 0.1)
+
+    def _draw(self, t: int) -> None:
+        ax = self.ax
+        ax.cla()
+        x0, x1, z0, z1 = self.limits
+        # Matplotlib's 3D axes are z-up: plot (x, z, y) so our y-up is up on screen.
+        grid = np.linspace(0, 1, 9)
+        for g in grid:
+            ax.plot([x0, x1], [z0 + g * (z1 - z0)] * 2, [0, 0], color="#cccccc", lw=0.5)
+            ax.plot([x0 + g * (x1 - x0)] * 2, [z0, z1], [0, 0], color="#cccccc", lw=0.5)
+        pose = self.joints[t]
+        segs = [[pose[a][[0, 2, 1]], pose[b][[0, 2, 1]]] for a, b in self.pairs]
+        ax.add_collection3d(Line3DCollection(segs, colors=self.colours, linewidths=2.5))
+        traj = self.joints[: t + 1, 0]
+        ax.plot(traj[:, 0], traj[:, 2], np.zeros(len(traj)), color="#999999", lw=1)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(z0, z1)
+        ax.set_zlim(0, self.height)
+        ax.set_box_aspect((1, 1, self.height / (x1 - x0)), zoom=1.35)
+        ax.view_init(*self.view)
+        ax.set_axis_off()
+        ax.set_title(f"{self.title}  {t + 1}/{len(self.joints)}", fontsize=8)
+
+    def frame(self, t: int) -> np.ndarray:
+        """One rendered frame as an (H, W, 3) uint8 image."""
+        self._draw(t)
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def frames(self, stride: int = 1) -> np.ndarray:
+        """All frames (every ``stride``-th) as (N, H, W, 3) uint8."""
+        return np.stack([self.frame(t) for t in range(0, len(self.joints), stride)])
+
+    def close(self) -> None:
+        plt.close(self.fig)
+
+
+def render_animation(
+    joints: np.ndarray, path: str | Path, fps: float, title: str = "", size: int = 320
+) -> Path:
+    """Write an animation of joints (T, J, 3) to ``path`` (.gif or .mp4)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    renderer = SkeletonRenderer(joints, title=title, size=size)
+    try:
+        frames = renderer.frames()
+    finally:
+        renderer.close()
+    if path.suffix == ".gif":
+        iio.imwrite(path, frames, duration=1000.0 / fps, loop=0)
+    elif path.suffix == ".mp4":
+        iio.imwrite(path, frames, fps=fps)
+    else:
+        raise ValueError(
+            f"render_animation: unsupported extension {path.suffix!r} (use .gif or .mp4)"
+        )
+    return path
+
+
+def render_strip(
+    joints: np.ndarray, path: str | Path, num_frames: int = 6, title: str = "", size: int = 240
+) -> Path:
+    """Write a PNG with ``num_frames`` evenly spaced frames side by side."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    renderer = SkeletonRenderer(joints, title=title, size=size)
+    try:
+        idx = np.linspace(0, len(joints) - 1, num_frames).round().astype(int)
+        strip = np.concatenate([renderer.frame(int(t)) for t in idx], axis=1)
+    finally:
+        renderer.close()
+    iio.imwrite(path, strip)
+    return path

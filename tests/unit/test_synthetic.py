@@ -1,0 +1,129 @@
+import numpy as np
+import pytest
+import torch
+
+from posegpt.body import axis_angle_to_rot6d, forward_kinematics, smpl_skeleton
+from posegpt.data.synthetic import SyntheticDataModule, generate_clips
+from posegpt.data.synthetic_motions import ACTIONS, make_motion
+from posegpt.errors import ConfigError
+
+
+def joints_of(poses, trans):
+    rot6d = axis_angle_to_rot6d(torch.from_numpy(poses).view(-1, 24, 3))
+    return forward_kinematics(rot6d, torch.from_numpy(trans)).numpy()
+
+
+@pytest.fixture(scope="module")
+def clips():
+    return generate_clips(
+        48, seed=3, fps=20.0, min_frames=40, max_frames=120, split_fractions=(0.5, 0.25, 0.25)
+    )
+
+
+def test_at_least_twelve_distinct_actions():
+    assert len(ACTIONS) >= 12 and len(set(ACTIONS)) == len(ACTIONS)
+
+
+def test_generation_is_deterministic_from_the_seed():
+    a = make_motion("throw", 50, 20.0, np.random.default_rng(7))
+    b = make_motion("throw", 50, 20.0, np.random.default_rng(7))
+    c = make_motion("throw", 50, 20.0, np.random.default_rng(8))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.allclose(a[0], c[0])
+    one, _ = generate_clips(24, 1, 20.0, 40, 60, (0.8, 0.1, 0.1))
+    two, _ = generate_clips(24, 1, 20.0, 40, 60, (0.8, 0.1, 0.1))
+    assert all(
+        np.array_equal(x.poses, y.poses) and x.label == y.label
+        for x, y in zip(one, two, strict=True)
+    )
+
+
+def test_clips_are_balanced_within_bounds_and_split_per_class(clips):
+    clip_list, splits = clips
+    labels = np.array([c.label for c in clip_list])
+    assert np.bincount(labels).tolist() == [4] * 12
+    assert all(40 <= c.num_frames <= 120 and c.fps == 20.0 for c in clip_list)
+    assert all(
+        c.poses.shape == (c.num_frames, 72) and c.poses.dtype == np.float32 for c in clip_list
+    )
+    for split in ("train", "val", "test"):
+        assert {int(lab) for lab, s in zip(labels, splits, strict=True) if s == split} == set(
+            range(12)
+        )
+
+
+def test_feet_on_the_floor_never_below_it(clips):
+    for clip in clips[0]:
+        joints = joints_of(clip.poses, clip.trans)
+        lowest = joints[..., 1].min(-1)
+        assert lowest.min() > -1e-4, clip.name
+        if not clip.name.startswith(("run", "jump")):  # these have flight phases
+            assert np.median(lowest) < 0.01, clip.name  # on the floor most of the time
+        head, pelvis = smpl_skeleton().index("head"), 0
+        assert (joints[:, head, 1] > joints[:, pelvis, 1]).all(), clip.name
+
+
+def test_actions_move_as_their_names_say():
+    rng = np.random.default_rng(0)
+    sk = smpl_skeleton()
+
+    def motion(action):
+        return joints_of(*make_motion(action, 80, 20.0, rng))
+
+    walk, run, jump = motion("walk"), motion("run"), motion("jump")
+    travel = lambda j: np.linalg.norm(j[-1, 0, [0, 2]] - j[0, 0, [0, 2]])  # noqa: E731
+    assert 2.5 < travel(walk) < travel(run)
+    assert travel(jump) < 0.5
+    assert jump[..., 1].min(-1).max() > 0.15  # airborne
+    squat = motion("squat")
+    assert squat[:, 0, 1].max() - squat[:, 0, 1].min() > 0.3  # pelvis goes down and up
+    stretch = motion("stretch_up")
+    wrists = [sk.index("left_wrist"), sk.index("right_wrist")]
+    assert (stretch[:, wrists, 1] > stretch[:, [sk.index("head")], 1]).all(-1).any()
+    wave = motion("wave")
+    assert (wave[:, wrists, 1].max(-1) > wave[:, sk.index("head"), 1]).any()
+    turn = motion("turn")
+    from posegpt.body import axis_angle_to_matrix, heading_angle
+
+    poses, _ = make_motion("turn", 80, 20.0, np.random.default_rng(5))
+    root = axis_angle_to_matrix(torch.from_numpy(poses[:, :3]).double())
+    yaw = np.unwrap(heading_angle(root).numpy())
+    assert abs(yaw[-1] - yaw[0]) > np.deg2rad(80)
+    assert travel(turn) < 0.6
+
+
+def test_datamodule_builds_caches_and_serves_every_split(tmp_path):
+    dm = SyntheticDataModule(
+        cache_dir=str(tmp_path),
+        num_clips=36,
+        clip_frames=(40, 50),
+        fps=20.0,
+        seq_len=64,
+        batch_size=8,
+    )
+    dm.prepare_data()
+    assert dm.cache_path.exists()
+    stamp = dm.cache_path.stat().st_mtime_ns
+    dm.prepare_data()
+    assert dm.cache_path.stat().st_mtime_ns == stamp  # cached, not rebuilt
+    sizes = {split: len(dm.dataset(split)) for split in ("train", "val", "test")}
+    assert sum(sizes.values()) == 36 and min(sizes.values()) > 0
+    other = SyntheticDataModule(
+        cache_dir=str(tmp_path),
+        num_clips=36,
+        gen_seed=1,
+        clip_frames=(40, 50),
+        fps=20.0,
+        seq_len=64,
+    )
+    assert other.cache_path != dm.cache_path  # settings change the cache
+
+
+def test_synthetic_config_errors_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="data.num_classes"):
+        SyntheticDataModule(
+            cache_dir=str(tmp_path), num_classes=5, class_names=ACTIONS[:5], fps=20, seq_len=64
+        )
+    dm = SyntheticDataModule(cache_dir=str(tmp_path), num_clips=5, fps=20, seq_len=64)
+    with pytest.raises(ConfigError, match="data.num_clips"):
+        dm.prepare_data()
