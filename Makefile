@@ -1,0 +1,35 @@
+# make quickstart / make test install what they need (once per change of pyproject.toml),
+# then run. PYTHON=... picks the interpreter (a virtualenv's, say).
+PYTHON ?= python
+STAMP := .make/installed
+
+.PHONY: install quickstart test test-all lint format bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m pip install -e ".[dev]"
+	@mkdir -p $(dir $(STAMP)) && touch $(STAMP)
+
+install: $(STAMP)
+
+quickstart: $(STAMP)
+	$(PYTHON) train.py experiment=quickstart
+
+test: $(STAMP)
+	WANDB_MODE=disabled $(PYTHON) -m pytest
+
+test-all: $(STAMP)
+	WANDB_MODE=disabled $(PYTHON) -m pytest -m "slow or not slow"
+
+lint: $(STAMP)
+	$(PYTHON) -m ruff check .
+	$(PYTHON) -m ruff format --check .
+
+format: $(STAMP)
+	$(PYTHON) -m ruff check --fix .
+	$(PYTHON) -m ruff format .
+
+bench: $(STAMP)
+	$(PYTHON) benchmarks/classifier_synthetic.py
+
+clean:
+	rm -rf .make .cache logs outputs multirun .pytest_cache .ruff_cache

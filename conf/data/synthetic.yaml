@@ -1,0 +1,23 @@
+# Procedurally generated SMPL motions of 12 actions (built in seconds, cached).
+_target_: posegpt.data.synthetic.SyntheticDataModule
+cache_dir: ${paths.cache_dir}/synthetic
+num_clips: 1200
+gen_seed: 0
+gen_fps: 20.0
+clip_frames: [40, 120]
+split_fractions: [0.8, 0.1, 0.1]
+num_classes: 12
+class_names: [walk, run, jump, squat, wave, punch, kick, turn, sit_down, stretch_up, throw, bow]
+multi_label: false
+fps: 20.0
+seq_len: 120
+min_frames: 16
+batch_size: 32
+eval_batch_size: 128
+num_workers: 0
+canonicalize: true
+augment:
+  random_yaw: false
+  mirror_prob: 0.0
+on_bad: error
+seed: ${seed}

@@ -1,0 +1,4 @@
+# @package _global_
+# Runs (and -m sweeps) in this process, one after the other.
+defaults:
+  - override /hydra/launcher: basic

@@ -1,0 +1,1 @@
+# No experiment logger (checkpoints are still written).

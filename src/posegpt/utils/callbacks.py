@@ -1,0 +1,54 @@
+"""Callbacks shared by all stages."""
+
+from __future__ import annotations
+
+import time
+
+import lightning as L
+import numpy as np
+
+
+class EpochSeed(L.Callback):
+    """Reseed every RNG at the start of each training epoch from (seed, epoch, rank).
+
+    The random state of epoch e then does not depend on what ran before it (sanity
+    checks, validation, an interruption), so a run resumed from an epoch checkpoint
+    repeats the uninterrupted run exactly.
+    """
+
+    def __init__(self, seed: int) -> None:
+        self.seed = seed
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        state = np.random.SeedSequence([self.seed, trainer.current_epoch, trainer.global_rank])
+        L.seed_everything(int(state.generate_state(1)[0]), workers=True, verbose=False)
+
+
+class ConfigInCheckpoint(L.Callback):
+    """Store the run's resolved config (plain containers) in every checkpoint.
+
+    ``eval.py`` and ``sample.py`` read it back to rebuild the stage and its dataset from
+    the checkpoint alone; plain containers keep the checkpoint loadable with weights_only.
+    """
+
+    def __init__(self, config: dict) -> None:
+        self.config = config
+
+    def on_save_checkpoint(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict
+    ) -> None:
+        checkpoint["posegpt_config"] = self.config
+
+
+class Stopwatch(L.Callback):
+    """Log ``time/elapsed_s`` (wall-clock seconds since fit start) at every validation."""
+
+    def __init__(self) -> None:
+        self.start: float | None = None
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.start = time.perf_counter()
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if self.start is not None and not trainer.sanity_checking:
+            pl_module.log("time/elapsed_s", time.perf_counter() - self.start, rank_zero_only=True)

@@ -1,0 +1,69 @@
+"""Config helpers: OmegaConf resolvers and instantiation of config groups."""
+
+from __future__ import annotations
+
+import os
+import secrets
+from typing import Any
+
+from hydra.utils import get_class, instantiate
+from omegaconf import DictConfig, OmegaConf
+
+RUN_ID = secrets.token_hex(4)
+
+
+def register_resolvers() -> None:
+    """``${run_id:}``: a random id fixed for this process, to keep run dirs unique;
+    ``${cwd:}``: the directory the command was started in (resolvable before Hydra's
+    runtime config exists, as the sweep directory needs)."""
+    if not OmegaConf.has_resolver("run_id"):
+        OmegaConf.register_new_resolver("run_id", lambda: RUN_ID)
+    if not OmegaConf.has_resolver("cwd"):
+        OmegaConf.register_new_resolver("cwd", os.getcwd, use_cache=True)
+
+
+def to_primitive(cfg: DictConfig | dict | None) -> dict[str, Any]:
+    """A resolved plain-dict copy of a config node (for hparams and checkpoints)."""
+    if cfg is None:
+        return {}
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    return dict(cfg)
+
+
+def build_module(cfg: DictConfig) -> Any:
+    """Instantiate a LightningModule from ``stage.module`` with plain-dict arguments.
+
+    Nested configs (the ``net`` of a stage) stay plain dicts with their ``_target_``:
+    the module instantiates them and saves them in its hparams, so a checkpoint holds
+    only primitives (Lightning loads checkpoints with weights_only).
+    """
+    params = to_primitive(cfg)
+    target = params.pop("_target_")
+    return get_class(target)(**params)
+
+
+def build_group(cfg: DictConfig | None) -> list[Any]:
+    """Instantiate every entry with a ``_target_`` of a group such as callbacks or logger."""
+    if not cfg:
+        return []
+    return [
+        instantiate(node)
+        for node in cfg.values()
+        if isinstance(node, DictConfig) and "_target_" in node
+    ]
+
+
+def flat_config(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config flattened to ``a/b/c`` keys, for logger hyperparameters."""
+    out: dict[str, Any] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{prefix}/{key}" if prefix else str(key))
+        else:
+            out[prefix] = node
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return out

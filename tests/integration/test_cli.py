@@ -1,0 +1,126 @@
+"""The command-line entry points, run as a user runs them, on tiny settings."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, TINY_DATA
+
+
+def cli(script: str, *args: str, env: dict, timeout: int = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, script, *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture
+def env(tmp_path: Path, cache_dir: Path) -> dict:
+    return {
+        **os.environ,
+        "WANDB_MODE": "disabled",
+        "POSEGPT_LOG_DIR": str(tmp_path / "logs"),
+        "POSEGPT_CACHE_DIR": str(cache_dir),
+    }
+
+
+def test_train_eval_sample_end_to_end(tmp_path, env):
+    run = tmp_path / "run"
+    proc = cli(
+        "train.py",
+        "stage=classifier",
+        "data=synthetic",
+        "model=tiny",
+        *TINY_DATA,
+        "trainer=cpu",
+        "trainer.max_epochs=2",
+        "trainer.limit_train_batches=3",
+        f"hydra.run.dir={run}",
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (run / "checkpoints" / "last.ckpt").is_file() and (run / "metrics.csv").is_file()
+    assert "best checkpoint" in proc.stderr + proc.stdout
+    summary = json.loads((run / "summary.json").read_text())
+    assert "val/accuracy" in summary["metrics"]
+
+    out = tmp_path / "eval"
+    proc = cli(
+        "eval.py",
+        f"ckpt={run / 'checkpoints' / 'last.ckpt'}",
+        "split=test",
+        f"hydra.run.dir={out}",
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads((out / "metrics.json").read_text())["split"] == "test"
+
+    samples = tmp_path / "samples"
+    proc = cli(
+        "sample.py",
+        *TINY_DATA,
+        "num_samples=2",
+        "action=wave",
+        "render=none",
+        f"out={samples}",
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(samples / "samples.npz") as data:
+        assert data["joints"].shape[0] == 2 and data["action"].tolist() == [4, 4]
+
+
+def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
+    proc = cli("eval.py", f"ckpt={tmp_path / 'missing.ckpt'}", env=env)
+    assert proc.returncode == 2
+    assert (
+        proc.stderr.strip().splitlines()[-1]
+        == f"error: ckpt={tmp_path / 'missing.ckpt'}: no such file"
+    )
+    assert "Traceback" not in proc.stderr
+    proc = cli("train.py", "data.batch_size=0", "trainer.max_epochs=1", env=env)
+    assert proc.returncode == 2 and "error: data.batch_size must be positive, got 0" in proc.stderr
+    proc = cli("sample.py", *TINY_DATA, "action=fly", env=env)
+    assert proc.returncode == 2 and "action='fly': unknown; actions: walk, run" in proc.stderr
+
+
+def test_runs_started_in_the_same_second_get_their_own_dirs(tmp_path, env):
+    args = ["train.py", "debug=fast_dev_run", *TINY_DATA]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, *args],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    started = time.time()
+    errors = [p.communicate(timeout=240)[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), errors
+    runs = sorted((tmp_path / "logs" / "train" / "classifier").iterdir())
+    assert len(runs) == 2, runs
+    ids = [r.name.rsplit("-", 1)[1] for r in runs]  # <date>_<time>-<per-process id>
+    assert ids[0] != ids[1] and all(len(i) == 8 for i in ids)
+    assert time.time() - started < 240
+
+
+def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
+    proc = cli("train.py", "-m", "debug=fast_dev_run", *TINY_DATA, "seed=1,2", env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    sweeps = list((tmp_path / "logs" / "train" / "classifier").glob("multirun-*"))
+    assert len(sweeps) == 1
+    assert sorted(p.name for p in sweeps[0].iterdir() if p.is_dir()) == ["0", "1"]
+    assert (sweeps[0] / "multirun.yaml").is_file()

@@ -1,0 +1,95 @@
+"""Every config group composes; bad keys and values fail with Hydra's clear messages."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra.utils import get_class
+from omegaconf import OmegaConf
+
+from tests.conftest import CONF, ROOT
+
+STAGES = sorted(p.stem for p in (CONF / "stage").glob("*.yaml"))
+MODELS = ["tiny", "paper", "official"]
+GROUPS = [
+    "stage",
+    "data",
+    "model",
+    "trainer",
+    "logger",
+    "callbacks",
+    "experiment",
+    "hparams_search",
+    "launcher",
+    "paths",
+    "debug",
+    "local",
+]
+
+
+def test_every_config_group_exists():
+    for group in GROUPS:
+        assert (CONF / group).is_dir(), group
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("stage", STAGES)
+def test_stage_by_model_composes_on_synthetic(compose_cfg, stage, model):
+    cfg = compose_cfg("train", [f"stage={stage}", "data=synthetic", f"model={model}"])
+    OmegaConf.resolve(cfg)
+    assert cfg.stage.name == stage
+    assert get_class(cfg.stage.module._target_)
+    assert cfg.trainer.use_distributed_sampler is False
+    assert cfg.callbacks.model_checkpoint.monitor == cfg.stage.monitor
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["logger=csv"],
+        ["logger=none"],
+        ["logger=tensorboard"],
+        ["logger=wandb"],
+        ["trainer=cpu"],
+        ["trainer=ddp_cpu"],
+        ["trainer=gpu"],
+        ["trainer=ddp"],
+        ["debug=default"],
+        ["debug=fast_dev_run"],
+        ["experiment=quickstart"],
+        ["launcher=local"],
+    ],
+)
+def test_group_options_compose(compose_cfg, overrides):
+    cfg = compose_cfg("train", overrides)
+    OmegaConf.resolve(cfg)
+
+
+def test_eval_and_sample_configs_compose(compose_cfg):
+    cfg = compose_cfg("eval", ["ckpt=x.ckpt", "data=synthetic"])
+    assert cfg.split == "test" and cfg.data._target_.endswith("SyntheticDataModule")
+    cfg = compose_cfg("sample", ["num_samples=2", "action=jump"])
+    assert cfg.num_samples == 2 and cfg.run_name == "jump"
+
+
+def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_cfg_job_prints_the_composed_config():
+    proc = run_cli("train.py", "--cfg", "job", "stage=classifier", "data=synthetic", "model=tiny")
+    assert proc.returncode == 0, proc.stderr
+    printed = OmegaConf.create(proc.stdout)
+    assert printed.stage.name == "classifier" and printed.data.num_classes == 12
+    assert printed.model.classifier.hidden_dim == 128
+
+
+def test_wrong_key_and_wrong_group_value_fail_clearly():
+    proc = run_cli("train.py", "--cfg", "job", "data.no_such_key=1")
+    assert proc.returncode != 0 and "no_such_key" in proc.stderr
+    proc = run_cli("train.py", "--cfg", "job", "model=huge")
+    assert proc.returncode != 0
+    assert "Could not find 'model/huge'" in proc.stderr and "tiny" in proc.stderr

@@ -1,0 +1,26 @@
+"""Two CPU processes (gloo): a stage trains under DDP with the self-sharding sampler."""
+
+import torch
+
+from posegpt.cli.train import train
+from posegpt.utils.checkpoints import read_checkpoint
+from tests.conftest import TINY_DATA
+
+
+def test_classifier_trains_under_ddp_cpu(compose_cfg, tmp_path):
+    cfg = compose_cfg(
+        "train",
+        [
+            *TINY_DATA,
+            "trainer=ddp_cpu",
+            "logger=csv",
+            "trainer.max_epochs=1",
+            "trainer.limit_train_batches=2",
+            "trainer.limit_val_batches=1",
+            "trainer.num_sanity_val_steps=0",
+        ],
+    )
+    train(cfg)
+    ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert ckpt["global_step"] == 2
+    assert all(torch.isfinite(v).all() for v in ckpt["state_dict"].values())
