@@ -9,7 +9,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     _target_: hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper
-    storage: sqlite:///${paths.log_dir}/optuna.db
+    storage: sqlite:///${ensure_dir:${paths.log_dir}/optuna}/${run_name}.db
     study_name: ${run_name}
     n_jobs: 1
     direction: maximize

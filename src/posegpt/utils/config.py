@@ -15,11 +15,20 @@ RUN_ID = secrets.token_hex(4)
 def register_resolvers() -> None:
     """``${run_id:}``: a random id fixed for this process, to keep run dirs unique;
     ``${cwd:}``: the directory the command was started in (resolvable before Hydra's
-    runtime config exists, as the sweep directory needs)."""
+    runtime config exists, as the sweep directory needs); ``${ensure_dir:path}``: the
+    path, created if missing (for files that sweepers open before any run dir exists,
+    such as Optuna's SQLite storage)."""
     if not OmegaConf.has_resolver("run_id"):
         OmegaConf.register_new_resolver("run_id", lambda: RUN_ID)
     if not OmegaConf.has_resolver("cwd"):
         OmegaConf.register_new_resolver("cwd", os.getcwd, use_cache=True)
+    if not OmegaConf.has_resolver("ensure_dir"):
+        OmegaConf.register_new_resolver("ensure_dir", _ensure_dir)
+
+
+def _ensure_dir(path: str) -> str:
+    os.makedirs(path, exist_ok=True)
+    return path
 
 
 def to_primitive(cfg: DictConfig | dict | None) -> dict[str, Any]:
