@@ -1,7 +1,8 @@
 # make quickstart / make test install what they need (once per change of pyproject.toml),
 # then run. PYTHON=... picks the interpreter (a virtualenv's, say).
 PYTHON ?= python
-STAMP := .make/installed
+# One stamp per interpreter, so switching PYTHON installs into the new one.
+STAMP := .make/installed-$(shell $(PYTHON) -c "import sys, hashlib; print(hashlib.sha1(sys.executable.encode()).hexdigest()[:12])")
 
 .PHONY: install quickstart test test-all lint format bench clean
 

@@ -10,7 +10,7 @@ defaults:
   - optional local: default
 
 task_name: sample
-run_name: ${oc.select:action,any}
+run_name: sample
 seed: 0
 ckpt: null
 split: val

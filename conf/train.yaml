@@ -6,9 +6,9 @@ defaults:
   - hydra: default
   - paths: default
   - trainer: default
-  - stage: classifier
   - data: synthetic
   - model: tiny
+  - stage: classifier
   - logger: wandb
   - callbacks: default
   - launcher: local
@@ -22,6 +22,8 @@ run_name: ${stage.name}
 seed: 42
 # Resume a run exactly from a Lightning checkpoint (e.g. <run dir>/checkpoints/last.ckpt).
 ckpt_path: null
+# Resuming checks that stage, data, model and seed match the checkpoint's; true skips that.
+resume_allow_changes: false
 # Evaluate the best checkpoint on the test split after training.
 test: false
 # Metric returned to sweepers (Optuna); null returns nothing.

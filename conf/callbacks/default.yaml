@@ -1,5 +1,5 @@
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: posegpt.utils.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: best-epoch{epoch:03d}-step{step:06d}
   auto_insert_metric_name: false
@@ -9,7 +9,7 @@ model_checkpoint:
 # last.ckpt after every epoch (Lightning's save_last only refreshes it when the best
 # checkpoint changes), for resuming with ckpt_path=.../last.ckpt.
 last_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: posegpt.utils.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null

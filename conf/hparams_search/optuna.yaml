@@ -12,7 +12,8 @@ hydra:
     storage: sqlite:///${ensure_dir:${paths.log_dir}/optuna}/${run_name}.db
     study_name: ${run_name}
     n_jobs: 1
-    direction: maximize
+    # maximize or minimize, following the stage's monitored metric (stage.mode: max | min)
+    direction: ${stage.mode}imize
     n_trials: 20
     sampler:
       _target_: optuna.samplers.TPESampler

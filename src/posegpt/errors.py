@@ -27,13 +27,15 @@ class ConfigError(PosegptError, ValueError):
 
 
 def find_user_error(err: BaseException) -> PosegptError | None:
-    """The :class:`PosegptError` behind ``err`` (Hydra's instantiate wraps what it raises)."""
+    """The :class:`PosegptError` behind ``err``, following explicit ``raise ... from`` chains
+    (Hydra's instantiate wraps what it raises that way); a bug raised while handling
+    another error keeps its traceback."""
     seen = set()
     while err is not None and id(err) not in seen:
         if isinstance(err, PosegptError):
             return err
         seen.add(id(err))
-        err = err.__cause__ or err.__context__
+        err = err.__cause__
     return None
 
 

@@ -8,6 +8,7 @@ import pytest
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
+from posegpt.utils.config import build_group, build_module
 from tests.conftest import CONF, ROOT
 
 STAGES = sorted(p.stem for p in (CONF / "stage").glob("*.yaml"))
@@ -39,7 +40,8 @@ def test_stage_by_model_composes_on_synthetic(compose_cfg, stage, model):
     cfg = compose_cfg("train", [f"stage={stage}", "data=synthetic", f"model={model}"])
     OmegaConf.resolve(cfg)
     assert cfg.stage.name == stage
-    assert get_class(cfg.stage.module._target_)
+    module = build_module(cfg.stage.module)  # every size builds every stage
+    assert isinstance(module, get_class(cfg.stage.module._target_))
     assert cfg.trainer.use_distributed_sampler is False
     assert cfg.callbacks.model_checkpoint.monitor == cfg.stage.monitor
 
@@ -66,11 +68,18 @@ def test_group_options_compose(compose_cfg, overrides):
     OmegaConf.resolve(cfg)
 
 
+@pytest.mark.parametrize("logger", ["csv", "none", "tensorboard", "wandb"])
+def test_every_logger_instantiates(compose_cfg, logger):
+    loggers = build_group(compose_cfg("train", [f"logger={logger}"]).get("logger"))
+    expected = {"csv": 1, "none": 0, "tensorboard": 2, "wandb": 2}[logger]
+    assert len(loggers) == expected
+
+
 def test_eval_and_sample_configs_compose(compose_cfg):
     cfg = compose_cfg("eval", ["ckpt=x.ckpt", "data=synthetic"])
     assert cfg.split == "test" and cfg.data._target_.endswith("SyntheticDataModule")
     cfg = compose_cfg("sample", ["num_samples=2", "action=jump"])
-    assert cfg.num_samples == 2 and cfg.run_name == "jump"
+    assert cfg.num_samples == 2 and cfg.action == "jump"
 
 
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:

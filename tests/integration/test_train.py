@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from omegaconf import OmegaConf
 from posegpt.cli.eval import evaluate
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
+from posegpt.errors import CheckpointError, ConfigError
 from posegpt.export.npz import read_samples
 from posegpt.utils.checkpoints import checkpoint_config, read_checkpoint
 from tests.conftest import TINY_DATA
@@ -74,27 +76,55 @@ def test_interrupted_and_resumed_run_matches_an_uninterrupted_one(compose_cfg, t
         "data.augment.mirror_prob=0.5",
         "trainer.limit_train_batches=3",
         "trainer.limit_val_batches=1",
+        "trainer.max_epochs=4",
     ]
-    full = compose_cfg("train", [*common, "trainer.max_epochs=4"], run="full")
-    train(full)
-    part = compose_cfg("train", [*common, "trainer.max_epochs=2"], run="part")
-    train(part)
-    resumed = compose_cfg(
+    train(compose_cfg("train", common, run="full"))
+    interrupted = compose_cfg(
         "train",
-        [*common, "trainer.max_epochs=4", f"ckpt_path={tmp_path / 'part/checkpoints/last.ckpt'}"],
-        run="resumed",
+        [
+            *common,
+            "+callbacks.interrupt._target_=tests.helpers.Interrupt",
+            "+callbacks.interrupt.epoch=2",
+        ],
+        run="part",
     )
+    with pytest.raises(RuntimeError, match="interrupted by the test"):
+        train(interrupted)
+    part_ckpt = tmp_path / "part/checkpoints/last.ckpt"
+    assert read_checkpoint(part_ckpt)["epoch"] == 1  # the last finished epoch
+    resumed = compose_cfg("train", [*common, f"ckpt_path={part_ckpt}"], run="resumed")
     train(resumed)
+    with open(tmp_path / "resumed" / "metrics.csv") as f:
+        epochs = {int(r["epoch"]) for r in csv.DictReader(f) if r["epoch"]}
+    assert epochs == {2, 3}  # it continued, it did not start over
     a, b = (
         _weights(tmp_path / "full/checkpoints/last.ckpt"),
         _weights(tmp_path / "resumed/checkpoints/last.ckpt"),
     )
-    assert a.keys() == b.keys()
     assert read_checkpoint(tmp_path / "resumed/checkpoints/last.ckpt")["global_step"] == 12
     for key in a:
         assert torch.allclose(a[key], b[key], atol=1e-6), key
-    c = _weights(tmp_path / "part/checkpoints/last.ckpt")
+    c = _weights(part_ckpt)
     assert any(not torch.allclose(a[k], c[k]) for k in a)  # training did move the weights
+    # the resumed run knows the best score so far, wherever that checkpoint lives
+    summary = json.loads((tmp_path / "resumed" / "summary.json").read_text())
+    full = json.loads((tmp_path / "full" / "summary.json").read_text())
+    assert Path(summary["best_checkpoint"]).name == Path(full["best_checkpoint"]).name
+    assert summary["resumed_from"] == str(part_ckpt)
+
+
+def test_resume_refuses_a_different_config_or_a_missing_checkpoint(compose_cfg, tmp_path):
+    cfg = compose_cfg(
+        "train", [*FAST, "trainer.max_epochs=1", "trainer.limit_train_batches=2"], run="first"
+    )
+    train(cfg)
+    last = tmp_path / "first/checkpoints/last.ckpt"
+    changed = compose_cfg("train", [*FAST, "data.batch_size=8", f"ckpt_path={last}"], run="second")
+    with pytest.raises(ConfigError, match=r"data.batch_size: 16 -> 8"):
+        train(changed)
+    missing = compose_cfg("train", [*FAST, f"ckpt_path={tmp_path / 'nope.ckpt'}"], run="third")
+    with pytest.raises(CheckpointError, match="ckpt_path=.*nope.ckpt: no such file"):
+        train(missing)
 
 
 def test_sample_writes_reference_motions_and_gifs(compose_cfg, tmp_path):

@@ -82,7 +82,7 @@ def test_stage_learns_a_batch_single_and_multi_label(multi_label):
     batch.trans = (
         torch.arange(4.0)[:, None, None].expand(4, 9, 3) * torch.linspace(0, 1, 9)[None, :, None]
     )
-    opt = stage.configure_optimizers()
+    opt = stage.configure_optimizers()["optimizer"]
     stage.log = stage.log_dict = lambda *a, **k: None  # no trainer attached
     losses = []
     for _ in range(60):

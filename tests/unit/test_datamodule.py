@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from posegpt.body import forward_kinematics, heading_angle, rot6d_to_matrix
+from posegpt.body import forward_kinematics, heading_angle, rot6d_to_matrix, smpl_skeleton
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.clips import Clip, load_clips, save_clips
 from posegpt.data.datamodule import MotionDataModule, MotionDataset
@@ -104,9 +104,14 @@ def test_augmentation_yaw_and_mirror_keep_the_motion_rigid():
     jp, ja = (forward_kinematics(d["rot6d"], d["trans"]) for d in (plain, aug))
     assert not torch.allclose(jp, ja, atol=1e-3)
     assert torch.allclose(jp[..., 1], ja[..., 1], atol=1e-5)  # a yaw keeps heights
-    mirrored = MotionDataset([clip], seq_len=30, canonical=True, mirror_prob=1.0)[(0, 1)]
-    jm = forward_kinematics(mirrored["rot6d"], mirrored["trans"])
-    assert (jm[..., 1].sort(-1).values - jp[..., 1].sort(-1).values).abs().max() < 0.03
+    mirrored = MotionDataset([clip], seq_len=30, canonical=False, mirror_prob=1.0)[(0, 1)]
+    original = MotionDataset([clip], seq_len=30, canonical=False)[(0, 1)]
+    jm, jo = (forward_kinematics(d["rot6d"], d["trans"]) for d in (mirrored, original))
+    reflected = jo[:, smpl_skeleton().mirror_permutation()] * torch.tensor([-1.0, 1.0, 1.0])
+    assert (jm - reflected).norm(
+        dim=-1
+    ).max() < 0.03  # the SMPL rest skeleton is symmetric to ~1 cm
+    assert (jm - jo).norm(dim=-1).max() > 0.1
 
 
 def test_sampler_order_depends_on_seed_and_epoch_only():
@@ -122,11 +127,19 @@ def test_sampler_order_depends_on_seed_and_epoch_only():
     assert ordered == [(i, None) for i in range(5)]
 
 
+def test_eval_sampler_shards_without_duplicates():
+    shards = []
+    for rank in range(3):
+        s = SeededSampler(10, seed=0, shuffle=False, augment=False, rank=rank, world_size=3)
+        shards.append([i for i, _ in s])
+        assert len(s) == len(shards[-1])
+    assert sorted(i for shard in shards for i in shard) == list(range(10))
+
+
 def test_sampler_shards_like_a_distributed_sampler():
     shards = []
     for rank in range(3):
-        s = SeededSampler(10, seed=0, shuffle=True, augment=True)
-        s.rank, s.world_size, s.per_rank = rank, 3, 4
+        s = SeededSampler(10, seed=0, shuffle=True, augment=True, rank=rank, world_size=3)
         shards.append([i for i, _ in s])
     assert all(len(shard) == 4 for shard in shards)
     assert set().union(*shards) == set(range(10))

@@ -127,3 +127,17 @@ def test_synthetic_config_errors_name_the_key(tmp_path):
     dm = SyntheticDataModule(cache_dir=str(tmp_path), num_clips=5, fps=20, seq_len=64)
     with pytest.raises(ConfigError, match="data.num_clips"):
         dm.prepare_data()
+
+
+def test_render_strip_and_animation(tmp_path):
+    from posegpt.viz.skeleton import render_animation, render_strip
+
+    joints = joints_of(*make_motion("wave", 12, 20.0, np.random.default_rng(0)))
+    strip = render_strip(joints, tmp_path / "strip.png", num_frames=3, size=120)
+    gif = render_animation(joints, tmp_path / "wave.gif", fps=20.0, size=120)
+    import imageio.v3 as iio
+
+    assert iio.imread(strip).shape == (120, 360, 3)
+    assert iio.imread(gif).shape[0] == 12
+    with pytest.raises(ValueError, match="NaN"):
+        render_strip(np.full((3, 24, 3), np.nan), tmp_path / "bad.png")

@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig
 
-from posegpt.errors import CheckpointError, report_user_errors
+from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import to_primitive
@@ -62,6 +62,8 @@ def evaluate(cfg: DictConfig) -> dict:
             f"ckpt={cfg.ckpt}: eval.py scores classifier checkpoints; this is {type(module).__name__}"
         )
     if cfg.get("hidden_init"):
+        if cfg.hidden_init not in ("randn", "zeros"):
+            raise ConfigError(f"hidden_init must be randn or zeros, got {cfg.hidden_init!r}")
         module.net.hidden_init = cfg.hidden_init
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else stored["data"]
     datamodule = build_datamodule(data_cfg)

@@ -15,12 +15,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from posegpt.errors import ConfigError, report_user_errors
 from posegpt.utils.callbacks import ConfigInCheckpoint
-from posegpt.utils.config import build_group, build_module, flat_config, to_primitive
+from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
 
 log = logging.getLogger(__name__)
-
-# The run dir always holds Hydra's files before the CSV logger starts: that is expected.
-warnings.filterwarnings("ignore", message="Experiment logs directory .* exists and is not empty")
 
 
 def _scalars(metrics: dict) -> dict[str, float]:
@@ -31,12 +29,42 @@ def _scalars(metrics: dict) -> dict[str, float]:
     }
 
 
+# What must match between a run and the checkpoint it resumes (paths may differ).
+RESUME_SECTIONS = ("stage", "data", "model", "seed")
+RESUME_IGNORED = ("cache_dir",)
+
+
+def check_resume(cfg: DictConfig) -> Path | None:
+    """The checkpoint to resume from, after checking it exists and matches this config."""
+    if not cfg.get("ckpt_path"):
+        return None
+    path = Path(cfg.ckpt_path)
+    stored = checkpoint_config(path, key="ckpt_path")
+    current = to_primitive(cfg)
+    old, new = ({k: c.get(k) for k in RESUME_SECTIONS} for c in (stored, current))
+    old, new = flatten(old, "."), flatten(new, ".")
+    changed = sorted(
+        key
+        for key in old.keys() | new.keys()
+        if old.get(key) != new.get(key) and not key.endswith(RESUME_IGNORED)
+    )
+    if changed and not cfg.get("resume_allow_changes"):
+        shown = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in changed[:8])
+        raise ConfigError(
+            f"ckpt_path={path}: this run's config differs from the checkpoint's ({shown}"
+            f"{', ...' if len(changed) > 8 else ''}); repeat the original overrides (its config.yaml is "
+            "beside its checkpoints folder) or set resume_allow_changes=true"
+        )
+    return path
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Train ``cfg.stage`` on ``cfg.data``; returns the final metrics.
 
     Writes to ``cfg.paths.output_dir``: ``checkpoints/last.ckpt`` and the best
     checkpoint, ``metrics.csv`` (and wandb), ``config.yaml`` and ``summary.json``.
     """
+    resume = check_resume(cfg)
     L.seed_everything(cfg.seed, workers=True)
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,14 +80,24 @@ def train(cfg: DictConfig) -> dict[str, float]:
     for logger in trainer.loggers:
         logger.log_hyperparams(flat_config(cfg))
 
-    trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    with warnings.catch_warnings():
+        # the run dir always holds Hydra's files before the CSV logger starts
+        warnings.filterwarnings(
+            "ignore", message="Experiment logs directory .* exists and is not empty"
+        )
+        trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
     metrics = _scalars(trainer.callback_metrics)
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     if cfg.get("test"):
         test_metrics = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         metrics.update(_scalars(test_metrics[0]) if test_metrics else {})
 
-    summary = {"run_dir": str(out), "best_checkpoint": best, "metrics": metrics}
+    summary = {
+        "run_dir": str(out),
+        "best_checkpoint": best,
+        "resumed_from": str(resume or ""),
+        "metrics": metrics,
+    }
     if trainer.is_global_zero:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         log.info("run dir: %s", out)

@@ -48,21 +48,25 @@ class SkipReport:
     examples: dict[str, list[str]] = field(default_factory=dict)
 
     def add(self, reason: str, name: str) -> None:
+        """Count one skipped clip."""
         self.counts[reason] += 1
         self.examples.setdefault(reason, [])
         if len(self.examples[reason]) < 3:
             self.examples[reason].append(name)
 
     def merge(self, other: SkipReport) -> None:
+        """Add another report's counts and examples to this one."""
         self.counts.update(other.counts)
         for reason, names in other.examples.items():
-            self.examples.setdefault(reason, names)
+            kept = self.examples.setdefault(reason, [])
+            kept.extend(names[: max(0, 3 - len(kept))])
 
     @property
     def total(self) -> int:
         return sum(self.counts.values())
 
     def summary(self) -> str:
+        """One line: how many clips were skipped, by reason, with example names."""
         if not self.counts:
             return "no clips skipped"
         parts = [
@@ -89,8 +93,8 @@ def check_clip(clip: Clip, num_classes: int, min_frames: int, multi_label: bool)
         return f"invalid fps {clip.fps}"
     if multi_label:
         label = np.asarray(clip.label)
-        if label.shape != (num_classes,) or not label.any():
-            return f"multi-hot label of shape {label.shape} with {int(label.sum())} classes set"
+        if label.shape != (num_classes,) or not np.isin(label, (0, 1)).all() or not label.any():
+            return f"multi-hot label of shape {label.shape} (expected ({num_classes},) of 0/1 with a class set)"
     elif not (isinstance(clip.label, int | np.integer) and 0 <= clip.label < num_classes):
         return f"unknown label {clip.label!r} (expected 0..{num_classes - 1})"
     return None
@@ -200,9 +204,3 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
             )
         )
     return clips
-
-
-def cache_meta(path: str | Path) -> dict:
-    """The metadata dict stored in a clip cache."""
-    with np.load(path, allow_pickle=False) as data:
-        return json.loads(str(data["meta"]))

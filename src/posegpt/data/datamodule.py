@@ -161,7 +161,11 @@ class MotionDataModule(L.LightningDataModule):
 
     def _resampled(self, clip: Clip) -> Clip:
         if np.isclose(clip.fps, self.fps):
-            return clip
+            return (
+                clip
+                if clip.fps == self.fps
+                else Clip(clip.name, clip.poses, clip.trans, clip.label, self.fps)
+            )
         aa, trans = resample(
             torch.from_numpy(clip.poses).view(-1, 24, 3),
             torch.from_numpy(clip.trans),
@@ -207,6 +211,16 @@ class MotionDataModule(L.LightningDataModule):
         return self.datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
+        connector = getattr(self.trainer, "_accelerator_connector", None)
+        if (
+            self.trainer is not None
+            and self.trainer.world_size > 1
+            and getattr(connector, "use_distributed_sampler", False)
+        ):
+            raise ConfigError(
+                "trainer.use_distributed_sampler must be false: the datamodule's SeededSampler shards the data "
+                "itself, and Lightning's DistributedSampler on top would shard it twice"
+            )
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
             stage, SPLITS
         )
@@ -218,16 +232,17 @@ class MotionDataModule(L.LightningDataModule):
         if len(dataset) == 0:
             raise BadInputError(f"{type(self).__name__}: the {split} split has no clips")
         sampler = SeededSampler(len(dataset), self.seed, shuffle=train, augment=train)
+        batch_size = self.batch_size if train else self.eval_batch_size
         return DataLoader(
             dataset,
-            batch_size=self.batch_size if train else self.eval_batch_size,
+            batch_size=batch_size,
             sampler=sampler,
             num_workers=self.num_workers,
             collate_fn=collate_motion,
             # Its own generator: starting an epoch's iterator then draws nothing from the
             # global RNG, whose state EpochSeed controls (exact resume).
             generator=torch.Generator().manual_seed(self.seed),
-            drop_last=train and len(dataset) > self.batch_size,
+            drop_last=train and len(sampler) > batch_size,
             persistent_workers=self.num_workers > 0,
         )
 

@@ -7,6 +7,7 @@ It goes through the same :class:`MotionDataModule` path as the real datasets.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from collections.abc import Sequence
@@ -24,6 +25,13 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = 1
 
 
+def _generator_digest() -> str:
+    """Hash of the motion programs' source, so editing them invalidates cached clips."""
+    from posegpt.data import synthetic_motions
+
+    return hashlib.sha256(Path(synthetic_motions.__file__).read_bytes()).hexdigest()[:16]
+
+
 def split_counts(count: int, fractions: Sequence[float]) -> tuple[int, int, int]:
     """Clips of one class per split: rounded fractions, at least one in every split with a
     positive fraction when the class has enough clips (taken from train)."""
@@ -31,6 +39,7 @@ def split_counts(count: int, fractions: Sequence[float]) -> tuple[int, int, int]
     if count >= 3:
         val = max(val, 1) if fractions[1] > 0 else 0
         test = max(test, 1) if fractions[2] > 0 else 0
+    test = min(test, count - val)
     return count - val - test, val, test
 
 
@@ -105,6 +114,7 @@ class SyntheticDataModule(MotionDataModule):
         super().__init__(num_classes=num_classes, class_names=class_names, **kwargs)
         self.settings = {
             "version": GENERATOR_VERSION,
+            "programs": _generator_digest(),
             "num_clips": int(num_clips),
             "seed": int(gen_seed),
             "fps": float(gen_fps),

@@ -18,6 +18,7 @@ from torchmetrics.classification import MulticlassAccuracy, MultilabelAveragePre
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.classification import TopOneInLabels
+from posegpt.utils.optim import adam_with_schedule
 
 
 class ClassifierStage(L.LightningModule):
@@ -104,8 +105,14 @@ class ClassifierStage(L.LightningModule):
     def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
         self._step(batch, "test")
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
+    def configure_optimizers(self) -> dict:
         hp = self.hparams
-        return torch.optim.Adam(
-            self.parameters(), lr=hp.lr, weight_decay=hp.weight_decay, betas=tuple(hp.betas)
+        return adam_with_schedule(
+            self.parameters(),
+            None,
+            lr=hp.lr,
+            betas=hp.betas,
+            weight_decay=hp.weight_decay,
+            warmup_steps=0,
+            schedule="constant",
         )

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
+from typing import Any
 
 import lightning as L
 import numpy as np
+from lightning.pytorch.callbacks import ModelCheckpoint
 
 
 class EpochSeed(L.Callback):
@@ -52,3 +55,28 @@ class Stopwatch(L.Callback):
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self.start is not None and not trainer.sanity_checking:
             pl_module.log("time/elapsed_s", time.perf_counter() - self.start, rank_zero_only=True)
+
+
+class RunCheckpoint(ModelCheckpoint):
+    """ModelCheckpoint whose best-so-far record survives resuming into a new run dir.
+
+    Every invocation of train.py writes to a fresh run dir, so a resumed run's
+    checkpoints go to a new ``dirpath``; Lightning then forgets the best score and the
+    first epoch after resuming counts as best. This keeps the whole record (the best may
+    stay in the earlier run's folder) and never deletes a file outside its own dirpath.
+    """
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("dirpath", self.dirpath) == self.dirpath:
+            super().load_state_dict(state_dict)
+            return
+        self.best_model_score = state_dict["best_model_score"]
+        self.best_model_path = state_dict["best_model_path"]
+        self.kth_best_model_path = state_dict.get("kth_best_model_path", "")
+        self.kth_value = state_dict.get("kth_value", self.kth_value)
+        self.best_k_models = dict(state_dict.get("best_k_models", {}))
+        self.last_model_path = state_dict.get("last_model_path", "")
+
+    def _remove_checkpoint(self, trainer: L.Trainer, filepath: str) -> None:
+        if self.dirpath and Path(filepath).resolve().parent == Path(self.dirpath).resolve():
+            super()._remove_checkpoint(trainer, filepath)

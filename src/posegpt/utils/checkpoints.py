@@ -13,23 +13,27 @@ from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError
 
 
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The checkpoint dict, loaded with ``weights_only=True`` (a checkpoint never runs code)."""
+def read_checkpoint(path: str | Path, key: str = "ckpt") -> dict[str, Any]:
+    """The checkpoint dict, loaded with ``weights_only=True`` (a checkpoint never runs code).
+
+    ``key`` is the config key the path came from, named in error messages.
+    """
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"ckpt={path}: no such file")
+        raise CheckpointError(f"{key}={path}: no such file")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
-        raise CheckpointError(f"ckpt={path}: cannot be read as a torch checkpoint ({err})") from err
+        raise CheckpointError(
+            f"{key}={path}: cannot be read as a torch checkpoint ({err})"
+        ) from err
 
 
-def checkpoint_config(path: str | Path, checkpoint: dict[str, Any] | None = None) -> dict[str, Any]:
+def checkpoint_config(path: str | Path, key: str = "ckpt") -> dict[str, Any]:
     """The resolved run config that train.py stored in the checkpoint."""
-    checkpoint = checkpoint if checkpoint is not None else read_checkpoint(path)
-    config = checkpoint.get("posegpt_config")
+    config = read_checkpoint(path, key).get("posegpt_config")
     if not isinstance(config, dict) or "stage" not in config:
-        raise CheckpointError(f"ckpt={path}: not a posegpt checkpoint (no stored run config)")
+        raise CheckpointError(f"{key}={path}: not a posegpt checkpoint (no stored run config)")
     return config
 
 

@@ -63,16 +63,21 @@ def build_group(cfg: DictConfig | None) -> list[Any]:
     ]
 
 
-def flat_config(cfg: DictConfig) -> dict[str, Any]:
-    """The resolved config flattened to ``a/b/c`` keys, for logger hyperparameters."""
+def flatten(node: Any, sep: str = "/") -> dict[str, Any]:
+    """A nested dict flattened to ``a/b/c`` keys (leaves are kept as they are)."""
     out: dict[str, Any] = {}
 
-    def walk(node: Any, prefix: str) -> None:
-        if isinstance(node, dict):
-            for key, value in node.items():
-                walk(value, f"{prefix}/{key}" if prefix else str(key))
+    def walk(value: Any, prefix: str) -> None:
+        if isinstance(value, dict):
+            for key, child in value.items():
+                walk(child, f"{prefix}{sep}{key}" if prefix else str(key))
         else:
-            out[prefix] = node
+            out[prefix] = value
 
-    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    walk(node, "")
     return out
+
+
+def flat_config(cfg: DictConfig) -> dict[str, Any]:
+    """The resolved config flattened to ``a/b/c`` keys, for logger hyperparameters."""
+    return flatten(OmegaConf.to_container(cfg, resolve=True))

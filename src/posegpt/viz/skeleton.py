@@ -132,3 +132,26 @@ def render_strip(
         renderer.close()
     iio.imwrite(path, strip)
     return path
+
+
+def render_comparison(
+    joints: list[np.ndarray], titles: list[str], path: str | Path, fps: float, size: int = 280
+) -> Path:
+    """Side-by-side animation of several motions (each (T, J, 3), same T) in one GIF/MP4."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if len({len(j) for j in joints}) != 1:
+        raise ValueError("render_comparison: motions must have the same number of frames")
+    panels = []
+    for motion, title in zip(joints, titles, strict=True):
+        renderer = SkeletonRenderer(motion, title=title, size=size)
+        try:
+            panels.append(renderer.frames())
+        finally:
+            renderer.close()
+    frames = np.concatenate(panels, axis=2)
+    if path.suffix == ".gif":
+        iio.imwrite(path, frames, duration=1000.0 / fps, loop=0)
+    else:
+        iio.imwrite(path, frames, fps=fps)
+    return path

@@ -1,0 +1,57 @@
+"""Optimizer and learning-rate schedule shared by the stages."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import lightning as L
+import torch
+
+from posegpt.errors import ConfigError
+
+
+def lr_lambda(warmup_steps: int, total_steps: int, schedule: str):
+    """Linear warm-up, then constant or cosine decay to zero at ``total_steps``."""
+    if schedule not in ("constant", "cosine"):
+        raise ConfigError(f"stage.module.schedule must be 'constant' or 'cosine', got {schedule!r}")
+
+    def factor(step: int) -> float:
+        if warmup_steps and step < warmup_steps:
+            return (step + 1) / warmup_steps
+        if schedule == "constant":
+            return 1.0
+        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+    return factor
+
+
+def adam_with_schedule(
+    params: Iterable[torch.nn.Parameter] | list[dict],
+    trainer: L.Trainer | None,
+    *,
+    lr: float,
+    betas: tuple[float, float],
+    weight_decay: float,
+    warmup_steps: int,
+    schedule: str,
+) -> dict:
+    """Adam (AdamW when weight_decay > 0, foreach implementation) with a per-step schedule.
+
+    ``trainer`` gives the total number of steps of a cosine schedule (None otherwise).
+    """
+    cls = torch.optim.AdamW if weight_decay else torch.optim.Adam
+    optimizer = cls(params, lr=lr, betas=tuple(betas), weight_decay=weight_decay, foreach=True)
+    total = (
+        int(trainer.estimated_stepping_batches)
+        if trainer is not None and schedule == "cosine"
+        else 1
+    )
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lr_lambda(warmup_steps, total, schedule)
+    )
+    return {
+        "optimizer": optimizer,
+        "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "train/lr"},
+    }

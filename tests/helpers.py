@@ -1,0 +1,34 @@
+"""Callbacks the tests inject into runs through the config (``+callbacks.x._target_=...``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import lightning as L
+
+
+class Interrupt(L.Callback):
+    """Stop a run with an error at the start of batch ``batch`` of epoch ``epoch``."""
+
+    def __init__(self, epoch: int, batch: int = 1) -> None:
+        self.epoch, self.batch = epoch, batch
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        if trainer.current_epoch == self.epoch and batch_idx == self.batch:
+            raise RuntimeError("interrupted by the test")
+
+
+class RecordIndices(L.Callback):
+    """Write the clip indices each rank trains on to ``<dir>/indices_rank<r>.json``."""
+
+    def __init__(self, out_dir: str) -> None:
+        self.out_dir = out_dir
+        self.seen: list[int] = []
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        self.seen.extend(batch.index.tolist())
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        path = Path(self.out_dir) / f"indices_rank{trainer.global_rank}.json"
+        path.write_text(json.dumps({"world_size": trainer.world_size, "indices": self.seen}))
