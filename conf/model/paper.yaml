@@ -7,3 +7,35 @@ classifier:
   num_layers: 2
   feature_dim: 30
   hidden_init: randn
+# E: 3 blocks x 4 layers, width 512, attention 5 heads of dim 32, feed-forward 512,
+# dropout 0.1, x2 downsampling after the first block; D mirrors E. Adam, lr 5e-5.
+# (The supplement does not give the codebook size: 512 codes per codebook here.)
+vq:
+  _target_: posegpt.models.vq.MotionVQ
+  width: 512
+  num_blocks: 3
+  layers_per_block: 4
+  heads: 5
+  head_dim: 32
+  ff_dim: 512
+  dropout: 0.1
+  downsample: 2
+  causal: false
+  causal_decoder: false
+  latent_dim: 256
+  quantizer:
+    num_codebooks: 2
+    codebook_size: 512
+    beta: 0.25
+    update: ema
+    decay: 0.99
+    init_from_data: true
+    reset_dead: true
+    dead_threshold: 0.03
+vq_optim:
+  seq_len: 64
+  lr: 5.0e-5
+  warmup_steps: 0
+  schedule: constant
+  batch_size: 64
+  max_epochs: 1000

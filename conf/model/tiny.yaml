@@ -7,3 +7,32 @@ classifier:
   num_layers: 2
   feature_dim: 30
   hidden_init: randn
+vq:
+  _target_: posegpt.models.vq.MotionVQ
+  width: 128
+  num_blocks: 3
+  layers_per_block: 1
+  heads: 4
+  head_dim: 32
+  ff_dim: 256
+  dropout: 0.0
+  downsample: 2
+  causal: false
+  causal_decoder: false
+  latent_dim: 64
+  quantizer:
+    num_codebooks: 2
+    codebook_size: 64
+    beta: 0.25
+    update: ema
+    decay: 0.95
+    init_from_data: true
+    reset_dead: true
+    dead_threshold: 0.03
+vq_optim:
+  seq_len: 64
+  lr: 1.0e-3
+  warmup_steps: 100
+  schedule: cosine
+  batch_size: 32
+  max_epochs: 40

@@ -41,7 +41,10 @@ class SkeletonRenderer:
         skeleton: Skeleton | None = None,
         elev: float = 15.0,
         azim: float = -20.0,
+        extent: np.ndarray | None = None,
     ) -> None:
+        """``extent``: joints (..., 3) whose bounds set the view (default: these joints),
+        so several panels can share one camera."""
         joints = np.asarray(joints, dtype=np.float32)
         if joints.ndim != 3 or joints.shape[-1] != 3:
             raise ValueError(f"render: expected joints (T, J, 3), got {joints.shape}")
@@ -55,10 +58,12 @@ class SkeletonRenderer:
         self.fig.subplots_adjust(left=0, right=1, bottom=0, top=0.95)
         self.ax = self.fig.add_subplot(projection="3d")
         self.pairs, self.colours = _bones(self.skeleton)
-        centre = (joints[..., [0, 2]].max((0, 1)) + joints[..., [0, 2]].min((0, 1))) / 2
-        half = max(1.0, float(np.abs(joints[..., [0, 2]] - centre).max()) + 0.2)
+        bounds = (joints if extent is None else np.asarray(extent, dtype=np.float32)).reshape(-1, 3)
+        ground = bounds[:, [0, 2]]
+        centre = (ground.max(0) + ground.min(0)) / 2
+        half = max(1.0, float(np.abs(ground - centre).max()) + 0.2)
         self.limits = (centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half)
-        self.height = max(2.0, float(joints[..., 1].max()) + 0.1)
+        self.height = max(2.0, float(bounds[:, 1].max()) + 0.1)
 
     def _draw(self, t: int) -> None:
         ax = self.ax
@@ -143,8 +148,9 @@ def render_comparison(
     if len({len(j) for j in joints}) != 1:
         raise ValueError("render_comparison: motions must have the same number of frames")
     panels = []
+    extent = np.concatenate([np.asarray(j).reshape(-1, 3) for j in joints])
     for motion, title in zip(joints, titles, strict=True):
-        renderer = SkeletonRenderer(motion, title=title, size=size)
+        renderer = SkeletonRenderer(motion, title=title, size=size, extent=extent)
         try:
             panels.append(renderer.frames())
         finally:

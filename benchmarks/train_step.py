@@ -1,0 +1,129 @@
+"""Seconds per training step, encode and decode of a VQ config on CPU (JSON).
+
+    python benchmarks/train_step.py [--model official] [--batch 64] [--frames 64] [--threads 2]
+
+Builds ``model.vq`` of the chosen size from conf/model/<model>.yaml, times a full training
+step (forward, the stage's losses, backward, Adam step), an encode and a decode of a batch
+of real-looking motion in fp32, and a 2048x2048 matmul in the same run for scale. Prints
+and writes JSON (benchmarks/results/train_step_<model>.json) with the medians and the
+achieved GFLOP/s of the step (from the forward FLOPs counted by torch, times three).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from torch.utils.flop_counter import FlopCounterMode
+
+from posegpt.body.rotations import axis_angle_to_rot6d
+from posegpt.data.batch import MotionBatch
+from posegpt.stages.vq import VQStage
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed(fn, repeats: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--model", default="official")
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--frames", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    net = OmegaConf.to_container(
+        OmegaConf.load(ROOT / "conf" / "model" / f"{args.model}.yaml").vq, resolve=True
+    )
+    stage = VQStage(net, lr=5e-5)
+    stage.log = stage.log_dict = lambda *a, **k: None  # no trainer in a micro-benchmark
+    optimizer = torch.optim.Adam(
+        stage.parameters(), lr=5e-5, foreach=True
+    )  # as adam_with_schedule builds it
+    b, t = args.batch, args.frames
+    aa = 0.3 * torch.randn(b, t, 24, 3)
+    batch = MotionBatch(
+        axis_angle_to_rot6d(aa),
+        0.1 * torch.randn(b, t, 3).cumsum(1),
+        torch.ones(b, t, dtype=torch.bool),
+        torch.zeros(b, dtype=torch.long),
+        torch.full((b,), t),
+        torch.arange(b),
+        20.0,
+    )
+    stage.train()
+
+    def step() -> None:
+        loss = stage.losses(batch, stage(batch))["loss"]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    def encode() -> None:
+        stage.encode(batch)
+
+    indices, mask = stage.encode(batch)
+
+    def decode() -> None:
+        stage.decode(indices, mask, t)
+
+    with FlopCounterMode(display=False) as counter:
+        stage(batch)
+    forward_flops = counter.get_total_flops()
+    step_s = timed(step, args.repeats)
+    stage.eval()
+    encode_s = timed(encode, args.repeats)
+    decode_s = timed(decode, args.repeats)
+    a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    matmul_s = timed(lambda: a @ m, 10)
+    result = {
+        "benchmark": "vq_train_step",
+        "model": args.model,
+        "batch": b,
+        "frames": t,
+        "threads": args.threads,
+        "dtype": "float32",
+        "parameters": sum(p.numel() for p in stage.parameters()),
+        "machine": {
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "torch": torch.__version__,
+        },
+        "train_step_s": round(step_s, 4),
+        "encode_s": round(encode_s, 4),
+        "decode_s": round(decode_s, 4),
+        "forward_gflop": round(forward_flops / 1e9, 2),
+        "train_step_gflops_per_s": round(3 * forward_flops / step_s / 1e9, 1),
+        "matmul_2048_gflops_per_s": round(2 * 2048**3 / matmul_s / 1e9, 1),
+    }
+    print(json.dumps(result, indent=2))
+    out = args.out or ROOT / "benchmarks" / "results" / f"train_step_{args.model}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,30 @@
+# @package _global_
+# The motion auto-encoder with product quantization (PoseGPT's first stage).
+stage:
+  name: vq
+  monitor: val/mpjpe_mm
+  mode: min
+  module:
+    _target_: posegpt.stages.vq.VQStage
+    net: ${model.vq}
+    lr: ${model.vq_optim.lr}
+    warmup_steps: ${model.vq_optim.warmup_steps}
+    schedule: ${model.vq_optim.schedule}
+    weight_decay: 0.0
+    loss:
+      rot_weight: 1.0
+      trans_weight: 1.0
+      joint_weight: 1.0
+      joint_frame_fraction: 0.15
+      rot_space: rotmat
+data:
+  batch_size: ${model.vq_optim.batch_size}
+  seq_len: ${model.vq_optim.seq_len}
+trainer:
+  max_epochs: ${model.vq_optim.max_epochs}
+  gradient_clip_val: 1.0
+callbacks:
+  reconstruction_videos:
+    _target_: posegpt.viz.callbacks.ReconstructionVideos
+    every_n_epochs: 20
+    num_samples: 2

@@ -1,0 +1,34 @@
+"""Codebook usage over an epoch, correct under DDP (counts are sum-reduced)."""
+
+from __future__ import annotations
+
+import torch
+from torchmetrics import Metric
+
+from posegpt.models.quantizer import perplexity_and_usage
+
+
+class CodebookUsage(Metric):
+    """Fraction of codes used (averaged over codebooks, in [0, 1]) and perplexity."""
+
+    full_state_update = False
+
+    def __init__(self, num_codebooks: int, codebook_size: int, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.num_codebooks, self.codebook_size = num_codebooks, codebook_size
+        self.add_state(
+            "counts", default=torch.zeros(num_codebooks, codebook_size), dist_reduce_fx="sum"
+        )
+
+    def update(self, indices: torch.Tensor, valid: torch.Tensor) -> None:
+        """indices (B, T, K), valid (B, T)."""
+        picked = indices[valid.bool()]  # (N, K)
+        offsets = torch.arange(self.num_codebooks, device=picked.device) * self.codebook_size
+        flat = (picked + offsets).flatten()
+        self.counts += torch.bincount(
+            flat, minlength=self.num_codebooks * self.codebook_size
+        ).view_as(self.counts)
+
+    def compute(self) -> tuple[torch.Tensor, torch.Tensor]:
+        perplexity, usage = perplexity_and_usage(self.counts)
+        return usage, perplexity

@@ -1,0 +1,193 @@
+"""Product quantization: the latent of each step is split into K chunks, one codebook each.
+
+Codebooks are updated by exponential moving averages with Laplace smoothing (or, with
+``update='loss'``, learned through the codebook loss), initialised from the first batch of
+encoder outputs, and dead codes are reset to recent encoder outputs. Padded positions
+neither count nor update. Every statistic is a registered buffer, so checkpoints carry
+it; under DDP the statistics are all-reduced and random choices are made on rank 0 and
+broadcast, so every rank holds the same codebooks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch import nn
+
+
+def _distributed() -> bool:
+    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+def _all_reduce(x: torch.Tensor) -> torch.Tensor:
+    if _distributed():
+        dist.all_reduce(x)
+    return x
+
+
+def _broadcast(x: torch.Tensor) -> torch.Tensor:
+    if _distributed():
+        dist.broadcast(x, src=0)
+    return x
+
+
+@dataclass
+class QuantizerOutput:
+    """quantized (B, T, D) with straight-through gradients, indices (B, T, K), the loss
+    (commitment, plus the codebook term when codebooks are learned by loss), and batch
+    statistics: per-codebook code counts (K, V) over valid positions, perplexity and usage."""
+
+    quantized: torch.Tensor
+    indices: torch.Tensor
+    loss: torch.Tensor
+    counts: torch.Tensor
+    perplexity: torch.Tensor
+    usage: torch.Tensor
+
+
+def perplexity_and_usage(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean over codebooks of exp(entropy) of the code distribution and of the used fraction."""
+    probs = counts / counts.sum(-1, keepdim=True).clamp(min=1)
+    entropy = -(probs * probs.clamp(min=1e-12).log()).sum(-1)
+    return entropy.exp().mean(), (counts > 0).float().mean()
+
+
+class ProductQuantizer(nn.Module):
+    """K codebooks of V codes of dimension dim / K.
+
+    Args:
+        dim: latent width D (divisible by num_codebooks).
+        num_codebooks: K.
+        codebook_size: V, codes per codebook.
+        beta: commitment weight.
+        update: 'ema' (moving averages with Laplace smoothing) or 'loss' (learned).
+        decay: EMA decay of the codebook statistics and of the usage counts.
+        eps: Laplace smoothing constant.
+        init_from_data: set the codebooks from the first training batch's encoder outputs.
+        reset_dead: replace codes whose usage EMA falls below ``dead_threshold``.
+        dead_threshold: usage (moving average of per-step counts) under which a code is dead.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_codebooks: int = 2,
+        codebook_size: int = 512,
+        beta: float = 0.25,
+        update: str = "ema",
+        decay: float = 0.99,
+        eps: float = 1e-5,
+        init_from_data: bool = True,
+        reset_dead: bool = True,
+        dead_threshold: float = 0.03,
+    ) -> None:
+        super().__init__()
+        if dim % num_codebooks:
+            raise ValueError(
+                f"quantizer: latent dim {dim} is not divisible by num_codebooks={num_codebooks}"
+            )
+        if update not in ("ema", "loss"):
+            raise ValueError(f"quantizer.update must be 'ema' or 'loss', got {update!r}")
+        self.dim, self.num_codebooks, self.codebook_size = dim, num_codebooks, codebook_size
+        self.code_dim = dim // num_codebooks
+        self.beta, self.update, self.decay, self.eps = beta, update, decay, eps
+        self.init_from_data, self.reset_dead, self.dead_threshold = (
+            init_from_data,
+            reset_dead,
+            dead_threshold,
+        )
+        codebook = torch.randn(num_codebooks, codebook_size, self.code_dim)
+        if update == "ema":
+            self.register_buffer("codebook", codebook)
+            self.register_buffer("ema_count", torch.ones(num_codebooks, codebook_size))
+            self.register_buffer("ema_sum", codebook.clone())
+        else:
+            self.codebook = nn.Parameter(codebook)
+        self.register_buffer("usage", torch.ones(num_codebooks, codebook_size))
+        self.register_buffer("initialized", torch.tensor(not init_from_data))
+
+    def distances(self, chunks: torch.Tensor) -> torch.Tensor:
+        """Squared distances (..., K, V) from chunks (..., K, d) to every code."""
+        book = self.codebook.detach() if self.update == "ema" else self.codebook
+        return (
+            chunks.pow(2).sum(-1, keepdim=True)
+            - 2 * torch.einsum("...kd,kvd->...kv", chunks, book)
+            + book.pow(2).sum(-1)
+        )
+
+    def lookup(self, indices: torch.Tensor) -> torch.Tensor:
+        """Codes for indices (..., K) -> (..., D)."""
+        k = torch.arange(self.num_codebooks, device=indices.device)
+        return self.codebook[k, indices].flatten(-2)
+
+    def _sample_vectors(self, chunks: torch.Tensor, count: int) -> torch.Tensor:
+        """(K, count, d) encoder outputs drawn with replacement on rank 0 and broadcast."""
+        if chunks.shape[0]:
+            idx = torch.randint(0, chunks.shape[0], (count,), device=chunks.device)
+            picked = chunks[idx].transpose(0, 1).contiguous().float()
+        else:  # nothing valid on this rank: rank 0's draw arrives by broadcast
+            picked = torch.zeros(self.num_codebooks, count, self.code_dim, device=chunks.device)
+        return _broadcast(picked)
+
+    @torch.no_grad()
+    def _initialize(self, chunks: torch.Tensor) -> None:
+        codes = self._sample_vectors(chunks, self.codebook_size)
+        self.codebook.data.copy_(codes)
+        if self.update == "ema":
+            self.ema_sum.copy_(codes)
+            self.ema_count.fill_(1.0)
+        self.usage.fill_(1.0)
+        self.initialized.fill_(True)
+
+    @torch.no_grad()
+    def _update(self, chunks: torch.Tensor, flat_idx: torch.Tensor, counts: torch.Tensor) -> None:
+        if self.update == "ema":
+            onehot = F.one_hot(flat_idx, self.codebook_size).to(chunks.dtype)  # (N, K, V)
+            sums = _all_reduce(torch.einsum("nkv,nkd->kvd", onehot, chunks).float())
+            self.ema_count.mul_(self.decay).add_(counts, alpha=1 - self.decay)
+            self.ema_sum.mul_(self.decay).add_(sums, alpha=1 - self.decay)
+            total = self.ema_count.sum(-1, keepdim=True)
+            smoothed = (self.ema_count + self.eps) / (total + self.codebook_size * self.eps) * total
+            self.codebook.copy_(self.ema_sum / smoothed.unsqueeze(-1))
+        self.usage.mul_(self.decay).add_(counts, alpha=1 - self.decay)
+        if self.reset_dead:
+            dead = self.usage < self.dead_threshold
+            if dead.any():
+                fresh = self._sample_vectors(chunks, self.codebook_size)
+                self.codebook.data[dead] = fresh[dead]
+                if self.update == "ema":
+                    self.ema_sum[dead] = fresh[dead]
+                    self.ema_count[dead] = 1.0
+                self.usage[dead] = 1.0
+
+    def forward(self, z: torch.Tensor, valid: torch.Tensor | None = None) -> QuantizerOutput:
+        """Quantize z (B, T, D); valid (B, T) marks the positions that count."""
+        b, t, _ = z.shape
+        valid = (
+            torch.ones(b, t, dtype=torch.bool, device=z.device) if valid is None else valid.bool()
+        )
+        chunks = z.view(b, t, self.num_codebooks, self.code_dim)
+        valid_chunks = chunks[valid].detach().float()
+        if self.training and not bool(self.initialized):
+            self._initialize(valid_chunks)
+        indices = self.distances(chunks.detach() if self.update == "ema" else chunks).argmin(-1)
+        flat_idx = indices[valid]
+        counts = _all_reduce(
+            F.one_hot(flat_idx, self.codebook_size).sum(0).float()
+            if flat_idx.numel()
+            else torch.zeros(self.num_codebooks, self.codebook_size, device=z.device)
+        )
+        codes = self.lookup(indices).view_as(chunks).to(z.dtype)
+        weight = valid[..., None, None].to(z.dtype)
+        denom = weight.sum().clamp(min=1) * self.dim
+        loss = self.beta * ((chunks - codes.detach()).pow(2) * weight).sum() / denom
+        if self.update == "loss":
+            loss = loss + ((chunks.detach() - codes).pow(2) * weight).sum() / denom
+        if self.training:
+            self._update(valid_chunks, flat_idx, counts)
+        quantized = (chunks + (codes - chunks).detach()).view(b, t, -1)
+        perplexity, usage = perplexity_and_usage(counts)
+        return QuantizerOutput(quantized, indices, loss, counts, perplexity, usage)

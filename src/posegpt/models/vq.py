@@ -1,0 +1,233 @@
+"""The motion auto-encoder: transformer encoder E, product quantizer q, mirrored decoder D.
+
+Input per frame: the 24 joints' 6D rotations, the root translation relative to the first
+frame in the ground plane (height kept, so the floor stays), and the root velocity.
+E is ``num_blocks`` blocks of transformer layers; time is downsampled x2 after the first
+block, and after each following block while the factor is not reached (f in 1, 2, 4, 8).
+A downsampling step merges two consecutive steps (concatenation and a linear map), so a
+causal encoder stays causal: the indices of a prefix never depend on later frames.
+D runs the blocks in reverse order with the mirrored upsampling, and its head maps back to
+6D rotations (through Gram-Schmidt) and the ground-relative translation, in the units of the
+input normalisation (per-feature mean and std of the training data, kept in buffers).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from posegpt.body.rotations import rot6d_to_matrix
+from posegpt.models.quantizer import ProductQuantizer, QuantizerOutput
+from posegpt.models.transformer import TransformerBlock
+
+NUM_JOINTS = 24
+FEATURES = NUM_JOINTS * 6 + 3 + 3  # rot6d, translation, root velocity
+OUTPUTS = NUM_JOINTS * 6 + 3
+
+
+def ground_relative(trans: torch.Tensor) -> torch.Tensor:
+    """(B, T, 3) translation relative to the first frame in the ground plane (height kept)."""
+    return trans - trans[:, :1] * torch.tensor(
+        [1.0, 0.0, 1.0], device=trans.device, dtype=trans.dtype
+    )
+
+
+def motion_features(rot6d: torch.Tensor, trans: torch.Tensor, fps: float) -> torch.Tensor:
+    """(B, T, 24, 6) and (B, T, 3) -> (B, T, 150): rotations, translation, velocity (m/s)."""
+    rel = ground_relative(trans)
+    velocity = torch.cat([torch.zeros_like(rel[:, :1]), rel[:, 1:] - rel[:, :-1]], dim=1) * fps
+    return torch.cat([rot6d.flatten(2), rel, velocity], dim=-1)
+
+
+@dataclass
+class VQOutput:
+    """Reconstruction (rot6d (B, T, 24, 6), rotmat (B, T, 24, 3, 3), trans (B, T, 3) relative
+    to the first frame in the ground plane, as :func:`ground_relative`),
+    indices (B, T/f, K), the latent validity mask (B, T/f), and the quantizer's output."""
+
+    rot6d: torch.Tensor
+    rotmat: torch.Tensor
+    trans: torch.Tensor
+    indices: torch.Tensor
+    latent_valid: torch.Tensor
+    quant: QuantizerOutput
+
+
+class Resample(nn.Module):
+    """x2 in time: merge two consecutive steps (down) or split one into two (up)."""
+
+    def __init__(self, width: int, down: bool) -> None:
+        super().__init__()
+        self.down = down
+        self.proj = nn.Linear(2 * width, width) if down else nn.Linear(width, 2 * width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, t, w = x.shape
+        if self.down:
+            return self.proj(x.reshape(b, t // 2, 2 * w))
+        return self.proj(x).reshape(b, 2 * t, w)
+
+
+class MotionVQ(nn.Module):
+    """Transformer VQ auto-encoder over SMPL motion.
+
+    Args:
+        width: model width of E and D.
+        num_blocks: blocks in E (and D).
+        layers_per_block: layers in each block (an int, or one per block; 0 is allowed).
+        heads, head_dim: attention heads and their dimension (attention width heads x head_dim).
+        ff_dim: feed-forward width; dropout: attention and feed-forward dropout.
+        downsample: temporal factor f in {1, 2, 4, 8}.
+        causal: causal encoder (for forecasting); causal_decoder: causal decoder.
+        latent_dim: quantized latent width D (split into the quantizer's K chunks).
+        quantizer: keyword arguments of :class:`ProductQuantizer`.
+        max_frames: longest input; learned position embeddings cover it.
+    """
+
+    def __init__(
+        self,
+        width: int = 256,
+        num_blocks: int = 3,
+        layers_per_block: int | list[int] = 2,
+        heads: int = 4,
+        head_dim: int = 64,
+        ff_dim: int = 1024,
+        dropout: float = 0.1,
+        downsample: int = 2,
+        causal: bool = False,
+        causal_decoder: bool = False,
+        latent_dim: int = 256,
+        quantizer: dict | None = None,
+        max_frames: int = 1024,
+    ) -> None:
+        super().__init__()
+        layers = (
+            [layers_per_block] * num_blocks
+            if isinstance(layers_per_block, int)
+            else list(layers_per_block)
+        )
+        if len(layers) != num_blocks:
+            raise ValueError(
+                f"model.vq.layers_per_block has {len(layers)} entries for {num_blocks} blocks"
+            )
+        if downsample not in (1, 2, 4, 8):
+            raise ValueError(f"model.vq.downsample must be 1, 2, 4 or 8, got {downsample}")
+        self.num_down = int(math.log2(downsample))
+        if self.num_down > num_blocks:
+            raise ValueError(
+                f"model.vq.downsample={downsample} needs at least {self.num_down} blocks, got {num_blocks}"
+            )
+        self.downsample, self.causal = downsample, causal
+
+        def block(n: int, is_causal: bool) -> TransformerBlock:
+            return TransformerBlock(n, width, heads, head_dim, ff_dim, dropout, is_causal)
+
+        self.max_frames = max_frames
+        # Per-feature statistics of the training data (set once by the stage before
+        # training): rotations vary by a few hundredths where translations vary by metres.
+        self.register_buffer("feat_mean", torch.zeros(FEATURES))
+        self.register_buffer("feat_std", torch.ones(FEATURES))
+        self.register_buffer("stats_ready", torch.tensor(False))
+        self.input = nn.Linear(FEATURES, width)
+        self.enc_pos = nn.Parameter(torch.randn(max_frames, width) * 0.02)
+        self.dec_pos = nn.Parameter(torch.randn(-(-max_frames // downsample), width) * 0.02)
+        self.enc_blocks = nn.ModuleList(block(n, causal) for n in layers)
+        self.downs = nn.ModuleList(Resample(width, down=True) for _ in range(self.num_down))
+        self.to_latent = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, latent_dim))
+        self.quantizer = ProductQuantizer(latent_dim, **(quantizer or {}))
+        self.from_latent = nn.Linear(latent_dim, width)
+        self.dec_blocks = nn.ModuleList(block(n, causal_decoder) for n in reversed(layers))
+        self.ups = nn.ModuleList(Resample(width, down=False) for _ in range(self.num_down))
+        self.head = nn.Sequential(
+            nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, OUTPUTS)
+        )
+
+    @torch.no_grad()
+    def set_feature_stats(self, features: torch.Tensor, min_std: float = 0.01) -> None:
+        """Normalise inputs with the mean and std of (N, 150) training features."""
+        self.feat_mean.copy_(features.mean(0))
+        self.feat_std.copy_(features.std(0).clamp(min=min_std))
+        self.stats_ready.fill_(True)
+
+    def _check_length(self, num_frames: int) -> None:
+        if num_frames > self.max_frames:
+            raise ValueError(
+                f"MotionVQ: {num_frames} frames exceed model.vq.max_frames={self.max_frames}"
+            )
+
+    def latent_valid(self, valid: torch.Tensor) -> torch.Tensor:
+        """(B, T) frame mask -> (B, ceil(T / f)) latent mask (a step counts if any frame does)."""
+        b, t = valid.shape
+        pad = -t % self.downsample
+        valid = torch.cat([valid, valid.new_zeros(b, pad)], 1)
+        return valid.view(b, -1, self.downsample).any(-1)
+
+    def encode_latent(
+        self, features: torch.Tensor, valid: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features (B, T, 150), mask (B, T) -> continuous latents (B, T/f, D) and their mask."""
+        b, t, _ = features.shape
+        pad = -t % self.downsample
+        if pad:  # repeat the last frame; the mask keeps it out
+            features = torch.cat([features, features[:, -1:].expand(b, pad, -1)], 1)
+            valid = torch.cat([valid, valid.new_zeros(b, pad)], 1)
+        self._check_length(t + pad)
+        x = self.input((features - self.feat_mean) / self.feat_std) + self.enc_pos[: t + pad]
+        for i, blk in enumerate(self.enc_blocks):
+            x = blk(x, valid)
+            if i < self.num_down:
+                x = self.downs[i](x)
+                valid = valid.view(b, -1, 2).any(-1)
+        return self.to_latent(x), valid
+
+    def decode_latent(
+        self, z: torch.Tensor, latent_valid: torch.Tensor, num_frames: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Quantized latents (B, T/f, D) -> rot6d (B, T, 24, 6) and ground-relative trans (B, T, 3)."""
+        self._check_length(num_frames)
+        x = self.from_latent(z) + self.dec_pos[: z.shape[1]]
+        valid = latent_valid
+        n = len(self.dec_blocks)
+        for j, blk in enumerate(self.dec_blocks):
+            level = n - 1 - j  # the encoder block this one mirrors
+            if level < self.num_down:
+                x = self.ups[level](x)
+                valid = valid.repeat_interleave(2, dim=1)
+            x = blk(x, valid)
+        out = self.head(x)[:, :num_frames]
+        b, t, _ = out.shape
+        # translation is predicted in the input's normalised units
+        span = slice(NUM_JOINTS * 6, NUM_JOINTS * 6 + 3)
+        trans = out[..., NUM_JOINTS * 6 :] * self.feat_std[span] + self.feat_mean[span]
+        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), trans
+
+    def forward(
+        self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor, fps: float
+    ) -> VQOutput:
+        """Encode, quantize and decode a motion batch."""
+        z, latent_valid = self.encode_latent(motion_features(rot6d, trans, fps), valid)
+        quant = self.quantizer(z, latent_valid)
+        out6d, out_trans = self.decode_latent(quant.quantized, latent_valid, rot6d.shape[1])
+        rotmat = rot6d_to_matrix(out6d)
+        return VQOutput(out6d, rotmat, out_trans, quant.indices, latent_valid, quant)
+
+    @torch.no_grad()
+    def encode(
+        self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor, fps: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Indices (B, T/f, K) and their mask (B, T/f)."""
+        z, latent_valid = self.encode_latent(motion_features(rot6d, trans, fps), valid)
+        indices = self.quantizer.distances(
+            z.view(*z.shape[:2], self.quantizer.num_codebooks, -1)
+        ).argmin(-1)
+        return indices, latent_valid
+
+    def decode(
+        self, indices: torch.Tensor, latent_valid: torch.Tensor, num_frames: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Indices (B, T/f, K) -> rotation matrices (B, T, 24, 3, 3) and trans (B, T, 3)."""
+        out6d, trans = self.decode_latent(self.quantizer.lookup(indices), latent_valid, num_frames)
+        return rot6d_to_matrix(out6d), trans

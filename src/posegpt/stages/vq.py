@@ -1,0 +1,207 @@
+"""stage=vq: trains the motion auto-encoder with product quantization.
+
+Losses (weights configurable): L2 on rotations (rotation matrices or 6D) and on the
+ground-relative translation over valid frames, L2 on forward-kinematics joints for a random
+``joint_frame_fraction`` of the valid frames, and the quantizer's commitment (and, when
+codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
+and :meth:`VQStage.decode`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+
+from posegpt.body.kinematics import forward_kinematics_matrix
+from posegpt.body.rotations import rot6d_to_matrix
+from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.errors import ConfigError
+from posegpt.metrics.codebook import CodebookUsage
+from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
+from posegpt.utils.optim import adam_with_schedule
+
+LOSS_KEYS = {"rot_weight", "trans_weight", "joint_weight", "joint_frame_fraction", "rot_space"}
+
+
+def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean over the valid (B, T) frames of err (B, T, ...) summed within each frame.
+
+    Summing within a frame (over joints and coordinates) keeps the reconstruction terms
+    on a scale where the quantizer's per-dimension commitment term stays a regulariser.
+    """
+    weight = valid.to(err.dtype).view(*valid.shape, *([1] * (err.ndim - 2)))
+    return (err * weight).sum() / weight.sum().clamp(min=1)
+
+
+class VQStage(L.LightningModule):
+    """Lightning wrapper of :class:`posegpt.models.vq.MotionVQ`.
+
+    Args:
+        net: the model config (plain dict with ``_target_``), saved in hparams.
+        lr, betas, weight_decay: Adam settings; warmup_steps and schedule
+            ('constant' or 'cosine', over the trainer's total steps) shape the learning rate.
+        loss: weights ``rot_weight``, ``trans_weight``, ``joint_weight``; ``rot_space``
+            ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames that get the
+            joint loss.
+    """
+
+    def __init__(
+        self,
+        net: dict[str, Any],
+        lr: float = 5e-5,
+        betas: tuple[float, float] = (0.9, 0.999),
+        weight_decay: float = 0.0,
+        warmup_steps: int = 0,
+        schedule: str = "constant",
+        loss: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        loss = {
+            "rot_weight": 1.0,
+            "trans_weight": 1.0,
+            "joint_weight": 1.0,
+            "joint_frame_fraction": 0.15,
+            "rot_space": "rotmat",
+            **(loss or {}),
+        }
+        unknown = set(loss) - LOSS_KEYS
+        if unknown:
+            raise ConfigError(
+                f"stage.module.loss: unknown keys {sorted(unknown)} (known: {sorted(LOSS_KEYS)})"
+            )
+        if loss["rot_space"] not in ("rotmat", "rot6d"):
+            raise ConfigError(
+                f"stage.module.loss.rot_space must be 'rotmat' or 'rot6d', got {loss['rot_space']!r}"
+            )
+        if not 0 < loss["joint_frame_fraction"] <= 1:
+            raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
+        self.loss_cfg = loss
+        self.net: MotionVQ = instantiate(net)
+        q = self.net.quantizer
+        self.val_usage = CodebookUsage(q.num_codebooks, q.codebook_size)
+
+    def on_fit_start(self) -> None:
+        """Set the input normalisation from the training clips (once; checkpoints keep it).
+
+        Every rank reads the whole training split in order, so all ranks agree.
+        """
+        if bool(self.net.stats_ready):
+            return
+        dataset = self.trainer.datamodule.dataset("train")
+        feats = []
+        for start in range(0, len(dataset), 256):
+            batch = collate_motion(
+                [dataset[i] for i in range(start, min(start + 256, len(dataset)))]
+            )
+            feats.append(motion_features(batch.rot6d, batch.trans, batch.fps)[batch.mask])
+        self.net.set_feature_stats(torch.cat(feats).to(self.device))
+
+    def forward(self, batch: MotionBatch) -> VQOutput:
+        return self.net(batch.rot6d, batch.trans, batch.mask, batch.fps)
+
+    def losses(self, batch: MotionBatch, out: VQOutput) -> dict[str, torch.Tensor]:
+        """The loss terms and their weighted sum (``loss``)."""
+        cfg, valid = self.loss_cfg, batch.mask
+        target_trans = ground_relative(batch.trans)
+        if cfg["rot_space"] == "rotmat":
+            rot = masked_mean((out.rotmat - rot6d_to_matrix(batch.rot6d)).pow(2), valid)
+        else:
+            rot = masked_mean((out.rot6d - batch.rot6d).pow(2), valid)
+        trans = masked_mean((out.trans - target_trans).pow(2), valid)
+        picked = valid & (
+            torch.rand(valid.shape, device=valid.device) < cfg["joint_frame_fraction"]
+        )
+        if not picked.any():
+            picked = valid
+        joints = forward_kinematics_matrix(out.rotmat[picked], out.trans[picked])
+        true_joints = forward_kinematics_matrix(
+            rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked]
+        )
+        joint = (joints - true_joints).pow(2).sum((-2, -1)).mean()
+        total = (
+            cfg["rot_weight"] * rot
+            + cfg["trans_weight"] * trans
+            + cfg["joint_weight"] * joint
+            + out.quant.loss
+        )
+        return {
+            "loss": total,
+            "loss_rot": rot,
+            "loss_trans": trans,
+            "loss_joints": joint,
+            "loss_quant": out.quant.loss,
+        }
+
+    def training_step(self, batch: MotionBatch, batch_idx: int) -> torch.Tensor:
+        out = self(batch)
+        terms = self.losses(batch, out)
+        loss = terms.pop("loss")
+        b = batch.batch_size
+        self.log("train/loss", loss, prog_bar=True, batch_size=b)
+        self.log_dict({f"train/{k}": v for k, v in terms.items()}, batch_size=b)
+        self.log_dict(
+            {"train/perplexity": out.quant.perplexity, "train/usage": out.quant.usage}, batch_size=b
+        )
+        return loss
+
+    @torch.no_grad()
+    def mpjpe_mm(self, batch: MotionBatch, out: VQOutput) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean per-joint position error (mm) over valid frames: with the trajectory, and
+        with each frame's pelvis aligned (the pose alone)."""
+        joints = forward_kinematics_matrix(out.rotmat, out.trans)
+        true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+        full = masked_mean((joints - true).norm(dim=-1).mean(-1), batch.mask) * 1000.0
+        aligned_err = (joints - joints[..., :1, :]) - (true - true[..., :1, :])
+        aligned = masked_mean(aligned_err.norm(dim=-1).mean(-1), batch.mask) * 1000.0
+        return full, aligned
+
+    def validation_step(self, batch: MotionBatch, batch_idx: int) -> None:
+        out = self(batch)
+        terms = self.losses(batch, out)
+        b = batch.batch_size
+        self.log("val/loss", terms["loss"], prog_bar=True, batch_size=b, sync_dist=True)
+        full, aligned = self.mpjpe_mm(batch, out)
+        self.log("val/mpjpe_mm", full, prog_bar=True, batch_size=b, sync_dist=True)
+        self.log("val/mpjpe_aligned_mm", aligned, batch_size=b, sync_dist=True)
+        self.val_usage.update(out.indices, out.latent_valid)
+
+    def on_validation_epoch_end(self) -> None:
+        usage, perplexity = self.val_usage.compute()
+        self.log("val/codebook_usage", usage, prog_bar=True)
+        self.log("val/perplexity", perplexity)
+        self.val_usage.reset()
+
+    @torch.no_grad()
+    def reconstruct(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Ground-truth and reconstructed joints (B, T, 24, 3), both ground-relative."""
+        out = self(batch)
+        true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+        return true, forward_kinematics_matrix(out.rotmat, out.trans)
+
+    @torch.no_grad()
+    def encode(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Indices (B, T/f, K) of a batch and their validity mask (B, T/f)."""
+        return self.net.encode(batch.rot6d, batch.trans, batch.mask, batch.fps)
+
+    @torch.no_grad()
+    def decode(
+        self, indices: torch.Tensor, mask: torch.Tensor, num_frames: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Indices (B, T/f, K) with their mask -> rotation matrices (B, T, 24, 3, 3), trans (B, T, 3)."""
+        return self.net.decode(indices, mask, num_frames)
+
+    def configure_optimizers(self) -> dict:
+        hp = self.hparams
+        return adam_with_schedule(
+            self.parameters(),
+            self.trainer if hp.schedule == "cosine" else None,
+            lr=hp.lr,
+            betas=hp.betas,
+            weight_decay=hp.weight_decay,
+            warmup_steps=hp.warmup_steps,
+            schedule=hp.schedule,
+        )

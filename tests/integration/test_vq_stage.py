@@ -1,0 +1,123 @@
+"""stage=vq end to end on tiny settings, and the paper / official sizes on one step."""
+
+import csv
+import json
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from posegpt.body import axis_angle_to_rot6d
+from posegpt.cli.train import train
+from posegpt.data.batch import MotionBatch
+from posegpt.stages.vq import VQStage
+from posegpt.utils.checkpoints import load_stage
+from posegpt.utils.config import build_module
+from tests.conftest import TINY_DATA
+
+VQ_FAST = [
+    *TINY_DATA,
+    "stage=vq",
+    "logger=csv",
+    "trainer=cpu",
+    "trainer.max_epochs=2",
+    "trainer.limit_train_batches=4",
+    "trainer.num_sanity_val_steps=0",
+    "trainer.log_every_n_steps=1",
+    "data.seq_len=32",
+    "callbacks.reconstruction_videos.every_n_epochs=1",
+    "callbacks.reconstruction_videos.num_samples=1",
+]
+
+
+def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
+    metrics = train(compose_cfg("train", VQ_FAST))
+    run = tmp_path / "run"
+    for key in (
+        "val/mpjpe_mm",
+        "val/codebook_usage",
+        "val/perplexity",
+        "train/loss",
+        "train/loss_rot",
+        "train/loss_trans",
+        "train/loss_joints",
+        "train/loss_quant",
+    ):
+        assert key in metrics, key
+    assert 0.0 <= metrics["val/codebook_usage"] <= 1.0 and metrics["val/mpjpe_mm"] > 0
+    with open(run / "metrics.csv") as f:
+        assert "train/lr" in next(csv.reader(f))
+    assert sorted(p.name for p in (run / "videos").glob("*.gif")) == [
+        "recon_epoch000_0.gif",
+        "recon_epoch001_0.gif",
+    ]
+    stage, config = load_stage(run / "checkpoints" / "last.ckpt")
+    assert isinstance(stage, VQStage) and bool(stage.net.stats_ready)
+    assert config["model"]["vq"]["quantizer"]["num_codebooks"] == 2
+    rot6d = axis_angle_to_rot6d(0.2 * torch.randn(2, 32, 24, 3))
+    batch = MotionBatch(
+        rot6d,
+        torch.zeros(2, 32, 3),
+        torch.ones(2, 32, dtype=torch.bool),
+        torch.zeros(2).long(),
+        torch.full((2,), 32),
+        torch.arange(2),
+        20.0,
+    )
+    indices, mask = stage.encode(batch)
+    assert indices.shape == (2, 16, 2) and indices.max() < 64 and mask.all()
+    rotmat, trans = stage.decode(indices, mask, 32)
+    assert rotmat.shape == (2, 32, 24, 3, 3) and trans.shape == (2, 32, 3)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["best_checkpoint"].endswith(".ckpt")
+
+
+@pytest.mark.parametrize("model", ["paper", "official"])
+def test_paper_and_official_sizes_take_a_training_step(compose_cfg, model):
+    cfg = compose_cfg("train", ["stage=vq", f"model={model}"])
+    OmegaConf.resolve(cfg)
+    stage = build_module(cfg.stage.module)
+    stage.log = stage.log_dict = lambda *a, **k: None
+    rot6d = axis_angle_to_rot6d(0.2 * torch.randn(2, 16, 24, 3))
+    batch = MotionBatch(
+        rot6d,
+        0.1 * torch.randn(2, 16, 3),
+        torch.ones(2, 16, dtype=torch.bool),
+        torch.zeros(2).long(),
+        torch.full((2,), 16),
+        torch.arange(2),
+        20.0,
+    )
+    loss = stage.training_step(batch, 0)
+    loss.backward()
+    assert torch.isfinite(loss) and stage.net.input.weight.grad is not None
+    params = sum(p.numel() for p in stage.parameters())
+    assert params > (10_000_000 if model == "official" else 5_000_000)
+
+
+def test_vq_cli_tiny_run(tmp_path, cache_dir):
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    env = {**os.environ, "WANDB_MODE": "disabled", "POSEGPT_CACHE_DIR": str(cache_dir)}
+    run = tmp_path / "cli"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "train.py",
+            *VQ_FAST,
+            "callbacks.reconstruction_videos.every_n_epochs=0",
+            "trainer.max_epochs=1",
+            f"hydra.run.dir={run}",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "val/mpjpe_mm" in json.loads((run / "summary.json").read_text())["metrics"]

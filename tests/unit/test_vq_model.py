@@ -1,0 +1,111 @@
+import pytest
+import torch
+
+from posegpt.body import matrix_to_rot6d
+from posegpt.models.transformer import attention_mask
+from posegpt.models.vq import MotionVQ, ground_relative, motion_features
+
+
+def tiny(**kwargs):
+    kwargs.setdefault("downsample", 2)
+    quantizer = {"num_codebooks": 2, "codebook_size": 16, **kwargs.pop("quantizer", {})}
+    return MotionVQ(
+        width=32,
+        num_blocks=3,
+        layers_per_block=1,
+        heads=2,
+        head_dim=8,
+        ff_dim=64,
+        dropout=0.0,
+        latent_dim=16,
+        quantizer=quantizer,
+        **kwargs,
+    )
+
+
+def motion(b=2, t=24, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    rot = matrix_to_rot6d(torch.linalg.qr(torch.randn(b, t, 24, 3, 3, generator=g))[0])
+    return rot, torch.randn(b, t, 3, generator=g)
+
+
+@pytest.mark.parametrize("factor", [1, 2, 4, 8])
+def test_shapes_for_every_downsampling_factor(factor):
+    model = tiny(downsample=factor).eval()
+    rot, trans = motion(t=37)
+    valid = torch.ones(2, 37, dtype=torch.bool)
+    valid[1, 20:] = False
+    out = model(rot, trans, valid, 20.0)
+    steps = -(-37 // factor)
+    assert out.rot6d.shape == (2, 37, 24, 6) and out.rotmat.shape == (2, 37, 24, 3, 3)
+    assert out.trans.shape == (2, 37, 3)
+    assert out.indices.shape == (2, steps, 2) and out.latent_valid.shape == (2, steps)
+    assert out.latent_valid[1].sum() == -(-20 // factor)
+    rotmat, dec_trans = model.decode(out.indices, out.latent_valid, 37)
+    assert torch.allclose(rotmat, out.rotmat, atol=1e-4) and torch.allclose(
+        dec_trans, out.trans, atol=1e-4
+    )
+    idx, lv = model.encode(rot, trans, valid, 20.0)
+    assert torch.equal(idx, out.indices) and torch.equal(lv, out.latent_valid)
+
+
+def test_causal_encoder_indices_of_a_prefix_ignore_later_frames():
+    torch.manual_seed(0)
+    model = tiny(downsample=4, causal=True).eval()
+    rot, trans = motion(t=32)
+    valid = torch.ones(2, 32, dtype=torch.bool)
+    rot2, trans2 = rot.clone(), trans.clone()
+    rot2[:, 16:], trans2[:, 16:] = motion(t=16, seed=1)
+    a, _ = model.encode(rot, trans, valid, 20.0)
+    b, _ = model.encode(rot2, trans2, valid, 20.0)
+    assert torch.equal(a[:, :4], b[:, :4])  # frames 0..15 = latent steps 0..3
+    z1, _ = model.encode_latent(motion_features(rot, trans, 20.0), valid)
+    z2, _ = model.encode_latent(motion_features(rot2, trans2, 20.0), valid)
+    assert torch.allclose(z1[:, :4], z2[:, :4], atol=1e-6) and not torch.allclose(
+        z1[:, 4:], z2[:, 4:]
+    )
+    # the non-causal encoder does look ahead
+    full = tiny(downsample=4, causal=False).eval()
+    za, _ = full.encode_latent(motion_features(rot, trans, 20.0), valid)
+    zb, _ = full.encode_latent(motion_features(rot2, trans2, 20.0), valid)
+    assert not torch.allclose(za[:, :4], zb[:, :4], atol=1e-6)
+
+
+def test_padding_does_not_change_valid_outputs():
+    torch.manual_seed(0)
+    model = tiny().eval()
+    rot, trans = motion(b=1, t=20)
+    padded_rot = torch.cat([rot, torch.randn(1, 8, 24, 6)], 1)
+    padded_trans = torch.cat([trans, torch.randn(1, 8, 3)], 1)
+    valid = torch.arange(28)[None] < 20
+    a = model(rot, trans, torch.ones(1, 20, dtype=torch.bool), 20.0)
+    b = model(padded_rot, padded_trans, valid, 20.0)
+    assert torch.equal(a.indices, b.indices[:, :10])
+    assert torch.allclose(a.rot6d, b.rot6d[:, :20], atol=1e-5)
+
+
+def test_attention_mask_never_leaves_a_row_empty():
+    valid = torch.tensor([[True, True, False, False]])
+    mask = attention_mask(valid, 4, causal=True, device=torch.device("cpu"))
+    assert mask.any(-1).all()
+    assert not mask[0, 0, 1, 2] and mask[0, 0, 1, 0] and not mask[0, 0, 0, 1]
+
+
+def test_features_and_ground_relative_translation():
+    rot, trans = motion(t=5)
+    rel = ground_relative(trans)
+    assert torch.allclose(rel[:, 0, [0, 2]], torch.zeros(2, 2)) and torch.allclose(
+        rel[..., 1], trans[..., 1]
+    )
+    feats = motion_features(rot, trans, 20.0)
+    assert feats.shape == (2, 5, 150)
+    assert torch.allclose(feats[:, 1:, 147:], (rel[:, 1:] - rel[:, :-1]) * 20.0)
+
+
+def test_bad_structure_is_refused():
+    with pytest.raises(ValueError, match="downsample"):
+        tiny(downsample=3)
+    with pytest.raises(ValueError, match="at least 3 blocks"):
+        MotionVQ(num_blocks=2, downsample=8)
+    with pytest.raises(ValueError, match="layers_per_block"):
+        MotionVQ(num_blocks=3, layers_per_block=[1, 2])
