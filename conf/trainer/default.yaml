@@ -3,6 +3,8 @@ accelerator: auto
 devices: 1
 max_epochs: 100
 max_steps: -1
+# Wall-clock budget, e.g. 00:00:05:00 (DD:HH:MM:SS); null for none.
+max_time: null
 precision: 32-true
 gradient_clip_val: null
 log_every_n_steps: 10
