@@ -24,3 +24,26 @@ def test_classifier_trains_under_ddp_cpu(compose_cfg, tmp_path):
     ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
     assert ckpt["global_step"] == 2
     assert all(torch.isfinite(v).all() for v in ckpt["state_dict"].values())
+
+
+def test_vq_trains_under_ddp_cpu_with_rank_zero_videos(compose_cfg, tmp_path):
+    cfg = compose_cfg(
+        "train",
+        [
+            *TINY_DATA,
+            "stage=vq",
+            "trainer=ddp_cpu",
+            "logger=csv",
+            "trainer.max_epochs=1",
+            "trainer.limit_train_batches=2",
+            "trainer.num_sanity_val_steps=0",
+            "data.seq_len=32",
+            "data.eval_batch_size=4",
+            "callbacks.reconstruction_videos.every_n_epochs=1",
+            "callbacks.reconstruction_videos.num_samples=1",
+        ],
+    )
+    train(cfg)  # an evaluation-time collective on rank 0 alone would hang here
+    ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert ckpt["global_step"] == 2
+    assert (tmp_path / "run" / "videos" / "recon_epoch000_0.gif").is_file()

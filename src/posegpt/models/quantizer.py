@@ -38,7 +38,8 @@ def _broadcast(x: torch.Tensor) -> torch.Tensor:
 class QuantizerOutput:
     """quantized (B, T, D) with straight-through gradients, indices (B, T, K), the loss
     (commitment, plus the codebook term when codebooks are learned by loss), and batch
-    statistics: per-codebook code counts (K, V) over valid positions, perplexity and usage."""
+    statistics: per-codebook code counts (K, V) over valid positions (summed over ranks in
+    training, this rank's in evaluation), perplexity and usage."""
 
     quantized: torch.Tensor
     indices: torch.Tensor
@@ -175,11 +176,13 @@ class ProductQuantizer(nn.Module):
             self._initialize(valid_chunks)
         indices = self.distances(chunks.detach() if self.update == "ema" else chunks).argmin(-1)
         flat_idx = indices[valid]
-        counts = _all_reduce(
+        counts = (
             F.one_hot(flat_idx, self.codebook_size).sum(0).float()
             if flat_idx.numel()
             else torch.zeros(self.num_codebooks, self.codebook_size, device=z.device)
         )
+        if self.training:  # every rank takes every training step; evaluation may be uneven
+            counts = _all_reduce(counts)
         codes = self.lookup(indices).view_as(chunks).to(z.dtype)
         weight = valid[..., None, None].to(z.dtype)
         denom = weight.sum().clamp(min=1) * self.dim
