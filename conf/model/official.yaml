@@ -9,7 +9,8 @@ classifier:
   hidden_init: randn
 # The reference code's README recipe: width 384, 6 layers, 4 heads (minGPT blocks, so
 # a 4x feed-forward), K = 2 codebooks splitting 512 codes (256 each) over a 256-d
-# latent, x2 downsampling before the layers, batch 64, lr 5e-5.
+# latent, x2 downsampling before the layers, no dropout (its commands pass --dropout 0),
+# batch 64, lr 5e-5.
 vq:
   _target_: posegpt.models.vq.MotionVQ
   width: 384
@@ -18,7 +19,7 @@ vq:
   heads: 4
   head_dim: 96
   ff_dim: 1536
-  dropout: 0.1
+  dropout: 0.0
   downsample: 2
   causal: false
   causal_decoder: false

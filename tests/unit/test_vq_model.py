@@ -109,3 +109,30 @@ def test_bad_structure_is_refused():
         MotionVQ(num_blocks=2, downsample=8)
     with pytest.raises(ValueError, match="layers_per_block"):
         MotionVQ(num_blocks=3, layers_per_block=[1, 2])
+
+
+@pytest.mark.parametrize("factor", [2, 4, 8])
+def test_latent_does_not_depend_on_padding_for_any_length(factor):
+    torch.manual_seed(0)
+    model = tiny(downsample=factor).eval()
+    rot, trans = motion(b=1, t=21)
+    alone = model.encode_latent(
+        motion_features(rot, trans, 20.0), torch.ones(1, 21, dtype=torch.bool)
+    )[0]
+    padded_rot = torch.cat([rot, rot[:, -1:].expand(1, 11, 24, 6)], 1)
+    padded_trans = torch.cat([trans, trans[:, -1:].expand(1, 11, 3)], 1)
+    valid = torch.arange(32)[None] < 21
+    batched = model.encode_latent(motion_features(padded_rot, padded_trans, 20.0), valid)[0]
+    steps = alone.shape[1]
+    assert torch.allclose(alone, batched[:, :steps], atol=1e-5)
+
+
+def test_quantizer_and_outputs_stay_float32_under_autocast():
+    model = tiny()
+    rot, trans = motion(t=16)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(rot, trans, torch.ones(2, 16, dtype=torch.bool), 20.0)
+    assert torch.isfinite(out.quant.loss) and out.quant.loss.dtype == torch.float32
+    assert out.rotmat.dtype == torch.float32 and out.trans.dtype == torch.float32
+    with pytest.raises(ValueError, match="indices"):
+        model.quantizer.lookup(torch.full((1, 2, 2), -1))

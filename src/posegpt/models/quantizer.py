@@ -120,7 +120,9 @@ class ProductQuantizer(nn.Module):
         )
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
-        """Codes for indices (..., K) -> (..., D)."""
+        """Codes for indices (..., K) -> (..., D); indices outside [0, V) are an error."""
+        if indices.numel() and (indices.min() < 0 or indices.max() >= self.codebook_size):
+            raise ValueError(f"quantizer.lookup: indices must be in [0, {self.codebook_size})")
         k = torch.arange(self.num_codebooks, device=indices.device)
         return self.codebook[k, indices].flatten(-2)
 
@@ -165,7 +167,17 @@ class ProductQuantizer(nn.Module):
                 self.usage[dead] = 1.0
 
     def forward(self, z: torch.Tensor, valid: torch.Tensor | None = None) -> QuantizerOutput:
-        """Quantize z (B, T, D); valid (B, T) marks the positions that count."""
+        """Quantize z (B, T, D); valid (B, T) marks the positions that count.
+
+        Runs in float32 whatever the autocast context (fp16 sums of squares overflow and
+        nearest-code search loses ties); ``quantized`` comes back in z's dtype.
+        """
+        with torch.autocast(z.device.type, enabled=False):
+            out = self._quantize(z.float(), valid)
+        out.quantized = out.quantized.to(z.dtype)
+        return out
+
+    def _quantize(self, z: torch.Tensor, valid: torch.Tensor | None) -> QuantizerOutput:
         b, t, _ = z.shape
         valid = (
             torch.ones(b, t, dtype=torch.bool, device=z.device) if valid is None else valid.bool()
@@ -174,7 +186,7 @@ class ProductQuantizer(nn.Module):
         valid_chunks = chunks[valid].detach().float()
         if self.training and not bool(self.initialized):
             self._initialize(valid_chunks)
-        indices = self.distances(chunks.detach() if self.update == "ema" else chunks).argmin(-1)
+        indices = self.distances(chunks.detach()).argmin(-1)
         flat_idx = indices[valid]
         counts = (
             F.one_hot(flat_idx, self.codebook_size).sum(0).float()
@@ -183,7 +195,7 @@ class ProductQuantizer(nn.Module):
         )
         if self.training:  # every rank takes every training step; evaluation may be uneven
             counts = _all_reduce(counts)
-        codes = self.lookup(indices).view_as(chunks).to(z.dtype)
+        codes = self.lookup(indices).view_as(chunks)
         weight = valid[..., None, None].to(z.dtype)
         denom = weight.sum().clamp(min=1) * self.dim
         loss = self.beta * ((chunks - codes.detach()).pow(2) * weight).sum() / denom

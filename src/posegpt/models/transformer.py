@@ -14,7 +14,13 @@ from torch import nn
 def attention_mask(
     valid: torch.Tensor | None, length: int, causal: bool, device: torch.device
 ) -> torch.Tensor | None:
-    """Boolean SDPA mask (B or 1, 1, T, T), True where a query may attend a key; None if all may."""
+    """Boolean SDPA mask (B or 1, 1, T, T), True where a query may attend a key.
+
+    None when no frame is padded and attention is not causal (SDPA's fused kernels then
+    apply; a causal layer without padding uses ``is_causal`` instead, see TransformerBlock).
+    """
+    if valid is not None and bool(valid.all()):
+        valid = None
     if valid is None and not causal:
         return None
     mask = torch.ones(1, 1, length, length, dtype=torch.bool, device=device)
@@ -38,11 +44,19 @@ class SelfAttention(nn.Module):
         self.dropout = dropout
         self.resid_drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, mask: torch.Tensor | None, is_causal: bool = False
+    ) -> torch.Tensor:
+        """x (B, T, width); mask as from :func:`attention_mask`, or is_causal without one."""
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
         out = F.scaled_dot_product_attention(
-            q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0
+            q,
+            k,
+            v,
+            attn_mask=mask,
+            dropout_p=self.dropout if self.training else 0.0,
+            is_causal=is_causal,
         )
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
 
@@ -59,8 +73,11 @@ class TransformerLayer(nn.Module):
             nn.Linear(width, ff_dim), nn.GELU(), nn.Linear(ff_dim, width), nn.Dropout(dropout)
         )
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        x = x + self.attn(self.ln1(x), mask)
+    def forward(
+        self, x: torch.Tensor, mask: torch.Tensor | None, is_causal: bool = False
+    ) -> torch.Tensor:
+        """One residual attention + feed-forward update of x (B, T, width)."""
+        x = x + self.attn(self.ln1(x), mask, is_causal)
         return x + self.ff(self.ln2(x))
 
 
@@ -84,9 +101,12 @@ class TransformerBlock(nn.Module):
         )
 
     def forward(self, x: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+        """x (B, T, width), valid (B, T) or None -> (B, T, width)."""
         if not self.layers:
             return x
-        mask = attention_mask(valid, x.shape[1], self.causal, x.device)
+        padded = valid is not None and not bool(valid.all())
+        is_causal = self.causal and not padded  # SDPA builds the causal mask itself
+        mask = None if is_causal else attention_mask(valid, x.shape[1], self.causal, x.device)
         for layer in self.layers:
-            x = layer(x, mask)
+            x = layer(x, mask, is_causal)
         return x

@@ -120,7 +120,7 @@ class MotionVQ(nn.Module):
             raise ValueError(
                 f"model.vq.downsample={downsample} needs at least {self.num_down} blocks, got {num_blocks}"
             )
-        self.downsample, self.causal = downsample, causal
+        self.downsample = downsample
 
         def block(n: int, is_causal: bool) -> TransformerBlock:
             return TransformerBlock(n, width, heads, head_dim, ff_dim, dropout, is_causal)
@@ -158,28 +158,24 @@ class MotionVQ(nn.Module):
                 f"MotionVQ: {num_frames} frames exceed model.vq.max_frames={self.max_frames}"
             )
 
-    def latent_valid(self, valid: torch.Tensor) -> torch.Tensor:
-        """(B, T) frame mask -> (B, ceil(T / f)) latent mask (a step counts if any frame does)."""
-        b, t = valid.shape
-        pad = -t % self.downsample
-        valid = torch.cat([valid, valid.new_zeros(b, pad)], 1)
-        return valid.view(b, -1, self.downsample).any(-1)
-
     def encode_latent(
         self, features: torch.Tensor, valid: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Features (B, T, 150), mask (B, T) -> continuous latents (B, T/f, D) and their mask."""
         b, t, _ = features.shape
         pad = -t % self.downsample
-        if pad:  # repeat the last frame; the mask keeps it out
+        if pad:
             features = torch.cat([features, features[:, -1:].expand(b, pad, -1)], 1)
             valid = torch.cat([valid, valid.new_zeros(b, pad)], 1)
         self._check_length(t + pad)
-        x = self.input((features - self.feat_mean) / self.feat_std) + self.enc_pos[: t + pad]
+        # Padded frames are zeroed wherever they could leak: a merged step may hold a
+        # valid frame and a padded one, and the latent must not depend on the padding.
+        normed = ((features - self.feat_mean) / self.feat_std).masked_fill(~valid[..., None], 0.0)
+        x = self.input(normed) + self.enc_pos[: t + pad]
         for i, blk in enumerate(self.enc_blocks):
             x = blk(x, valid)
             if i < self.num_down:
-                x = self.downs[i](x)
+                x = self.downs[i](x.masked_fill(~valid[..., None], 0.0))
                 valid = valid.view(b, -1, 2).any(-1)
         return self.to_latent(x), valid
 
@@ -211,6 +207,7 @@ class MotionVQ(nn.Module):
         z, latent_valid = self.encode_latent(motion_features(rot6d, trans, fps), valid)
         quant = self.quantizer(z, latent_valid)
         out6d, out_trans = self.decode_latent(quant.quantized, latent_valid, rot6d.shape[1])
+        out6d, out_trans = out6d.float(), out_trans.float()  # Gram-Schmidt and FK in fp32
         rotmat = rot6d_to_matrix(out6d)
         return VQOutput(out6d, rotmat, out_trans, quant.indices, latent_valid, quant)
 
@@ -230,4 +227,4 @@ class MotionVQ(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Indices (B, T/f, K) -> rotation matrices (B, T, 24, 3, 3) and trans (B, T, 3)."""
         out6d, trans = self.decode_latent(self.quantizer.lookup(indices), latent_valid, num_frames)
-        return rot6d_to_matrix(out6d), trans
+        return rot6d_to_matrix(out6d.float()), trans.float()

@@ -9,6 +9,8 @@ and :meth:`VQStage.decode`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import lightning as L
@@ -24,6 +26,17 @@ from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_featur
 from posegpt.utils.optim import adam_with_schedule
 
 LOSS_KEYS = {"rot_weight", "trans_weight", "joint_weight", "joint_frame_fraction", "rot_space"}
+
+
+@contextmanager
+def evaluating(module: torch.nn.Module) -> Iterator[None]:
+    """Run a block with ``module`` in eval mode, then restore its mode."""
+    was_training = module.training
+    module.eval()
+    try:
+        yield
+    finally:
+        module.train(was_training)
 
 
 def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -178,21 +191,26 @@ class VQStage(L.LightningModule):
     @torch.no_grad()
     def reconstruct(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """Ground-truth and reconstructed joints (B, T, 24, 3), both ground-relative."""
-        out = self(batch)
+        with evaluating(self.net):
+            out = self(batch)
         true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
         return true, forward_kinematics_matrix(out.rotmat, out.trans)
 
     @torch.no_grad()
     def encode(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Indices (B, T/f, K) of a batch and their validity mask (B, T/f)."""
-        return self.net.encode(batch.rot6d, batch.trans, batch.mask, batch.fps)
+        """Indices (B, T/f, K) of a batch and their validity mask (B, T/f), in eval mode
+        whatever the caller's (a frozen VQ inside another stage is put in train mode by
+        Lightning; its dropout and codebook updates must stay off)."""
+        with evaluating(self.net):
+            return self.net.encode(batch.rot6d, batch.trans, batch.mask, batch.fps)
 
     @torch.no_grad()
     def decode(
         self, indices: torch.Tensor, mask: torch.Tensor, num_frames: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Indices (B, T/f, K) with their mask -> rotation matrices (B, T, 24, 3, 3), trans (B, T, 3)."""
-        return self.net.decode(indices, mask, num_frames)
+        with evaluating(self.net):
+            return self.net.decode(indices, mask, num_frames)
 
     def configure_optimizers(self) -> dict:
         hp = self.hparams
