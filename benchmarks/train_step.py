@@ -17,6 +17,7 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -30,7 +31,8 @@ from posegpt.stages.vq import VQStage
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def timed(fn, repeats: int, warmup: int = 2) -> float:
+def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
+    """Median wall-clock seconds of fn() over repeats, after warm-up calls."""
     for _ in range(warmup):
         fn()
     times = []

@@ -95,7 +95,7 @@ def test_paper_and_official_sizes_take_a_training_step(compose_cfg, model):
     assert params > (10_000_000 if model == "official" else 5_000_000)
 
 
-def test_vq_cli_tiny_run(tmp_path, cache_dir):
+def test_vq_cli_tiny_run_with_the_wandb_logger(tmp_path, cache_dir):
     import os
     import subprocess
     import sys
@@ -108,8 +108,8 @@ def test_vq_cli_tiny_run(tmp_path, cache_dir):
         [
             sys.executable,
             "train.py",
-            *VQ_FAST,
-            "callbacks.reconstruction_videos.every_n_epochs=0",
+            *[arg for arg in VQ_FAST if arg != "logger=csv"],
+            "logger=wandb",  # WANDB_MODE=disabled: the videos go through wandb's no-op run
             "trainer.max_epochs=1",
             f"hydra.run.dir={run}",
         ],
@@ -121,3 +121,4 @@ def test_vq_cli_tiny_run(tmp_path, cache_dir):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "val/mpjpe_mm" in json.loads((run / "summary.json").read_text())["metrics"]
+    assert (run / "videos" / "recon_epoch000_0.gif").is_file() and (run / "metrics.csv").is_file()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torchmetrics import Metric
 
@@ -13,7 +15,7 @@ class CodebookUsage(Metric):
 
     full_state_update = False
 
-    def __init__(self, num_codebooks: int, codebook_size: int, **kwargs) -> None:
+    def __init__(self, num_codebooks: int, codebook_size: int, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.num_codebooks, self.codebook_size = num_codebooks, codebook_size
         self.add_state(

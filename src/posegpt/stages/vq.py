@@ -178,8 +178,9 @@ class VQStage(L.LightningModule):
         b = batch.batch_size
         self.log("val/loss", terms["loss"], prog_bar=True, batch_size=b, sync_dist=True)
         full, aligned = self.mpjpe_mm(batch, out)
-        self.log("val/mpjpe_mm", full, prog_bar=True, batch_size=b, sync_dist=True)
-        self.log("val/mpjpe_aligned_mm", aligned, batch_size=b, sync_dist=True)
+        frames = int(batch.mask.sum())  # the epoch value is a mean over frames, not clips
+        self.log("val/mpjpe_mm", full, prog_bar=True, batch_size=frames, sync_dist=True)
+        self.log("val/mpjpe_aligned_mm", aligned, batch_size=frames, sync_dist=True)
         self.val_usage.update(out.indices, out.latent_valid)
 
     def on_validation_epoch_end(self) -> None:

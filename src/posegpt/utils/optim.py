@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import lightning as L
 import torch
@@ -11,7 +11,7 @@ import torch
 from posegpt.errors import ConfigError
 
 
-def lr_lambda(warmup_steps: int, total_steps: int, schedule: str):
+def lr_lambda(warmup_steps: int, total_steps: int, schedule: str) -> Callable[[int], float]:
     """Linear warm-up, then constant or cosine decay to zero at ``total_steps``."""
     if schedule not in ("constant", "cosine"):
         raise ConfigError(f"stage.module.schedule must be 'constant' or 'cosine', got {schedule!r}")

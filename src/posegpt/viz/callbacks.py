@@ -56,7 +56,7 @@ class ReconstructionVideos(L.Callback):
                 logger.experiment.log(
                     {
                         "val/reconstructions": [wandb.Video(str(p), format="gif") for p in paths],
-                        "epoch": epoch,
+                        "trainer/global_step": trainer.global_step,
                     }
                 )
         log.info("reconstruction videos: %s", ", ".join(str(p) for p in paths))
