@@ -8,7 +8,6 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from posegpt.body.rotations import rot6d_to_axis_angle
@@ -16,7 +15,8 @@ from posegpt.data.batch import collate_motion
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import write_samples
-from posegpt.utils.checkpoints import load_stage
+from posegpt.utils.checkpoints import build_datamodule, load_stage
+from posegpt.utils.config import to_primitive
 from posegpt.viz.skeleton import render_animation
 
 log = logging.getLogger(__name__)
@@ -69,7 +69,7 @@ def sample(cfg: DictConfig) -> Path:
         raise CheckpointError(
             f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot generate motion"
         )
-    datamodule: MotionDataModule = instantiate(cfg.data)
+    datamodule = build_datamodule(to_primitive(cfg.data))
     datamodule.prepare_data()
     action = resolve_action(cfg.action, datamodule.class_names)
     batch = reference_motions(datamodule, cfg.split, cfg.num_samples, action, cfg.seed)

@@ -39,6 +39,12 @@ def evaluating(module: torch.nn.Module) -> Iterator[None]:
         module.train(was_training)
 
 
+def target_joints(batch: MotionBatch) -> torch.Tensor:
+    """(B, T, 24, 3) joints of the batch with the translation the decoder predicts
+    (ground-relative), the reference for MPJPE and the reconstruction videos."""
+    return forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+
+
 def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """Mean over the valid (B, T) frames of err (B, T, ...) summed within each frame.
 
@@ -166,7 +172,7 @@ class VQStage(L.LightningModule):
         """Mean per-joint position error (mm) over valid frames: with the trajectory, and
         with each frame's pelvis aligned (the pose alone)."""
         joints = forward_kinematics_matrix(out.rotmat, out.trans)
-        true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+        true = target_joints(batch)
         full = masked_mean((joints - true).norm(dim=-1).mean(-1), batch.mask) * 1000.0
         aligned_err = (joints - joints[..., :1, :]) - (true - true[..., :1, :])
         aligned = masked_mean(aligned_err.norm(dim=-1).mean(-1), batch.mask) * 1000.0
@@ -194,7 +200,7 @@ class VQStage(L.LightningModule):
         """Ground-truth and reconstructed joints (B, T, 24, 3), both ground-relative."""
         with evaluating(self.net):
             out = self(batch)
-        true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+        true = target_joints(batch)
         return true, forward_kinematics_matrix(out.rotmat, out.trans)
 
     @torch.no_grad()
