@@ -18,7 +18,7 @@ from torchmetrics.classification import MulticlassAccuracy, MultilabelAveragePre
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.classification import TopOneInLabels
-from posegpt.utils.optim import adam_with_schedule
+from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
 
 
 class ClassifierStage(L.LightningModule):
@@ -105,11 +105,19 @@ class ClassifierStage(L.LightningModule):
     def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
         self._step(batch, "test")
 
+    def configure_gradient_clipping(
+        self,
+        optimizer: torch.optim.Optimizer,
+        gradient_clip_val: float | None = None,
+        gradient_clip_algorithm: str | None = None,
+    ) -> None:
+        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+
     def configure_optimizers(self) -> dict:
         hp = self.hparams
         return adam_with_schedule(
-            self.parameters(),
-            None,
+            parameter_groups(self, hp.weight_decay),
+            self._trainer,
             lr=hp.lr,
             betas=hp.betas,
             weight_decay=hp.weight_decay,

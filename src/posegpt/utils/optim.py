@@ -27,6 +27,56 @@ def lr_lambda(warmup_steps: int, total_steps: int, schedule: str) -> Callable[[i
     return factor
 
 
+def parameter_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """Two Adam groups: the weights of linear (and convolution) layers decay; biases, norms,
+    embeddings and position tables do not (decaying them only pulls them towards zero)."""
+    decayed = {
+        id(m.weight)
+        for m in module.modules()
+        if isinstance(m, (torch.nn.Linear, torch.nn.Conv1d)) and m.weight.requires_grad
+    }
+    params = [p for p in module.parameters() if p.requires_grad]
+    groups = [
+        {"params": [p for p in params if id(p) in decayed], "weight_decay": weight_decay},
+        {"params": [p for p in params if id(p) not in decayed], "weight_decay": 0.0},
+    ]
+    return [g for g in groups if g["params"]]
+
+
+def _fused_supported(groups: list[dict], trainer: L.Trainer | None) -> bool:
+    """The fused Adam kernel (one pass over each parameter: several times faster than the
+    foreach form on CPU) takes float parameters on CPU or CUDA; fp16 with a grad scaler
+    unscales inside the fused step, which Lightning's gradient clipping cannot follow."""
+    if trainer is not None and str(trainer.precision).startswith("16"):
+        return False
+    return all(
+        p.is_floating_point() and p.device.type in ("cpu", "cuda")
+        for g in groups
+        for p in g["params"]
+    )
+
+
+def clip_gradients(
+    module: L.LightningModule,
+    optimizer: torch.optim.Optimizer,
+    clip_val: float | None,
+    algorithm: str | None,
+) -> None:
+    """A stage's ``configure_gradient_clipping``: gradients of a fused optimizer are never
+    scaled (see :func:`_fused_supported`), so they are clipped directly; Lightning's own
+    clipping refuses fused optimizers under any mixed precision."""
+    if not clip_val:
+        return
+    if not optimizer.defaults.get("fused"):
+        module.clip_gradients(optimizer, clip_val, algorithm)
+        return
+    params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+    if algorithm == "value":
+        torch.nn.utils.clip_grad_value_(params, clip_val)
+    else:
+        torch.nn.utils.clip_grad_norm_(params, clip_val)
+
+
 def adam_with_schedule(
     params: Iterable[torch.nn.Parameter] | list[dict],
     trainer: L.Trainer | None,
@@ -37,12 +87,24 @@ def adam_with_schedule(
     warmup_steps: int,
     schedule: str,
 ) -> dict:
-    """Adam (AdamW when weight_decay > 0, foreach implementation) with a per-step schedule.
+    """Adam (AdamW when weight_decay > 0; fused where supported) with a per-step schedule.
 
-    ``trainer`` gives the total number of steps of a cosine schedule (None otherwise).
+    ``params`` are parameters or groups (:func:`parameter_groups`); ``trainer`` gives the
+    precision and the total number of steps of a cosine schedule.
     """
+    groups = list(params)
+    if groups and not isinstance(groups[0], dict):
+        groups = [{"params": groups}]
     cls = torch.optim.AdamW if weight_decay else torch.optim.Adam
-    optimizer = cls(params, lr=lr, betas=tuple(betas), weight_decay=weight_decay, foreach=True)
+    fused = _fused_supported(groups, trainer)
+    optimizer = cls(
+        groups,
+        lr=lr,
+        betas=tuple(betas),
+        weight_decay=weight_decay,
+        fused=fused or None,
+        foreach=None if fused else True,
+    )
     total = (
         int(trainer.estimated_stepping_batches)
         if trainer is not None and schedule == "cosine"
