@@ -24,6 +24,9 @@ def test_only_linear_weights_decay_and_frozen_parameters_are_left_out():
     decay, no_decay = parameter_groups(net, 0.1)
     assert decay["weight_decay"] == 0.1 and no_decay["weight_decay"] == 0.0
     assert [id(p) for p in decay["params"]] == [id(net.linear.weight)]
+    assert (decay["name"], no_decay["name"]) == ("decay", "no_decay")
+    (single,) = parameter_groups(net, 0.0)
+    assert len(single["params"]) == len(decay["params"]) + len(no_decay["params"])
     expected = {id(p) for p in (net.pos, net.embed.weight, net.linear.bias, *net.norm.parameters())}
     assert {id(p) for p in no_decay["params"]} == expected
 

@@ -28,17 +28,29 @@ def lr_lambda(warmup_steps: int, total_steps: int, schedule: str) -> Callable[[i
 
 
 def parameter_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]:
-    """Two Adam groups: the weights of linear (and convolution) layers decay; biases, norms,
-    embeddings and position tables do not (decaying them only pulls them towards zero)."""
+    """Adam groups 'decay' (the weights of linear and convolution layers) and 'no_decay'
+    (biases, norms, embeddings, position tables: decaying them only pulls them towards
+    zero); one group when weight_decay is 0. The learning-rate monitor logs
+    ``train/lr/<group>`` for two groups, ``train/lr`` for one."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    if not weight_decay:
+        return [{"params": params, "weight_decay": 0.0}]
     decayed = {
         id(m.weight)
         for m in module.modules()
         if isinstance(m, (torch.nn.Linear, torch.nn.Conv1d)) and m.weight.requires_grad
     }
-    params = [p for p in module.parameters() if p.requires_grad]
     groups = [
-        {"params": [p for p in params if id(p) in decayed], "weight_decay": weight_decay},
-        {"params": [p for p in params if id(p) not in decayed], "weight_decay": 0.0},
+        {
+            "name": "decay",
+            "params": [p for p in params if id(p) in decayed],
+            "weight_decay": weight_decay,
+        },
+        {
+            "name": "no_decay",
+            "params": [p for p in params if id(p) not in decayed],
+            "weight_decay": 0.0,
+        },
     ]
     return [g for g in groups if g["params"]]
 
