@@ -1,12 +1,15 @@
 """Seconds per training step, encode and decode of a VQ config on CPU (JSON).
 
     python benchmarks/train_step.py [--model official] [--batch 64] [--frames 64] [--threads 2]
+        [--precision 32|bf16-mixed]
 
 Builds ``model.vq`` of the chosen size from conf/model/<model>.yaml, times a full training
-step (forward, the stage's losses, backward, Adam step), an encode and a decode of a batch
-of real-looking motion in fp32, and a 2048x2048 matmul in the same run for scale. Prints
-and writes JSON (benchmarks/results/train_step_<model>.json) with the medians and the
-achieved GFLOP/s of the step (from the forward FLOPs counted by torch, times three).
+step (forward, the stage's losses, backward, the stage's own optimizer: fused Adam), an
+encode and a decode of a batch of real-looking motion, in fp32 (or under bf16 autocast, as
+``trainer.precision=bf16-mixed`` runs it), and 2048x2048 matmuls in fp32 and bf16 in the
+same run for scale. Prints and writes JSON (benchmarks/results/train_step_<model>.json, or
+``..._<model>_bf16.json``) with the medians and the achieved GFLOP/s of the step (from the
+forward FLOPs counted by torch, times three).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=64)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--precision", choices=["32", "bf16-mixed"], default="32")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -62,9 +66,8 @@ def main() -> None:
     )
     stage = VQStage(net, lr=5e-5)
     stage.log = stage.log_dict = lambda *a, **k: None  # no trainer in a micro-benchmark
-    optimizer = torch.optim.Adam(
-        stage.parameters(), lr=5e-5, foreach=True
-    )  # as adam_with_schedule builds it
+    optimizer = stage.configure_optimizers()["optimizer"]
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision != "32")
     b, t = args.batch, args.frames
     aa = 0.3 * torch.randn(b, t, 24, 3)
     batch = MotionBatch(
@@ -79,18 +82,21 @@ def main() -> None:
     stage.train()
 
     def step() -> None:
-        loss = stage.losses(batch, stage(batch))["loss"]
+        with autocast:
+            loss = stage.losses(batch, stage(batch))["loss"]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
 
     def encode() -> None:
-        stage.encode(batch)
+        with autocast:
+            stage.encode(batch)
 
     indices, mask = stage.encode(batch)
 
     def decode() -> None:
-        stage.decode(indices, mask, t)
+        with autocast:
+            stage.decode(indices, mask, t)
 
     with FlopCounterMode(display=False) as counter:
         stage(batch)
@@ -101,13 +107,16 @@ def main() -> None:
     decode_s = timed(decode, args.repeats)
     a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
     matmul_s = timed(lambda: a @ m, 10)
+    a16, m16 = a.bfloat16(), m.bfloat16()
+    matmul16_s = timed(lambda: a16 @ m16, 10)
     result = {
         "benchmark": "vq_train_step",
         "model": args.model,
         "batch": b,
         "frames": t,
         "threads": args.threads,
-        "dtype": "float32",
+        "precision": args.precision,
+        "optimizer": "Adam (fused)" if optimizer.defaults.get("fused") else "Adam (foreach)",
         "parameters": sum(p.numel() for p in stage.parameters()),
         "machine": {
             "cpus": os.cpu_count(),
@@ -120,9 +129,11 @@ def main() -> None:
         "forward_gflop": round(forward_flops / 1e9, 2),
         "train_step_gflops_per_s": round(3 * forward_flops / step_s / 1e9, 1),
         "matmul_2048_gflops_per_s": round(2 * 2048**3 / matmul_s / 1e9, 1),
+        "matmul_2048_bf16_gflops_per_s": round(2 * 2048**3 / matmul16_s / 1e9, 1),
     }
     print(json.dumps(result, indent=2))
-    out = args.out or ROOT / "benchmarks" / "results" / f"train_step_{args.model}.json"
+    suffix = "" if args.precision == "32" else "_bf16"
+    out = args.out or ROOT / "benchmarks" / "results" / f"train_step_{args.model}{suffix}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
 

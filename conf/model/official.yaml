@@ -23,6 +23,7 @@ vq:
   downsample: 2
   causal: false
   causal_decoder: false
+  trajectory: position  # or velocity (integrated ground-plane displacement)
   latent_dim: 256
   quantizer:
     num_codebooks: 2

@@ -15,8 +15,12 @@ stage:
       rot_weight: 1.0
       trans_weight: 1.0
       joint_weight: 1.0
+      vertex_weight: 1.0  # used with smpl_model
       joint_frame_fraction: 0.15
       rot_space: rotmat
+    # an SMPL .npz model file (e.g. SMPL_NEUTRAL.npz) adds the vertex loss
+    smpl_model: null
+    vertex_stride: 1
 data:
   batch_size: ${model.vq_optim.batch_size}
   seq_len: ${model.vq_optim.seq_len}

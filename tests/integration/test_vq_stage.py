@@ -14,6 +14,7 @@ from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.config import build_module
 from tests.conftest import TINY_DATA
+from tests.fixtures.smpl import write_fake_smpl
 
 VQ_FAST = [
     *TINY_DATA,
@@ -70,6 +71,25 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
     assert rotmat.shape == (2, 32, 24, 3, 3) and trans.shape == (2, 32, 3)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["best_checkpoint"].endswith(".ckpt")
+
+
+def test_vertex_loss_with_an_smpl_model_file(compose_cfg, tmp_path):
+    model = write_fake_smpl(tmp_path / "SMPL_NEUTRAL.npz")
+    overrides = [
+        *VQ_FAST,
+        "trainer.max_epochs=1",
+        "trainer.limit_train_batches=2",
+        "trainer.limit_val_batches=1",
+        "callbacks.reconstruction_videos.every_n_epochs=5",
+        f"stage.module.smpl_model={model}",
+        "stage.module.vertex_stride=2",
+    ]
+    metrics = train(compose_cfg("train", overrides))
+    assert metrics["train/loss_vertices"] > 0
+    # the checkpoint loads where the model file is gone (the vertex loss is for training)
+    model.unlink()
+    stage, _ = load_stage(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert stage.vertices is None
 
 
 @pytest.mark.parametrize("model", ["paper", "official"])

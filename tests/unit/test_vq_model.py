@@ -35,7 +35,7 @@ def test_shapes_for_every_downsampling_factor(factor):
     rot, trans = motion(t=37)
     valid = torch.ones(2, 37, dtype=torch.bool)
     valid[1, 20:] = False
-    out = model(rot, trans, valid, 20.0)
+    out = model(rot, trans, valid)
     steps = -(-37 // factor)
     assert out.rot6d.shape == (2, 37, 24, 6) and out.rotmat.shape == (2, 37, 24, 3, 3)
     assert out.trans.shape == (2, 37, 3)
@@ -45,7 +45,7 @@ def test_shapes_for_every_downsampling_factor(factor):
     assert torch.allclose(rotmat, out.rotmat, atol=1e-4) and torch.allclose(
         dec_trans, out.trans, atol=1e-4
     )
-    idx, lv = model.encode(rot, trans, valid, 20.0)
+    idx, lv = model.encode(rot, trans, valid)
     assert torch.equal(idx, out.indices) and torch.equal(lv, out.latent_valid)
 
 
@@ -56,18 +56,18 @@ def test_causal_encoder_indices_of_a_prefix_ignore_later_frames():
     valid = torch.ones(2, 32, dtype=torch.bool)
     rot2, trans2 = rot.clone(), trans.clone()
     rot2[:, 16:], trans2[:, 16:] = motion(t=16, seed=1)
-    a, _ = model.encode(rot, trans, valid, 20.0)
-    b, _ = model.encode(rot2, trans2, valid, 20.0)
+    a, _ = model.encode(rot, trans, valid)
+    b, _ = model.encode(rot2, trans2, valid)
     assert torch.equal(a[:, :4], b[:, :4])  # frames 0..15 = latent steps 0..3
-    z1, _ = model.encode_latent(motion_features(rot, trans, 20.0), valid)
-    z2, _ = model.encode_latent(motion_features(rot2, trans2, 20.0), valid)
+    z1, _ = model.encode_latent(motion_features(rot, trans), valid)
+    z2, _ = model.encode_latent(motion_features(rot2, trans2), valid)
     assert torch.allclose(z1[:, :4], z2[:, :4], atol=1e-6) and not torch.allclose(
         z1[:, 4:], z2[:, 4:]
     )
     # the non-causal encoder does look ahead
     full = tiny(downsample=4, causal=False).eval()
-    za, _ = full.encode_latent(motion_features(rot, trans, 20.0), valid)
-    zb, _ = full.encode_latent(motion_features(rot2, trans2, 20.0), valid)
+    za, _ = full.encode_latent(motion_features(rot, trans), valid)
+    zb, _ = full.encode_latent(motion_features(rot2, trans2), valid)
     assert not torch.allclose(za[:, :4], zb[:, :4], atol=1e-6)
 
 
@@ -78,8 +78,8 @@ def test_padding_does_not_change_valid_outputs():
     padded_rot = torch.cat([rot, torch.randn(1, 8, 24, 6)], 1)
     padded_trans = torch.cat([trans, torch.randn(1, 8, 3)], 1)
     valid = torch.arange(28)[None] < 20
-    a = model(rot, trans, torch.ones(1, 20, dtype=torch.bool), 20.0)
-    b = model(padded_rot, padded_trans, valid, 20.0)
+    a = model(rot, trans, torch.ones(1, 20, dtype=torch.bool))
+    b = model(padded_rot, padded_trans, valid)
     assert torch.equal(a.indices, b.indices[:, :10])
     assert torch.allclose(a.rot6d, b.rot6d[:, :20], atol=1e-5)
 
@@ -97,9 +97,30 @@ def test_features_and_ground_relative_translation():
     assert torch.allclose(rel[:, 0, [0, 2]], torch.zeros(2, 2)) and torch.allclose(
         rel[..., 1], trans[..., 1]
     )
-    feats = motion_features(rot, trans, 20.0)
+    feats = motion_features(rot, trans)
     assert feats.shape == (2, 5, 150)
-    assert torch.allclose(feats[:, 1:, 147:], (rel[:, 1:] - rel[:, :-1]) * 20.0)
+    assert torch.allclose(feats[:, 1:, 147:], rel[:, 1:] - rel[:, :-1])
+    assert torch.allclose(feats[:, 0, 147:], torch.zeros(2, 3))
+
+
+def test_velocity_trajectory_integrates_the_ground_displacement():
+    model = tiny()
+    feats = torch.randn(50, 150)
+    model.set_feature_stats(feats)
+    pos, vel = slice(144, 147), slice(147, 150)
+    out = torch.randn(2, 6, 3)
+    trans = model._trajectory(out)
+    step = out * model.feat_std[vel] + model.feat_mean[vel]
+    height = out * model.feat_std[pos] + model.feat_mean[pos]
+    assert torch.allclose(trans[:, 0, [0, 2]], torch.zeros(2, 2))
+    for t in range(1, 6):
+        assert torch.allclose(trans[:, t, [0, 2]], step[:, 1 : t + 1, [0, 2]].sum(1), atol=1e-6)
+    assert torch.allclose(trans[..., 1], height[..., 1])
+    direct = tiny(trajectory="position")
+    direct.set_feature_stats(feats)
+    assert torch.allclose(direct._trajectory(out), height)
+    with pytest.raises(ValueError, match="trajectory"):
+        tiny(trajectory="speed")
 
 
 def test_bad_structure_is_refused():
@@ -116,13 +137,11 @@ def test_latent_does_not_depend_on_padding_for_any_length(factor):
     torch.manual_seed(0)
     model = tiny(downsample=factor).eval()
     rot, trans = motion(b=1, t=21)
-    alone = model.encode_latent(
-        motion_features(rot, trans, 20.0), torch.ones(1, 21, dtype=torch.bool)
-    )[0]
+    alone = model.encode_latent(motion_features(rot, trans), torch.ones(1, 21, dtype=torch.bool))[0]
     padded_rot = torch.cat([rot, rot[:, -1:].expand(1, 11, 24, 6)], 1)
     padded_trans = torch.cat([trans, trans[:, -1:].expand(1, 11, 3)], 1)
     valid = torch.arange(32)[None] < 21
-    batched = model.encode_latent(motion_features(padded_rot, padded_trans, 20.0), valid)[0]
+    batched = model.encode_latent(motion_features(padded_rot, padded_trans), valid)[0]
     steps = alone.shape[1]
     assert torch.allclose(alone, batched[:, :steps], atol=1e-5)
 
@@ -131,7 +150,7 @@ def test_quantizer_and_outputs_stay_float32_under_autocast():
     model = tiny()
     rot, trans = motion(t=16)
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        out = model(rot, trans, torch.ones(2, 16, dtype=torch.bool), 20.0)
+        out = model(rot, trans, torch.ones(2, 16, dtype=torch.bool))
     assert torch.isfinite(out.quant.loss) and out.quant.loss.dtype == torch.float32
     assert out.rotmat.dtype == torch.float32 and out.trans.dtype == torch.float32
     with pytest.raises(ValueError, match="indices"):

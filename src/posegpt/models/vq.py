@@ -9,6 +9,11 @@ causal encoder stays causal: the indices of a prefix never depend on later frame
 D runs the blocks in reverse order with the mirrored upsampling, and its head maps back to
 6D rotations (through Gram-Schmidt) and the ground-relative translation, in the units of the
 input normalisation (per-feature mean and std of the training data, kept in buffers).
+``trajectory='position'`` (the default) predicts the translation directly; with
+``trajectory='velocity'`` the head gives the root's height and its ground-plane
+displacement per frame, summed over time into the trajectory (a code then describes local
+motion rather than a position that grows along the clip, and the first frame sits at the
+origin by construction; on the synthetic data the two end level at 600 steps).
 """
 
 from __future__ import annotations
@@ -35,10 +40,12 @@ def ground_relative(trans: torch.Tensor) -> torch.Tensor:
     )
 
 
-def motion_features(rot6d: torch.Tensor, trans: torch.Tensor, fps: float) -> torch.Tensor:
-    """(B, T, 24, 6) and (B, T, 3) -> (B, T, 150): rotations, translation, velocity (m/s)."""
+def motion_features(rot6d: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
+    """(B, T, 24, 6) and (B, T, 3) -> (B, T, 150): rotations, translation, and the root's
+    displacement since the previous frame (metres per frame: a model works at one frame rate,
+    the data's ``fps``, stored with its checkpoint's config)."""
     rel = ground_relative(trans)
-    velocity = torch.cat([torch.zeros_like(rel[:, :1]), rel[:, 1:] - rel[:, :-1]], dim=1) * fps
+    velocity = torch.cat([torch.zeros_like(rel[:, :1]), rel[:, 1:] - rel[:, :-1]], dim=1)
     return torch.cat([rot6d.flatten(2), rel, velocity], dim=-1)
 
 
@@ -85,6 +92,8 @@ class MotionVQ(nn.Module):
         latent_dim: quantized latent width D (split into the quantizer's K chunks).
         quantizer: keyword arguments of :class:`ProductQuantizer`.
         max_frames: longest input; learned position embeddings cover it.
+        trajectory: 'velocity' (height and integrated ground-plane displacement) or
+            'position' (the ground-relative translation itself).
     """
 
     def __init__(
@@ -102,8 +111,14 @@ class MotionVQ(nn.Module):
         latent_dim: int = 256,
         quantizer: dict | None = None,
         max_frames: int = 1024,
+        trajectory: str = "position",
     ) -> None:
         super().__init__()
+        if trajectory not in ("velocity", "position"):
+            raise ValueError(
+                f"model.vq.trajectory must be 'velocity' or 'position', got {trajectory!r}"
+            )
+        self.trajectory = trajectory
         layers = (
             [layers_per_block] * num_blocks
             if isinstance(layers_per_block, int)
@@ -195,16 +210,26 @@ class MotionVQ(nn.Module):
             x = blk(x, valid)
         out = self.head(x)[:, :num_frames]
         b, t, _ = out.shape
-        # translation is predicted in the input's normalised units
-        span = slice(NUM_JOINTS * 6, NUM_JOINTS * 6 + 3)
-        trans = out[..., NUM_JOINTS * 6 :] * self.feat_std[span] + self.feat_mean[span]
-        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), trans
+        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), self._trajectory(
+            out[..., NUM_JOINTS * 6 :]
+        )
 
-    def forward(
-        self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor, fps: float
-    ) -> VQOutput:
+    def _trajectory(self, out: torch.Tensor) -> torch.Tensor:
+        """The head's 3 trajectory channels (normalised units) -> ground-relative trans (B, T, 3)."""
+        pos = slice(NUM_JOINTS * 6, NUM_JOINTS * 6 + 3)
+        trans = out * self.feat_std[pos] + self.feat_mean[pos]
+        if self.trajectory == "position":
+            return trans
+        vel = slice(NUM_JOINTS * 6 + 3, FEATURES)
+        # metres per frame; the first frame's displacement is zero (it is the origin)
+        step = out * self.feat_std[vel] + self.feat_mean[vel]
+        step = torch.cat([torch.zeros_like(step[:, :1]), step[:, 1:]], dim=1)
+        ground = step.cumsum(1)
+        return torch.stack([ground[..., 0], trans[..., 1], ground[..., 2]], dim=-1)
+
+    def forward(self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor) -> VQOutput:
         """Encode, quantize and decode a motion batch."""
-        z, latent_valid = self.encode_latent(motion_features(rot6d, trans, fps), valid)
+        z, latent_valid = self.encode_latent(motion_features(rot6d, trans), valid)
         quant = self.quantizer(z, latent_valid)
         out6d, out_trans = self.decode_latent(quant.quantized, latent_valid, rot6d.shape[1])
         out6d, out_trans = out6d.float(), out_trans.float()  # Gram-Schmidt and FK in fp32
@@ -213,10 +238,10 @@ class MotionVQ(nn.Module):
 
     @torch.no_grad()
     def encode(
-        self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor, fps: float
+        self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Indices (B, T/f, K) and their mask (B, T/f)."""
-        z, latent_valid = self.encode_latent(motion_features(rot6d, trans, fps), valid)
+        z, latent_valid = self.encode_latent(motion_features(rot6d, trans), valid)
         indices = self.quantizer.distances(
             z.view(*z.shape[:2], self.quantizer.num_codebooks, -1)
         ).argmin(-1)

@@ -2,7 +2,8 @@
 
 Losses (weights configurable): L2 on rotations (rotation matrices or 6D) and on the
 ground-relative translation over valid frames, L2 on forward-kinematics joints for a random
-``joint_frame_fraction`` of the valid frames, and the quantizer's commitment (and, when
+``joint_frame_fraction`` of the valid frames (and on SMPL mesh vertices for the same frames
+when ``smpl_model`` names a model file), and the quantizer's commitment (and, when
 codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
 and :meth:`VQStage.decode`.
 """
@@ -19,13 +20,21 @@ from hydra.utils import instantiate
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import rot6d_to_matrix
+from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
-from posegpt.utils.optim import adam_with_schedule
+from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
 
-LOSS_KEYS = {"rot_weight", "trans_weight", "joint_weight", "joint_frame_fraction", "rot_space"}
+LOSS_KEYS = {
+    "rot_weight",
+    "trans_weight",
+    "joint_weight",
+    "vertex_weight",
+    "joint_frame_fraction",
+    "rot_space",
+}
 
 
 @contextmanager
@@ -62,9 +71,13 @@ class VQStage(L.LightningModule):
         net: the model config (plain dict with ``_target_``), saved in hparams.
         lr, betas, weight_decay: Adam settings; warmup_steps and schedule
             ('constant' or 'cosine', over the trainer's total steps) shape the learning rate.
-        loss: weights ``rot_weight``, ``trans_weight``, ``joint_weight``; ``rot_space``
-            ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames that get the
-            joint loss.
+        loss: weights ``rot_weight``, ``trans_weight``, ``joint_weight``, ``vertex_weight``;
+            ``rot_space`` ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames
+            that get the joint (and vertex) loss.
+        smpl_model: an SMPL ``.npz`` model file: adds the vertex loss (squared vertex error
+            summed over coordinates, averaged over vertices and frames). Read when training
+            starts, so a checkpoint loads without it.
+        vertex_stride: the vertex loss uses every n-th vertex.
     """
 
     def __init__(
@@ -76,6 +89,8 @@ class VQStage(L.LightningModule):
         warmup_steps: int = 0,
         schedule: str = "constant",
         loss: dict[str, Any] | None = None,
+        smpl_model: str | None = None,
+        vertex_stride: int = 1,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -83,6 +98,7 @@ class VQStage(L.LightningModule):
             "rot_weight": 1.0,
             "trans_weight": 1.0,
             "joint_weight": 1.0,
+            "vertex_weight": 1.0,
             "joint_frame_fraction": 0.15,
             "rot_space": "rotmat",
             **(loss or {}),
@@ -102,6 +118,11 @@ class VQStage(L.LightningModule):
         self.net: MotionVQ = instantiate(net)
         q = self.net.quantizer
         self.val_usage = CodebookUsage(q.num_codebooks, q.codebook_size)
+        self.vertices: SMPLVertices | None = None
+
+    def setup(self, stage: str) -> None:
+        if stage == "fit" and self.hparams.smpl_model and self.vertices is None:
+            self.vertices = SMPLVertices(self.hparams.smpl_model, self.hparams.vertex_stride)
 
     def on_fit_start(self) -> None:
         """Set the input normalisation from the training clips (once; checkpoints keep it).
@@ -116,11 +137,11 @@ class VQStage(L.LightningModule):
             batch = collate_motion(
                 [dataset[i] for i in range(start, min(start + 256, len(dataset)))]
             )
-            feats.append(motion_features(batch.rot6d, batch.trans, batch.fps)[batch.mask])
+            feats.append(motion_features(batch.rot6d, batch.trans)[batch.mask])
         self.net.set_feature_stats(torch.cat(feats).to(self.device))
 
     def forward(self, batch: MotionBatch) -> VQOutput:
-        return self.net(batch.rot6d, batch.trans, batch.mask, batch.fps)
+        return self.net(batch.rot6d, batch.trans, batch.mask)
 
     def losses(self, batch: MotionBatch, out: VQOutput) -> dict[str, torch.Tensor]:
         """The loss terms and their weighted sum (``loss``)."""
@@ -141,19 +162,16 @@ class VQStage(L.LightningModule):
             rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked]
         )
         joint = (joints - true_joints).pow(2).sum((-2, -1)).mean()
-        total = (
-            cfg["rot_weight"] * rot
-            + cfg["trans_weight"] * trans
-            + cfg["joint_weight"] * joint
-            + out.quant.loss
-        )
-        return {
-            "loss": total,
-            "loss_rot": rot,
-            "loss_trans": trans,
-            "loss_joints": joint,
-            "loss_quant": out.quant.loss,
-        }
+        terms = {"loss_rot": rot, "loss_trans": trans, "loss_joints": joint}
+        total = cfg["rot_weight"] * rot + cfg["trans_weight"] * trans + cfg["joint_weight"] * joint
+        if self.vertices is not None:
+            vertices = self.vertices.to(joints.device)
+            pred = vertices(out.rotmat[picked], out.trans[picked])
+            true = vertices(rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked])
+            terms["loss_vertices"] = (pred - true).pow(2).sum(-1).mean()
+            total = total + cfg["vertex_weight"] * terms["loss_vertices"]
+        total = total + out.quant.loss
+        return {"loss": total, **terms, "loss_quant": out.quant.loss}
 
     def training_step(self, batch: MotionBatch, batch_idx: int) -> torch.Tensor:
         out = self(batch)
@@ -209,7 +227,7 @@ class VQStage(L.LightningModule):
         whatever the caller's (a frozen VQ inside another stage is put in train mode by
         Lightning; its dropout and codebook updates must stay off)."""
         with evaluating(self.net):
-            return self.net.encode(batch.rot6d, batch.trans, batch.mask, batch.fps)
+            return self.net.encode(batch.rot6d, batch.trans, batch.mask)
 
     @torch.no_grad()
     def decode(
@@ -219,11 +237,19 @@ class VQStage(L.LightningModule):
         with evaluating(self.net):
             return self.net.decode(indices, mask, num_frames)
 
+    def configure_gradient_clipping(
+        self,
+        optimizer: torch.optim.Optimizer,
+        gradient_clip_val: float | None = None,
+        gradient_clip_algorithm: str | None = None,
+    ) -> None:
+        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+
     def configure_optimizers(self) -> dict:
         hp = self.hparams
         return adam_with_schedule(
-            self.parameters(),
-            self.trainer if hp.schedule == "cosine" else None,
+            parameter_groups(self, hp.weight_decay),
+            self._trainer,
             lr=hp.lr,
             betas=hp.betas,
             weight_decay=hp.weight_decay,
