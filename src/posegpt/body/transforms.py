@@ -5,6 +5,8 @@ orientation) with ``trans`` (T, 3), in the SMPL convention of
 :func:`posegpt.body.kinematics.forward_kinematics_matrix`. Because the root rotates about
 its rest position ``j0``, rotating the whole body by G about the world origin maps
 ``trans`` to ``G (trans + j0) - j0``, not to ``G trans``; every helper here gets that right.
+The ``*_joints`` helpers do the same for motions known only by joint positions (T, 24, 3)
+(the Action2Motion HumanAct12 files).
 """
 
 from __future__ import annotations
@@ -90,6 +92,23 @@ def mirror(
     return aa, pelvis - j0
 
 
+def _nothing_to_resample(num_frames: int, src_fps: float, dst_fps: float) -> bool:
+    if src_fps <= 0 or dst_fps <= 0:
+        raise ValueError(f"resample: frame rates must be positive, got {src_fps} -> {dst_fps}")
+    return num_frames == 0 or math.isclose(src_fps, dst_fps)
+
+
+def _resample_index(
+    num_frames: int, src_fps: float, dst_fps: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """For each output frame: the source frames before and after it and the fraction between."""
+    new_len = math.floor((num_frames - 1) * dst_fps / src_fps + 1e-9) + 1
+    pos = torch.arange(new_len, dtype=torch.float64) * (src_fps / dst_fps)
+    lo = pos.floor().long().clamp(max=num_frames - 1)
+    hi = (lo + 1).clamp(max=num_frames - 1)
+    return lo, hi, pos - lo
+
+
 def resample(
     aa: torch.Tensor, trans: torch.Tensor, src_fps: float, dst_fps: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -98,19 +117,59 @@ def resample(
     aa (T, J, 3), trans (T, 3). The output covers the same duration, starting at frame 0:
     ``floor((T - 1) * dst / src) + 1`` frames.
     """
-    if src_fps <= 0 or dst_fps <= 0:
-        raise ValueError(f"resample: frame rates must be positive, got {src_fps} -> {dst_fps}")
-    num_frames = aa.shape[0]
-    if num_frames == 0 or math.isclose(src_fps, dst_fps):
+    if _nothing_to_resample(aa.shape[0], src_fps, dst_fps):
         return aa, trans
-    new_len = math.floor((num_frames - 1) * dst_fps / src_fps + 1e-9) + 1
-    pos = torch.arange(new_len, dtype=torch.float64) * (src_fps / dst_fps)
-    lo = pos.floor().long().clamp(max=num_frames - 1)
-    hi = (lo + 1).clamp(max=num_frames - 1)
-    frac = (pos - lo).to(aa.dtype)
+    lo, hi, frac = _resample_index(aa.shape[0], src_fps, dst_fps)
+    frac = frac.to(aa.dtype)
     quat = axis_angle_to_quat(aa)
-    t = frac[:, None].expand(new_len, aa.shape[1])
+    t = frac[:, None].expand(len(lo), aa.shape[1])
     new_aa = quat_to_axis_angle(quat_slerp(quat[lo], quat[hi], t))
     f = frac[:, None]
     new_trans = trans[lo] * (1 - f) + trans[hi] * f
     return new_aa, new_trans
+
+
+def joints_heading(joints: torch.Tensor, skeleton: Skeleton | None = None) -> torch.Tensor:
+    """Yaw (radians) a pose (..., 24, 3) faces, from its hips and shoulders; 0 faces +z.
+
+    The body's left is +x when it faces +z (y-up), so forward = across x up with
+    across = (left - right) hips plus shoulders.
+    """
+    skeleton = skeleton or smpl_skeleton()
+    left = [skeleton.index("left_hip"), skeleton.index("left_shoulder")]
+    right = [skeleton.index("right_hip"), skeleton.index("right_shoulder")]
+    across = (joints[..., left, :] - joints[..., right, :]).sum(-2)
+    # forward = across x (0, 1, 0) = (-across_z, 0, across_x)
+    return torch.atan2(-across[..., 2], across[..., 0])
+
+
+def rotate_joints(joints: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
+    """Joint positions (..., J, 3) rotated by ``rot`` (3, 3) about the world origin."""
+    return joints @ rot.transpose(-1, -2)
+
+
+def canonicalize_joints(joints: torch.Tensor, skeleton: Skeleton | None = None) -> torch.Tensor:
+    """Joints (T, J, 3) turned so the first frame faces +z with its root above the origin.
+
+    The counterpart of :func:`canonicalize` for motions without rotations; height is kept.
+    """
+    yaw = joints_heading(joints[0], skeleton)
+    joints = rotate_joints(joints, yaw_matrix(-yaw))
+    root0 = joints[0, 0]
+    return joints - torch.stack([root0[0], torch.zeros_like(root0[1]), root0[2]])
+
+
+def mirror_joints(joints: torch.Tensor, skeleton: Skeleton | None = None) -> torch.Tensor:
+    """Joints (..., J, 3) reflected through x = 0 with left and right swapped."""
+    skeleton = skeleton or smpl_skeleton()
+    flip = torch.tensor([-1.0, 1.0, 1.0], dtype=joints.dtype, device=joints.device)
+    return joints[..., skeleton.mirror_permutation(), :] * flip
+
+
+def resample_joints(joints: torch.Tensor, src_fps: float, dst_fps: float) -> torch.Tensor:
+    """Joint positions (T, J, 3) linearly resampled to another frame rate (as :func:`resample`)."""
+    if _nothing_to_resample(joints.shape[0], src_fps, dst_fps):
+        return joints
+    lo, hi, frac = _resample_index(joints.shape[0], src_fps, dst_fps)
+    frac = frac.to(joints.dtype)[:, None, None]
+    return joints[lo] * (1 - frac) + joints[hi] * frac

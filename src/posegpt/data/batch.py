@@ -17,27 +17,31 @@ class MotionBatch:
     frames, action (B,) class ids or (B, C) multi-hot floats, length (B,) valid frames,
     index (B,) positions of the clips in their dataset, fps the common frame rate.
     Padded frames repeat the last valid frame, so they are valid poses, and the mask says
-    which frames count.
+    which frames count. A batch of joints-only data has ``rot6d = trans = None`` and its
+    joint ``positions`` (B, T, 24, 3).
     """
 
-    rot6d: torch.Tensor
-    trans: torch.Tensor
+    rot6d: torch.Tensor | None
+    trans: torch.Tensor | None
     mask: torch.Tensor
     action: torch.Tensor
     length: torch.Tensor
     index: torch.Tensor
     fps: float
+    positions: torch.Tensor | None = None
 
     @property
     def batch_size(self) -> int:
-        return self.rot6d.shape[0]
+        return self.mask.shape[0]
 
     @property
     def num_frames(self) -> int:
-        return self.rot6d.shape[1]
+        return self.mask.shape[1]
 
     def joints(self) -> torch.Tensor:
-        """(B, T, 24, 3) joint positions by forward kinematics."""
+        """(B, T, 24, 3) joint positions: by forward kinematics, or as given (joints-only data)."""
+        if self.rot6d is None:
+            return self.positions
         return forward_kinematics(self.rot6d, self.trans)
 
     def to(self, device: torch.device | str) -> MotionBatch:
@@ -51,13 +55,15 @@ class MotionBatch:
 
 
 def collate_motion(items: list[dict]) -> MotionBatch:
-    """Pad items (dicts with rot6d (T, 24, 6), trans (T, 3), action, index, fps) to a batch."""
+    """Pad items (dicts with rot6d (T, 24, 6), trans (T, 3), action, index, fps; or joints
+    (T, 24, 3) in place of rot6d and trans) to a batch."""
     if not items:
         raise ValueError("collate_motion: empty batch")
     fps = {float(item["fps"]) for item in items}
     if len(fps) != 1:
         raise ValueError(f"collate_motion: items have different frame rates {sorted(fps)}")
-    lengths = torch.tensor([item["rot6d"].shape[0] for item in items])
+    motion = ("joints",) if "joints" in items[0] else ("rot6d", "trans")
+    lengths = torch.tensor([item[motion[0]].shape[0] for item in items])
     if (lengths == 0).any():
         raise ValueError("collate_motion: zero-length item")
     max_len = int(lengths.max())
@@ -67,9 +73,11 @@ def collate_motion(items: list[dict]) -> MotionBatch:
         return torch.cat([x, x[-1:].expand(extra, *x.shape[1:])]) if extra else x
 
     actions = [torch.as_tensor(item["action"]) for item in items]
+    padded = {key: torch.stack([pad(item[key]) for item in items]) for key in motion}
     return MotionBatch(
-        rot6d=torch.stack([pad(item["rot6d"]) for item in items]),
-        trans=torch.stack([pad(item["trans"]) for item in items]),
+        rot6d=padded.get("rot6d"),
+        trans=padded.get("trans"),
+        positions=padded.get("joints"),
         mask=torch.arange(max_len)[None, :] < lengths[:, None],
         action=torch.stack(actions).float() if actions[0].ndim else torch.stack(actions).long(),
         length=lengths,

@@ -3,7 +3,9 @@
 A :class:`Clip` is one motion in the common representation: SMPL axis-angle poses
 (T, 72), root translation (T, 3) in metres (y-up), a label (an int, or a multi-hot vector
 for multi-label datasets) and its frame rate. Every dataset, synthetic or real, ends as a
-list of clips; the datamodule does the rest, so all datasets share one path.
+list of clips; the datamodule does the rest, so all datasets share one path. A dataset
+published as joint positions only (the Action2Motion HumanAct12 files) gives clips with
+``joints`` (T, 24, 3) and no poses: they serve the stages that need joints only.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import os
 import tempfile
 import zipfile
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,21 +25,28 @@ import numpy as np
 from posegpt.errors import BadInputError, ConfigError
 
 NUM_POSE_PARAMS = 72
+NUM_JOINTS = 24
 
 
 @dataclass
 class Clip:
-    """One motion: poses (T, 72) axis-angle, trans (T, 3), label, fps, and a name."""
+    """One motion: poses (T, 72) axis-angle, trans (T, 3), label, fps, and a name; or,
+    for joints-only data, ``poses = trans = None`` and ``joints`` (T, 24, 3)."""
 
     name: str
-    poses: np.ndarray
-    trans: np.ndarray
+    poses: np.ndarray | None
+    trans: np.ndarray | None
     label: int | np.ndarray
     fps: float
+    joints: np.ndarray | None = None
+
+    @property
+    def joints_only(self) -> bool:
+        return self.poses is None
 
     @property
     def num_frames(self) -> int:
-        return int(self.poses.shape[0])
+        return int((self.joints if self.joints_only else self.poses).shape[0])
 
 
 @dataclass
@@ -78,16 +87,25 @@ class SkipReport:
 
 def check_clip(clip: Clip, num_classes: int, min_frames: int, multi_label: bool) -> str | None:
     """Why ``clip`` is unusable, or None when it is fine."""
-    poses, trans = clip.poses, clip.trans
-    if poses.ndim != 2 or poses.shape[1] != NUM_POSE_PARAMS:
-        return f"poses shape {poses.shape}, expected (T, {NUM_POSE_PARAMS})"
-    if trans.shape != (poses.shape[0], 3):
-        return f"trans shape {trans.shape}, expected ({poses.shape[0]}, 3)"
-    if poses.shape[0] == 0:
+    if clip.joints_only:
+        if clip.joints is None:
+            return (
+                f"no motion: neither poses (T, {NUM_POSE_PARAMS}) nor joints (T, {NUM_JOINTS}, 3)"
+            )
+        arrays = [clip.joints]
+        if clip.joints.shape[1:] != (NUM_JOINTS, 3):
+            return f"joints shape {clip.joints.shape}, expected (T, {NUM_JOINTS}, 3)"
+    else:
+        arrays = [clip.poses, clip.trans]
+        if clip.poses.ndim != 2 or clip.poses.shape[1] != NUM_POSE_PARAMS:
+            return f"poses shape {clip.poses.shape}, expected (T, {NUM_POSE_PARAMS})"
+        if clip.trans.shape != (clip.poses.shape[0], 3):
+            return f"trans shape {clip.trans.shape}, expected ({clip.poses.shape[0]}, 3)"
+    if clip.num_frames == 0:
         return "zero-length clip"
-    if poses.shape[0] < min_frames:
-        return f"too short ({poses.shape[0]} < {min_frames} frames)"
-    if not (np.isfinite(poses).all() and np.isfinite(trans).all()):
+    if clip.num_frames < min_frames:
+        return f"too short ({clip.num_frames} < {min_frames} frames)"
+    if not all(np.isfinite(a).all() for a in arrays):
         return "NaN or inf values"
     if not np.isfinite(clip.fps) or clip.fps <= 0:
         return f"invalid fps {clip.fps}"
@@ -103,6 +121,8 @@ def check_clip(clip: Clip, num_classes: int, min_frames: int, multi_label: bool)
 _REASONS = {
     "poses shape": "wrong shape",
     "trans shape": "wrong shape",
+    "joints shape": "wrong shape",
+    "no motion": "wrong shape",
     "zero-length": "zero-length",
     "too short": "too short",
     "NaN": "NaN/inf",
@@ -149,14 +169,26 @@ def fingerprint(settings: dict) -> str:
 
 
 def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dict) -> Path:
-    """Write clips to one compressed npz, atomically (an interrupted write leaves nothing)."""
+    """Write clips to one npz, atomically (an interrupted write leaves nothing).
+
+    All clips hold poses and trans, or all hold joints only (then the npz has ``joints``).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     offsets = np.cumsum([0] + [c.num_frames for c in clips])
     labels = np.stack([np.asarray(c.label) for c in clips])
+    kinds = {c.joints_only for c in clips}
+    if len(kinds) > 1:
+        raise ValueError("save_clips: clips mix poses and joints-only motions")
+    if kinds == {True}:
+        motion = {"joints": np.concatenate([c.joints for c in clips]).astype(np.float32)}
+    else:
+        motion = {
+            "poses": np.concatenate([c.poses for c in clips]).astype(np.float32),
+            "trans": np.concatenate([c.trans for c in clips]).astype(np.float32),
+        }
     arrays = {
-        "poses": np.concatenate([c.poses for c in clips]).astype(np.float32),
-        "trans": np.concatenate([c.trans for c in clips]).astype(np.float32),
+        **motion,
         "offsets": offsets.astype(np.int64),
         "labels": labels,
         "fps": np.array([c.fps for c in clips], dtype=np.float64),
@@ -184,7 +216,8 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
             arrays = {key: data[key] for key in data.files}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
         raise BadInputError(f"{path}: unreadable clip cache ({err}); delete it to rebuild") from err
-    missing = {"poses", "trans", "offsets", "labels", "fps", "names", "splits"} - arrays.keys()
+    motion = {"joints"} if "joints" in arrays else {"poses", "trans"}
+    missing = {*motion, "offsets", "labels", "fps", "names", "splits"} - arrays.keys()
     if missing:
         raise BadInputError(f"{path}: clip cache lacks {sorted(missing)}; delete it to rebuild")
     offsets, splits = arrays["offsets"], arrays["splits"]
@@ -197,10 +230,55 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
         clips.append(
             Clip(
                 name=str(arrays["names"][i]),
-                poses=arrays["poses"][lo:hi],
-                trans=arrays["trans"][lo:hi],
+                poses=arrays["poses"][lo:hi] if "poses" in motion else None,
+                trans=arrays["trans"][lo:hi] if "trans" in motion else None,
                 label=int(label) if label.ndim == 0 else label,
                 fps=float(arrays["fps"][i]),
+                joints=arrays["joints"][lo:hi] if "joints" in motion else None,
             )
         )
     return clips
+
+
+def read_cache_meta(path: str | Path) -> dict | None:
+    """The ``meta`` dict of a clip cache, or None when the file is absent or unreadable
+    (reads only that member, so checking a large cache is cheap)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["meta"]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def split_counts(count: int, fractions: Sequence[float]) -> tuple[int, int, int]:
+    """Clips of one class per split: rounded fractions, at least one in every split with a
+    positive fraction when the class has enough clips (taken from train)."""
+    val, test = (round(count * f) for f in fractions[1:])
+    if count >= 3:
+        val = max(val, 1) if fractions[1] > 0 else 0
+        test = max(test, 1) if fractions[2] > 0 else 0
+    test = min(test, count - val)
+    return count - val - test, val, test
+
+
+def check_split_fractions(fractions: Sequence[float]) -> None:
+    """Refuse anything but three non-negative fractions summing to 1 (data.split_fractions)."""
+    if len(fractions) != 3 or abs(sum(fractions) - 1.0) > 1e-6 or min(fractions) < 0:
+        raise ConfigError(
+            f"data.split_fractions must be three fractions summing to 1, got {list(fractions)}"
+        )
+
+
+def stratified_splits(labels: Sequence[int], fractions: Sequence[float], seed: int) -> list[str]:
+    """A split name per clip: per class, a seeded shuffle cut by :func:`split_counts`."""
+    check_split_fractions(fractions)
+    labels = np.asarray(labels)
+    splits = np.empty(len(labels), dtype=object)
+    rng = np.random.default_rng(seed)
+    for label in np.unique(labels):
+        members = rng.permutation(np.flatnonzero(labels == label))
+        n_train, n_val, _ = split_counts(len(members), fractions)
+        splits[members[:n_train]] = "train"
+        splits[members[n_train : n_train + n_val]] = "val"
+        splits[members[n_train + n_val :]] = "test"
+    return splits.tolist()

@@ -5,7 +5,8 @@ A subclass only says how to get its clips (:meth:`MotionDataModule.load_split`, 
 resamples them to ``fps``, and serves crops (random in training, centred in evaluation)
 that are canonicalised (first frame facing +z above the origin), augmented in training
 (random yaw, mirror with left/right swap), converted to 6D and collated into
-:class:`~posegpt.data.batch.MotionBatch` with a validity mask.
+:class:`~posegpt.data.batch.MotionBatch` with a validity mask. Joints-only clips get the
+same crops, canonicalisation and augmentation on their joint positions.
 """
 
 from __future__ import annotations
@@ -23,7 +24,16 @@ from posegpt.body.rotations import (
     matrix_to_rot6d,
     yaw_matrix,
 )
-from posegpt.body.transforms import canonicalize, mirror, resample, rotate_global
+from posegpt.body.transforms import (
+    canonicalize,
+    canonicalize_joints,
+    mirror,
+    mirror_joints,
+    resample,
+    resample_joints,
+    rotate_global,
+    rotate_joints,
+)
 from posegpt.data.batch import collate_motion
 from posegpt.data.clips import Clip, SkipReport, validate_clips
 from posegpt.data.sampler import SeededSampler
@@ -69,6 +79,9 @@ class MotionDataset(Dataset):
         n = clip.num_frames
         length = min(n, self.seq_len)
         start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
+        meta = {"action": clip.label, "index": index, "fps": clip.fps}
+        if clip.joints_only:
+            return {"joints": self._joints_item(clip.joints[start : start + length], rng), **meta}
         aa = torch.from_numpy(np.ascontiguousarray(clip.poses[start : start + length])).view(
             length, 24, 3
         )
@@ -81,13 +94,19 @@ class MotionDataset(Dataset):
         if rng is not None and self.random_yaw:
             angle = torch.tensor(rng.uniform(-np.pi, np.pi), dtype=trans.dtype)
             rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(angle))
-        return {
-            "rot6d": matrix_to_rot6d(rotmat),
-            "trans": trans,
-            "action": clip.label,
-            "index": index,
-            "fps": clip.fps,
-        }
+        return {"rot6d": matrix_to_rot6d(rotmat), "trans": trans, **meta}
+
+    def _joints_item(self, joints: np.ndarray, rng: np.random.Generator | None) -> torch.Tensor:
+        """The crop of a joints-only clip, with the same transforms as a poses crop."""
+        joints = torch.from_numpy(np.ascontiguousarray(joints))
+        if rng is not None and rng.random() < self.mirror_prob:
+            joints = mirror_joints(joints)
+        if self.canonical:
+            joints = canonicalize_joints(joints)
+        if rng is not None and self.random_yaw:
+            angle = torch.tensor(rng.uniform(-np.pi, np.pi), dtype=joints.dtype)
+            joints = rotate_joints(joints, yaw_matrix(angle))
+        return joints
 
 
 class MotionDataModule(L.LightningDataModule):
@@ -159,13 +178,25 @@ class MotionDataModule(L.LightningDataModule):
         """The raw clips of one split ('train', 'val' or 'test'); subclasses implement it."""
         raise NotImplementedError(f"{type(self).__name__} must implement load_split")
 
+    @property
+    def has_rotations(self) -> bool:
+        """False for joints-only data (positions without SMPL rotations)."""
+        return True
+
+    def joints_only_hint(self) -> str:
+        """What to change when a stage needs rotations this data lacks (for the error)."""
+        return "use a dataset with SMPL poses"
+
     def _resampled(self, clip: Clip) -> Clip:
         if np.isclose(clip.fps, self.fps):
             return (
                 clip
                 if clip.fps == self.fps
-                else Clip(clip.name, clip.poses, clip.trans, clip.label, self.fps)
+                else Clip(clip.name, clip.poses, clip.trans, clip.label, self.fps, clip.joints)
             )
+        if clip.joints_only:
+            joints = resample_joints(torch.from_numpy(clip.joints), clip.fps, self.fps)
+            return Clip(clip.name, None, None, clip.label, self.fps, joints.numpy())
         aa, trans = resample(
             torch.from_numpy(clip.poses).view(-1, 24, 3),
             torch.from_numpy(clip.trans),
@@ -220,6 +251,12 @@ class MotionDataModule(L.LightningDataModule):
             raise ConfigError(
                 "trainer.use_distributed_sampler must be false: the datamodule's SeededSampler shards the data "
                 "itself, and Lightning's DistributedSampler on top would shard it twice"
+            )
+        module = self.trainer.lightning_module if self.trainer is not None else None
+        if not self.has_rotations and getattr(module, "needs_rotations", module is not None):
+            raise ConfigError(
+                f"{type(self).__name__}: this data has joint positions only (no SMPL rotations), "
+                f"and {type(module).__name__} needs rotations: {self.joints_only_hint()}"
             )
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
             stage, SPLITS

@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from posegpt.data.clips import Clip, fingerprint, load_clips, save_clips
+from posegpt.data.clips import (
+    Clip,
+    check_split_fractions,
+    fingerprint,
+    load_clips,
+    save_clips,
+    split_counts,
+)
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.data.synthetic_motions import ACTIONS, make_motion
 from posegpt.errors import ConfigError
@@ -32,17 +39,6 @@ def _generator_digest() -> str:
     return hashlib.sha256(Path(synthetic_motions.__file__).read_bytes()).hexdigest()[:16]
 
 
-def split_counts(count: int, fractions: Sequence[float]) -> tuple[int, int, int]:
-    """Clips of one class per split: rounded fractions, at least one in every split with a
-    positive fraction when the class has enough clips (taken from train)."""
-    val, test = (round(count * f) for f in fractions[1:])
-    if count >= 3:
-        val = max(val, 1) if fractions[1] > 0 else 0
-        test = max(test, 1) if fractions[2] > 0 else 0
-    test = min(test, count - val)
-    return count - val - test, val, test
-
-
 def generate_clips(
     num_clips: int,
     seed: int,
@@ -54,14 +50,7 @@ def generate_clips(
     """Clips balanced over the actions, with a per-class stratified split assignment."""
     if num_clips < len(ACTIONS):
         raise ConfigError(f"data.num_clips must be at least {len(ACTIONS)}, got {num_clips}")
-    if (
-        len(split_fractions) != 3
-        or abs(sum(split_fractions) - 1.0) > 1e-6
-        or min(split_fractions) < 0
-    ):
-        raise ConfigError(
-            f"data.split_fractions must be three fractions summing to 1, got {split_fractions}"
-        )
+    check_split_fractions(split_fractions)
     if not 1 <= min_frames <= max_frames:
         raise ConfigError(
             f"data.clip_frames must satisfy 1 <= min <= max, got [{min_frames}, {max_frames}]"

@@ -31,6 +31,9 @@ class ClassifierStage(L.LightningModule):
         lr, weight_decay, betas: Adam settings.
     """
 
+    # It reads joint positions only, so joints-only datasets (data.format=a2m_joints) serve it.
+    needs_rotations = False
+
     def __init__(
         self,
         net: dict[str, Any],
