@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import secrets
 from typing import Any
 
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
+
+from posegpt.errors import ConfigError
 
 RUN_ID = secrets.token_hex(4)
 
@@ -17,18 +20,35 @@ def register_resolvers() -> None:
     ``${cwd:}``: the directory the command was started in (resolvable before Hydra's
     runtime config exists, as the sweep directory needs); ``${ensure_dir:path}``: the
     path, created if missing (for files that sweepers open before any run dir exists,
-    such as Optuna's SQLite storage)."""
+    such as Optuna's SQLite storage); ``${class_names:babel,${data.num_classes}}``: the
+    class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
+    switches BABEL to BABEL-120)."""
     if not OmegaConf.has_resolver("run_id"):
         OmegaConf.register_new_resolver("run_id", lambda: RUN_ID)
     if not OmegaConf.has_resolver("cwd"):
         OmegaConf.register_new_resolver("cwd", os.getcwd, use_cache=True)
     if not OmegaConf.has_resolver("ensure_dir"):
         OmegaConf.register_new_resolver("ensure_dir", _ensure_dir)
+    if not OmegaConf.has_resolver("class_names"):
+        OmegaConf.register_new_resolver("class_names", dataset_class_names)
 
 
 def _ensure_dir(path: str) -> str:
     os.makedirs(path, exist_ok=True)
     return path
+
+
+def dataset_class_names(dataset: str, num_classes: int) -> list[str]:
+    """The class names of ``posegpt.data.<dataset>`` for ``num_classes`` (its ``classes_for``).
+
+    An unsupported size gives an empty list: the datamodule then refuses ``num_classes``
+    with a ConfigError, which the CLI reports as one line (an error raised inside a
+    resolver would reach the user wrapped in OmegaConf's traceback).
+    """
+    try:
+        return importlib.import_module(f"posegpt.data.{dataset}").classes_for(int(num_classes))
+    except ConfigError:
+        return []
 
 
 def to_primitive(cfg: DictConfig | dict | None) -> dict[str, Any]:
