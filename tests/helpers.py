@@ -1,11 +1,18 @@
-"""Callbacks the tests inject into runs through the config (``+callbacks.x._target_=...``)."""
+"""Callbacks the tests inject into runs through the config (``+callbacks.x._target_=...``),
+and assertion helpers."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import lightning as L
+import pytest
+
+from posegpt.errors import find_user_error
 
 
 class Interrupt(L.Callback):
@@ -32,3 +39,14 @@ class RecordIndices(L.Callback):
     def on_train_end(self, trainer, pl_module) -> None:
         path = Path(self.out_dir) / f"indices_rank{trainer.global_rank}.json"
         path.write_text(json.dumps({"world_size": trainer.world_size, "indices": self.seen}))
+
+
+@contextlib.contextmanager
+def raises_user_error(kind: type, match: str) -> Iterator[None]:
+    """Expect the user error ``kind`` with a message matching ``match``, also when Hydra's
+    instantiate wraps it (as the CLI finds it)."""
+    with pytest.raises(Exception) as info:
+        yield
+    error = find_user_error(info.value)
+    assert isinstance(error, kind), repr(info.value)
+    assert re.search(match, str(error)), str(error)

@@ -4,10 +4,8 @@ a classifier and a VQ training a few steps on each."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +22,7 @@ from posegpt.cli.prepare import main as prepare_main
 from posegpt.cli.train import train
 from posegpt.data.babel import BABEL_CLASSES
 from posegpt.data.humanact12 import COARSE_CLASSES, FINE_CLASSES
-from posegpt.errors import ConfigError, find_user_error
+from posegpt.errors import ConfigError
 from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT
@@ -34,18 +32,9 @@ from tests.fixtures.datasets import (
     write_grab,
     write_humanact12,
 )
+from tests.helpers import raises_user_error
 
 HEAD, PELVIS = smpl_skeleton().index("head"), smpl_skeleton().index("pelvis")
-
-
-@contextlib.contextmanager
-def raises_user_error(kind: type, match: str):
-    """The user error of ``kind`` matching ``match``, also when Hydra's instantiate wraps it."""
-    with pytest.raises(Exception) as info:
-        yield
-    error = find_user_error(info.value)
-    assert isinstance(error, kind), repr(info.value)
-    assert re.search(match, str(error)), str(error)
 
 
 @pytest.fixture(scope="session")

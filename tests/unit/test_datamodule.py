@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 import torch
 
-from posegpt.body import forward_kinematics, heading_angle, rot6d_to_matrix, smpl_skeleton
+from posegpt.body import (
+    axis_angle_to_rot6d,
+    forward_kinematics,
+    heading_angle,
+    joints_heading,
+    rot6d_to_matrix,
+    smpl_skeleton,
+)
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.clips import Clip, load_clips, save_clips
 from posegpt.data.datamodule import MotionDataModule, MotionDataset
@@ -220,3 +227,42 @@ def test_clip_cache_round_trip_and_corrupt_file(tmp_path):
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(BadInputError, match="c.npz"):
         load_clips(path)
+
+
+def joints_clip(name, frames, label=0, seed=0):
+    clip = make_clip(name, frames, label, seed=seed)
+    aa = torch.from_numpy(clip.poses).view(-1, 24, 3)
+    joints = forward_kinematics(axis_angle_to_rot6d(aa), torch.from_numpy(clip.trans))
+    return Clip(name, None, None, label, clip.fps, joints.numpy())
+
+
+def test_joints_only_clips_crop_canonicalise_augment_collate_and_cache(tmp_path):
+    clips = [joints_clip("a", 30, 1, seed=1), joints_clip("b", 20, 2, seed=2)]
+    ds = MotionDataset(clips, seq_len=24, canonical=True, random_yaw=True, mirror_prob=0.5)
+    item = MotionDataset(clips, seq_len=24, canonical=True)[0]
+    assert item["joints"].shape == (24, 24, 3) and "rot6d" not in item
+    assert abs(float(joints_heading(item["joints"][0]))) < 1e-5
+    assert item["joints"][0, 0, [0, 2]].abs().max() < 1e-6
+    plain = MotionDataset(clips, seq_len=24, canonical=True)[(0, 5)]["joints"]  # same crop
+    yawed = MotionDataset(clips, seq_len=24, canonical=True, random_yaw=True)[(0, 5)]["joints"]
+    assert torch.allclose(yawed[..., 1], plain[..., 1], atol=1e-5)  # a yaw keeps heights
+    assert not torch.allclose(yawed, plain, atol=1e-3)
+    batch = collate_motion([ds[(0, 5)], ds[(1, 6)]])
+    assert batch.rot6d is None and batch.trans is None and batch.batch_size == 2
+    assert batch.joints().shape == (2, 24, 24, 3) and batch.length.tolist() == [24, 20]
+    path = save_clips(tmp_path / "j.npz", clips, ["train", "val"], {})
+    back = load_clips(path, "train")
+    assert back[0].joints_only and np.array_equal(back[0].joints, clips[0].joints)
+    with pytest.raises(ValueError, match="mix"):
+        save_clips(tmp_path / "m.npz", [clips[0], make_clip("p", 10)], ["train", "train"], {})
+
+
+def test_joints_only_clips_are_resampled_and_validated():
+    clip = joints_clip("x", 41)
+    clip.fps = 40.0
+    dm = ListDataModule({"train": [clip]})
+    resampled = dm.dataset("train").clips[0]
+    assert resampled.num_frames == 21 and resampled.fps == 20.0
+    bad = Clip("bad", None, None, 0, 20.0, np.zeros((10, 24, 2), np.float32))
+    with pytest.raises(BadInputError, match=r"clip 'bad': joints shape \(10, 24, 2\)"):
+        ListDataModule({"train": [bad]}).dataset("train")

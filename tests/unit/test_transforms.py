@@ -6,13 +6,18 @@ import torch
 from posegpt.body import (
     axis_angle_to_matrix,
     canonicalize,
+    canonicalize_joints,
     forward_kinematics_matrix,
     heading_angle,
+    joints_heading,
     matrix_to_axis_angle,
     mirror,
+    mirror_joints,
     resample,
+    resample_joints,
     root_to_origin,
     rotate_global,
+    rotate_joints,
     smpl_skeleton,
     yaw_matrix,
     zup_to_yup,
@@ -107,3 +112,46 @@ def test_resample_same_rate_is_identity_and_double_rate_interpolates():
         matrix_to_axis_angle(axis_angle_to_matrix(down_aa[0])),
         matrix_to_axis_angle(axis_angle_to_matrix(aa[0])),
     )
+
+
+def fk(aa, trans):
+    return forward_kinematics_matrix(axis_angle_to_matrix(aa), trans)
+
+
+def test_joints_heading_follows_the_root_yaw():
+    rest = torch.zeros(1, 24, 3, dtype=torch.float64)
+    for angle in (0.0, 0.7, -2.0, 3.0):
+        aa = rest.clone()
+        aa[0, 0] = torch.tensor([0.0, angle, 0.0])
+        joints = fk(aa, torch.zeros(1, 3, dtype=torch.float64))[0]
+        got = float(joints_heading(joints))
+        assert abs(math.remainder(got - angle, 2 * math.pi)) < 0.02  # the rest pose is ~symmetric
+
+
+def test_canonicalize_joints_matches_canonicalize_on_rotations():
+    aa, trans = random_motion(seed=3)
+    aa[:, 1:] *= 0.1  # near-rest limbs and an upright root: hips and shoulders give its heading
+    aa[:, 0, [0, 2]] *= 0.1
+    rotmat, ctrans = canonicalize(axis_angle_to_matrix(aa), trans)
+    expected = forward_kinematics_matrix(rotmat, ctrans)
+    joints = canonicalize_joints(fk(aa, trans))
+    assert abs(float(joints_heading(joints[0]))) < 1e-6
+    assert joints[0, 0, [0, 2]].abs().max() < 1e-9
+    assert (joints - expected).norm(dim=-1).max() < 0.03
+
+
+def test_rotate_mirror_and_resample_joints():
+    aa, trans = random_motion(seed=4)
+    joints = fk(aa, trans)
+    yaw = yaw_matrix(torch.tensor(0.4, dtype=torch.float64))
+    rotated = forward_kinematics_matrix(*rotate_global(axis_angle_to_matrix(aa), trans, yaw))
+    assert torch.allclose(rotate_joints(joints, yaw), rotated, atol=1e-9)
+    mirrored = fk(*mirror(aa, trans))
+    assert (mirror_joints(joints) - mirrored).norm(dim=-1).max() < 0.03
+    assert torch.allclose(mirror_joints(mirror_joints(joints)), joints)
+    doubled = resample_joints(joints, 10.0, 20.0)
+    assert doubled.shape[0] == 2 * joints.shape[0] - 1
+    assert torch.allclose(doubled[::2], joints) and torch.allclose(
+        doubled[1], (joints[0] + joints[1]) / 2
+    )
+    assert resample_joints(joints, 20.0, 20.0) is joints

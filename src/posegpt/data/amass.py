@@ -51,7 +51,7 @@ def smpl_joints_from_pose(pose: np.ndarray, source: str) -> np.ndarray:
             f"{source} shape {pose.shape}, expected (T, 156) SMPL-H or (T, 165) SMPL-X",
         )
     _, rows = POSE_WIDTHS[pose.shape[1]]
-    return pose.reshape(pose.shape[0], -1, 3)[:, list(rows)]
+    return pose.reshape(pose.shape[0], pose.shape[1] // 3, 3)[:, list(rows)]
 
 
 def smpl_motion_from_zup(

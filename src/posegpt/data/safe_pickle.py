@@ -52,7 +52,7 @@ def _allowed() -> dict[tuple[str, str], Any]:
             module, name = key.split(".")
             table[(f"{core}.{module}", name)] = obj
     for builtins_name in ("builtins", "__builtin__"):
-        for obj in (set, frozenset, complex, bytearray, slice, range):
+        for obj in (set, frozenset, complex, bytes, bytearray, slice, range):
             table[(builtins_name, obj.__name__)] = obj
     return table
 
