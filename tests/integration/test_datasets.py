@@ -339,3 +339,12 @@ def test_a_vq_trains_on_each_dataset(compose_cfg, datasets, name):
 def test_the_vq_refuses_joints_only_data_clearly(compose_cfg, datasets):
     with pytest.raises(ConfigError, match=r"joint positions only .* use data.format=poses"):
         train(compose_cfg("train", [*data_overrides(datasets, "a2m"), *STEPS, *VQ]))
+
+
+def test_sample_refuses_joints_only_data_clearly(compose_cfg, datasets, capsys):
+    from posegpt.cli.sample import sample
+
+    cfg = compose_cfg("sample", data_overrides(datasets, "a2m"), run="sample")
+    with pytest.raises(SystemExit):
+        sample(cfg)
+    assert "joint positions only" in capsys.readouterr().err
