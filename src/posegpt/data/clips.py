@@ -209,32 +209,43 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
 
 
 def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
-    """Read clips written by :func:`save_clips` (optionally one split), with no pickle."""
+    """Read clips written by :func:`save_clips` (optionally one split), with no pickle.
+
+    With ``split``, only that split's frames are kept (copied out of the file's arrays),
+    so loading the splits of a large cache one by one holds each frame once.
+    """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
+            motion = ("joints",) if "joints" in data.files else ("poses", "trans")
+            missing = {*motion, "offsets", "labels", "fps", "names", "splits"} - set(data.files)
+            if missing:
+                raise BadInputError(
+                    f"{path}: clip cache lacks {sorted(missing)}; delete it to rebuild"
+                )
+            index = {key: data[key] for key in ("offsets", "labels", "fps", "names", "splits")}
+            offsets = index["offsets"]
+            chosen = (
+                np.ones(len(offsets) - 1, dtype=bool) if split is None else index["splits"] == split
+            )
+            lengths = np.diff(offsets)
+            frames = np.repeat(chosen, lengths) if split is not None else slice(None)
+            arrays = {key: data[key][frames] for key in motion}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
         raise BadInputError(f"{path}: unreadable clip cache ({err}); delete it to rebuild") from err
-    motion = {"joints"} if "joints" in arrays else {"poses", "trans"}
-    missing = {*motion, "offsets", "labels", "fps", "names", "splits"} - arrays.keys()
-    if missing:
-        raise BadInputError(f"{path}: clip cache lacks {sorted(missing)}; delete it to rebuild")
-    offsets, splits = arrays["offsets"], arrays["splits"]
+    starts = np.concatenate([[0], np.cumsum(lengths[chosen])])
     clips = []
-    for i in range(len(offsets) - 1):
-        if split is not None and splits[i] != split:
-            continue
-        lo, hi = offsets[i], offsets[i + 1]
-        label = arrays["labels"][i]
+    for k, i in enumerate(np.flatnonzero(chosen)):
+        lo, hi = starts[k], starts[k + 1]
+        label = index["labels"][i]
         clips.append(
             Clip(
-                name=str(arrays["names"][i]),
-                poses=arrays["poses"][lo:hi] if "poses" in motion else None,
-                trans=arrays["trans"][lo:hi] if "trans" in motion else None,
+                name=str(index["names"][i]),
+                poses=arrays["poses"][lo:hi] if "poses" in arrays else None,
+                trans=arrays["trans"][lo:hi] if "trans" in arrays else None,
                 label=int(label) if label.ndim == 0 else label,
-                fps=float(arrays["fps"][i]),
-                joints=arrays["joints"][lo:hi] if "joints" in motion else None,
+                fps=float(index["fps"][i]),
+                joints=arrays["joints"][lo:hi] if "joints" in arrays else None,
             )
         )
     return clips
