@@ -348,3 +348,12 @@ def test_sample_refuses_joints_only_data_clearly(compose_cfg, datasets, capsys):
     with pytest.raises(SystemExit):
         sample(cfg)
     assert "joint positions only" in capsys.readouterr().err
+
+
+def test_class_set_settings_are_checked(compose_cfg, datasets):
+    with raises_user_error(ConfigError, r"data.class_names must be the names of grab's 4 classes"):
+        build(compose_cfg, datasets, "grab", "data.class_names=[a,b,c,d]")
+    with raises_user_error(ConfigError, r"data.num_classes for BABEL must be 60 .* or 120"):
+        build(compose_cfg, datasets, "babel", "data.num_classes=7")
+    with raises_user_error(ConfigError, r"data.format must be one of poses, a2m_joints"):
+        build(compose_cfg, datasets, "humanact12", "data.format=joints")

@@ -124,10 +124,23 @@ def read_amass(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise SourceProblem("unreadable file", f"truncated or not an npz file ({err})") from None
-    aa = smpl_joints_from_pose(pose, "poses")
+    return checked_motion(pose, trans, rate, ("poses", "trans", rate_key))
+
+
+def checked_motion(
+    pose: np.ndarray, trans: np.ndarray, rate: object, keys: tuple[str, str, str]
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(T, 24, 3) SMPL axis-angle, (T, 3) trans and the frame rate from a file's SMPL-H/X
+    ``pose``, ``trans`` and ``rate`` (named by ``keys`` in the problems), after checking
+    shapes, length, frame rate and finiteness."""
+    pose_key, trans_key, rate_key = keys
+    pose, trans = np.asarray(pose), np.asarray(trans)
+    if pose.dtype.kind not in "fiu" or trans.dtype.kind not in "fiu":
+        raise SourceProblem("wrong shape", f"{pose_key} / {trans_key} are not numeric arrays")
+    aa = smpl_joints_from_pose(pose, pose_key)
     if trans.shape != (pose.shape[0], 3):
         raise SourceProblem(
-            "wrong shape", f"trans shape {trans.shape}, expected ({pose.shape[0]}, 3)"
+            "wrong shape", f"{trans_key} shape {trans.shape}, expected ({pose.shape[0]}, 3)"
         )
     if pose.shape[0] == 0:
         raise SourceProblem("zero-length", "zero-length motion (0 frames)")
@@ -137,6 +150,6 @@ def read_amass(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
         fps = float("nan")
     if not np.isfinite(fps) or fps <= 0:
         raise SourceProblem("invalid fps", f"invalid {rate_key} {rate!r}")
-    check_finite("poses", aa)
-    check_finite("trans", trans)
+    check_finite(pose_key, aa)
+    check_finite(trans_key, trans)
     return aa, trans, fps

@@ -253,6 +253,7 @@ class BabelDataModule(PreparedDataModule):
     """
 
     dataset_name = "babel"
+    classes_for = staticmethod(classes_for)
 
     def __init__(
         self,
@@ -268,9 +269,6 @@ class BabelDataModule(PreparedDataModule):
         multi_label: bool = True,
         **kwargs: Any,
     ) -> None:
-        names = classes_for(num_classes)
-        if class_names is not None and list(class_names) != names:
-            raise ConfigError(f"data.class_names must be the BABEL-{num_classes} categories")
         if not multi_label:
             raise ConfigError(
                 "data.multi_label must be true for BABEL (segments have several labels)"
@@ -291,7 +289,7 @@ class BabelDataModule(PreparedDataModule):
             root=root,
             cache_dir=cache_dir,
             num_classes=num_classes,
-            class_names=names,
+            class_names=class_names,
             multi_label=True,
             **kwargs,
         )
@@ -299,7 +297,7 @@ class BabelDataModule(PreparedDataModule):
         self.files = files
         self.amass_model = amass_model
         self.chunk_frames = int(chunk_frames)
-        self.class_index = {name: i for i, name in enumerate(names)}
+        self.class_index = {name: i for i, name in enumerate(self.class_names)}
 
     def settings(self) -> dict[str, Any]:
         return {

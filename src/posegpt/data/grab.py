@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from posegpt.data.amass import check_finite, smpl_joints_from_pose, smpl_motion_from_zup
+from posegpt.data.amass import checked_motion, smpl_motion_from_zup
 from posegpt.data.clips import Clip
 from posegpt.data.preparation import Preparation, PreparedDataModule, SourceProblem
 from posegpt.data.safe_pickle import UnsafePickleError, load_npz
@@ -75,25 +75,12 @@ def read_grab(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
     for key in ("transl", "fullpose"):
         if key not in params:
             raise SourceProblem("missing key", f"no key body.params.{key}")
-    pose, trans = np.asarray(params["fullpose"]), np.asarray(params["transl"])
-    if pose.dtype.kind not in "fiu" or trans.dtype.kind not in "fiu":
-        raise SourceProblem("wrong shape", "body.params.fullpose/transl are not numeric arrays")
-    aa = smpl_joints_from_pose(pose, "body.params.fullpose")
-    if trans.shape != (pose.shape[0], 3):
-        raise SourceProblem(
-            "wrong shape", f"body.params.transl shape {trans.shape}, expected ({pose.shape[0]}, 3)"
-        )
-    if pose.shape[0] == 0:
-        raise SourceProblem("zero-length", "zero-length motion (0 frames)")
-    try:
-        fps = float(_item(data["framerate"]))
-    except (TypeError, ValueError):
-        fps = float("nan")
-    if not np.isfinite(fps) or fps <= 0:
-        raise SourceProblem("invalid fps", f"invalid framerate {_item(data['framerate'])!r}")
-    check_finite("body.params.fullpose", aa)
-    check_finite("body.params.transl", trans)
-    return aa, trans, fps
+    return checked_motion(
+        params["fullpose"],
+        params["transl"],
+        _item(data["framerate"]),
+        ("body.params.fullpose", "body.params.transl", "framerate"),
+    )
 
 
 class GrabDataModule(PreparedDataModule):
@@ -108,6 +95,7 @@ class GrabDataModule(PreparedDataModule):
     """
 
     dataset_name = "grab"
+    classes_for = staticmethod(classes_for)
 
     def __init__(
         self,
@@ -120,14 +108,15 @@ class GrabDataModule(PreparedDataModule):
         class_names: Sequence[str] | None = None,
         **kwargs: Any,
     ) -> None:
-        names = classes_for(num_classes)
-        if class_names is not None and list(class_names) != names:
-            raise ConfigError(f"data.class_names must be GRAB's intents {', '.join(INTENTS)}")
         both = set(test_objects) & set(val_objects)
         if both:
             raise ConfigError(f"data.test_objects and data.val_objects share {sorted(both)}")
         super().__init__(
-            root=root, cache_dir=cache_dir, num_classes=num_classes, class_names=names, **kwargs
+            root=root,
+            cache_dir=cache_dir,
+            num_classes=num_classes,
+            class_names=class_names,
+            **kwargs,
         )
         self.test_objects = sorted(test_objects)
         self.val_objects = sorted(val_objects)

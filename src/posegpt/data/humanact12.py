@@ -170,6 +170,7 @@ class HumanAct12DataModule(PreparedDataModule):
     """
 
     dataset_name = "humanact12"
+    classes_for = staticmethod(classes_for)
 
     def __init__(
         self,
@@ -186,11 +187,6 @@ class HumanAct12DataModule(PreparedDataModule):
     ) -> None:
         if format not in FORMATS:
             raise ConfigError(f"data.format must be one of {', '.join(FORMATS)}, got {format!r}")
-        names = classes_for(num_classes)
-        if class_names is not None and list(class_names) != names:
-            raise ConfigError(
-                f"data.class_names must be HumanAct12's {num_classes} classes ({', '.join(names)})"
-            )
         if format == "poses" and num_classes != len(COARSE_CLASSES):
             raise ConfigError(
                 "HumanAct12Poses has the 12 coarse labels only; the 34 fine-grained classes "
@@ -200,7 +196,11 @@ class HumanAct12DataModule(PreparedDataModule):
             raise ConfigError(f"data.source_fps must be positive, got {source_fps}")
         check_split_fractions(split_fractions)
         super().__init__(
-            root=root, cache_dir=cache_dir, num_classes=num_classes, class_names=names, **kwargs
+            root=root,
+            cache_dir=cache_dir,
+            num_classes=num_classes,
+            class_names=class_names,
+            **kwargs,
         )
         self.format = format
         self.source_fps = float(source_fps)

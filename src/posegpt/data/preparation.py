@@ -26,7 +26,7 @@ import logging
 import os
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -40,7 +40,7 @@ from posegpt.data.clips import (
     validate_clips,
 )
 from posegpt.data.datamodule import SPLITS, MotionDataModule
-from posegpt.errors import BadInputError
+from posegpt.errors import BadInputError, ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -134,16 +134,38 @@ class PreparedDataModule(MotionDataModule):
     Args:
         root: the dataset folder (``data.root``).
         cache_dir: where the cache and ``summary.json`` go (``data.cache_dir``).
+        num_classes: the size of one of the dataset's class sets (:meth:`classes_for`).
+        class_names: None, or exactly that class set's names.
         **kwargs: the :class:`MotionDataModule` arguments.
     """
 
     dataset_name = "dataset"
 
-    def __init__(self, *, root: str, cache_dir: str, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def __init__(
+        self,
+        *,
+        root: str,
+        cache_dir: str,
+        num_classes: int,
+        class_names: Sequence[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        names = self.classes_for(num_classes)
+        if class_names is not None and list(class_names) != names:
+            raise ConfigError(
+                f"data.class_names must be the names of {self.dataset_name}'s {num_classes} "
+                f"classes ({', '.join(names[:3])}, ...): leave it to its default, "
+                f"${{class_names:{self.dataset_name},${{data.num_classes}}}}"
+            )
+        super().__init__(num_classes=num_classes, class_names=names, **kwargs)
         self.root = Path(root).expanduser()
         self.cache_dir = Path(cache_dir).expanduser()
         self._ready = False
+
+    @staticmethod
+    def classes_for(num_classes: int) -> list[str]:
+        """The class names of the class set of that size (ConfigError for other sizes)."""
+        raise NotImplementedError
 
     def settings(self) -> dict[str, Any]:
         """Everything besides the source files that changes the prepared clips."""
