@@ -461,3 +461,17 @@ def test_crafted_grab_npz_is_refused_and_runs_nothing(compose_cfg, tmp_path):
         ):
             prepared(compose_cfg, tmp_path, ["data=grab", f"data.root={tmp_path / 'GRAB'}"], on_bad)
     assert not target.exists()
+
+
+def test_humanact12_poses_in_another_frame_than_their_joints_are_flagged(
+    compose_cfg, tmp_path, caplog
+):
+    root = tmp_path / "h"
+    root.mkdir()
+    poses = [upside_down(m)[0] for m in GOOD]
+    joints = [m.joints() for m in GOOD]  # upright joints beside upside-down poses
+    with open(root / "humanact12poses.pkl", "wb") as f:
+        pickle.dump({"poses": poses, "joints3D": joints, "y": [1, 3, 2]}, f)
+    with caplog.at_level("INFO", logger="posegpt.data.humanact12"):
+        prepared(compose_cfg, tmp_path, ["data=humanact12", f"data.root={root}"])
+    assert "is this HumanAct12Poses?" in caplog.text

@@ -21,6 +21,7 @@ class with ``data.split_seed``.
 
 from __future__ import annotations
 
+import logging
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from posegpt.body.skeleton import smpl_skeleton
 from posegpt.body.transforms import resample, resample_joints
@@ -36,6 +38,12 @@ from posegpt.data.clips import Clip, check_split_fractions, stratified_splits
 from posegpt.data.preparation import Preparation, PreparedDataModule, SourceProblem
 from posegpt.data.safe_pickle import load_pickle
 from posegpt.errors import BadInputError, ConfigError
+
+log = logging.getLogger(__name__)
+
+# HumanAct12Poses' SMPL fits and its joints3D agree to a few centimetres (our neutral
+# skeleton against each subject's); far more means another frame or another file.
+FIT_WARN_M = 0.10
 
 COARSE_CLASSES = (
     "warm_up",
@@ -139,6 +147,15 @@ def upright_motion(poses: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, n
     return aa.reshape(-1, 72).numpy(), trans.astype(np.float32)
 
 
+def fit_gap(poses: np.ndarray, trans: np.ndarray, joints: np.ndarray) -> float:
+    """Mean distance (m) between FK joints of our poses and the upright joints3D, both
+    relative to their pelvis: how well the SMPL fits and the joints agree."""
+    aa = torch.from_numpy(poses).view(-1, 24, 3)
+    fk = forward_kinematics_matrix(axis_angle_to_matrix(aa), torch.from_numpy(trans)).numpy()
+    target = upright_joints(joints)
+    return float(np.linalg.norm((fk - fk[:, :1]) - (target - target[:, :1]), axis=-1).mean())
+
+
 def _array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
     """``value`` as a float array of ``shape`` (None: any length), else a SourceProblem."""
     array = np.asarray(value) if isinstance(value, np.ndarray | list) else None
@@ -225,8 +242,9 @@ class HumanAct12DataModule(PreparedDataModule):
 
     def build(self, prep: Preparation) -> dict[str, list[Clip]]:
         self.require_root(f"{PKL_NAME} or the Action2Motion HumanAct12 folder")
+        gaps: list[float] = []  # per clip, how far the SMPL fit is from joints3D
         if self.format == "poses":
-            items, splits = self._read_poses(prep)
+            items, splits = self._read_poses(prep, gaps)
         else:
             items, splits = self._read_a2m(prep)
         out: dict[str, list[Clip]] = {}
@@ -237,6 +255,17 @@ class HumanAct12DataModule(PreparedDataModule):
                 prep.bad(split, name, problem)
                 continue
             out.setdefault(split, []).append(clip)
+        if gaps:
+            gap = float(np.mean(gaps))
+            log.log(
+                logging.WARNING if gap > FIT_WARN_M else logging.INFO,
+                "humanact12: SMPL poses and joints3D differ by %.1f cm per joint on average "
+                "(pelvis-relative)%s",
+                100 * gap,
+                ": far more than fits differ from their joints; is this HumanAct12Poses?"
+                if gap > FIT_WARN_M
+                else "",
+            )
         return out
 
     def _resampled_motion(self, poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -248,7 +277,7 @@ class HumanAct12DataModule(PreparedDataModule):
         )
         return aa.reshape(-1, 72).numpy(), tr.numpy()
 
-    def _read_poses(self, prep: Preparation) -> tuple[list, list[str]]:
+    def _read_poses(self, prep: Preparation, gaps: list[float]) -> tuple[list, list[str]]:
         path = self.root / PKL_NAME
         if not prep.record(path):
             raise BadInputError(
@@ -285,7 +314,9 @@ class HumanAct12DataModule(PreparedDataModule):
                 raise SourceProblem("zero-length", "zero-length clip")
             if not (np.isfinite(poses).all() and np.isfinite(joints).all()):
                 raise SourceProblem("NaN/inf", "NaN or inf values")
-            poses, trans = self._resampled_motion(*upright_motion(poses, joints))
+            poses, trans = upright_motion(poses, joints)
+            gaps.append(fit_gap(poses, trans, joints))
+            poses, trans = self._resampled_motion(poses, trans)
             return Clip(f"{path}[{i}]", poses, trans, int(label), self.fps)
 
         items = [(f"{path}[{i}]", lambda i=i: make(i)) for i in range(counts["y"])]
