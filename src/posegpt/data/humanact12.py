@@ -157,7 +157,7 @@ def fit_gap(poses: np.ndarray, trans: np.ndarray, joints: np.ndarray) -> float:
 
 
 def _array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """``value`` as a float array of ``shape`` (None: any length), else a SourceProblem."""
+    """``value`` as a numeric array of ``shape`` (None: any length), else a SourceProblem."""
     array = np.asarray(value) if isinstance(value, np.ndarray | list) else None
     if (
         array is None
