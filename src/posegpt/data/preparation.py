@@ -8,7 +8,7 @@ the publisher's files (:meth:`~PreparedDataModule.build`); the base does the res
   ``data.fps``, written atomically (an interrupted preparation leaves no half cache);
 - it stores a manifest of every source file and folder it read or looked for (size and
   modification time, or absent), so adding, changing or removing a source rebuilds it,
-  as changing a setting does (another hash, another file);
+  as changing a setting (another hash, another file) or the preparation code does;
 - bad input stops with one line naming the file and the problem, or with
   ``data.on_bad=skip`` is skipped and counted; input that is fine but gives no clip
   (BABEL segments without a known label, say) is dropped and counted in any case;
@@ -21,12 +21,15 @@ the publisher's files (:meth:`~PreparedDataModule.build`); the base does the res
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Iterable, Iterator, Sequence
+from functools import cache
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -192,7 +195,9 @@ class PreparedDataModule(MotionDataModule):
 
     @property
     def cache_path(self) -> Path:
-        return self.cache_dir / f"{self.dataset_name}-{fingerprint(self._full_settings())}.npz"
+        """Named by the settings; a cache made by other code is rebuilt in its place."""
+        settings = {k: v for k, v in self._full_settings().items() if k != "code"}
+        return self.cache_dir / f"{self.dataset_name}-{fingerprint(settings)}.npz"
 
     @property
     def summary_path(self) -> Path:
@@ -202,6 +207,7 @@ class PreparedDataModule(MotionDataModule):
         return {
             "dataset": self.dataset_name,
             "version": CACHE_VERSION,
+            "code": _code_digest(sys.modules[type(self).__module__].__file__),
             "root": str(self.root.resolve()),
             **self.settings(),
         }
@@ -288,6 +294,16 @@ class PreparedDataModule(MotionDataModule):
     def load_split(self, split: str) -> list[Clip]:
         self.prepare_data()
         return load_clips(self.cache_path, split)
+
+
+@cache
+def _code_digest(module_file: str) -> str:
+    """Hash of the code that makes the clips (the dataset's module, the AMASS conversion
+    and this file), so a new version of it rebuilds the caches of the old one."""
+    digest = hashlib.sha256()
+    for name in (module_file, str(Path(__file__).with_name("amass.py")), __file__):
+        digest.update(Path(name).read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _summary_cache(path: Path) -> str | None:
