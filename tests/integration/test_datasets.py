@@ -20,6 +20,7 @@ from posegpt.body.skeleton import smpl_skeleton
 from posegpt.body.transforms import resample
 from posegpt.cli.prepare import main as prepare_main
 from posegpt.cli.train import train
+from posegpt.data import preparation
 from posegpt.data.babel import BABEL_CLASSES
 from posegpt.data.humanact12 import COARSE_CLASSES, FINE_CLASSES
 from posegpt.errors import ConfigError
@@ -226,8 +227,8 @@ def test_grab_prepares_intents_and_the_split_by_object(compose_cfg, datasets):
         assert upright(joints) and np.abs(joints - resampled_joints(m, 30.0)).max() < 2e-3
 
 
-def test_cache_is_reused_and_rebuilt_when_sources_or_settings_change(
-    compose_cfg, datasets, tmp_path, caplog
+def test_cache_is_reused_and_rebuilt_when_sources_settings_or_code_change(
+    compose_cfg, tmp_path, monkeypatch
 ):
     grab = write_grab(tmp_path / "src", frames=120)
     overrides = ["data=grab", f"data.root={grab.root}", f"data.cache_dir={tmp_path / 'cache'}"]
@@ -247,6 +248,15 @@ def test_cache_is_reused_and_rebuilt_when_sources_or_settings_change(
     assert other.cache_path != dm.cache_path and dm.cache_path.exists()
     assert json.loads(other.summary_path.read_text())["cache"] == str(other.cache_path)
     assert sorted(p.name for p in (tmp_path / "cache").iterdir() if p.suffix == ".tmp") == []
+    # back to the first settings: its cache is reused, and summary.json follows again
+    before = dm.cache_path.stat().st_mtime_ns
+    build_datamodule(to_primitive(compose_cfg("train", overrides).data)).prepare_data()
+    assert dm.cache_path.stat().st_mtime_ns == before
+    assert json.loads(dm.summary_path.read_text())["cache"] == str(dm.cache_path)
+    # new preparation code: rebuilt in place
+    monkeypatch.setattr(preparation, "_code_digest", lambda module_file: "another version")
+    build_datamodule(to_primitive(compose_cfg("train", overrides).data)).prepare_data()
+    assert dm.cache_path.stat().st_mtime_ns != before
 
 
 def test_an_interrupted_preparation_leaves_no_cache(compose_cfg, tmp_path, monkeypatch):
