@@ -171,9 +171,8 @@ class GrabDataModule(PreparedDataModule):
             except UnsafePickleError:
                 raise  # a crafted file is never just skipped
             except BadInputError as err:  # a truncated or corrupt npz
-                if self.on_bad == "error":
-                    raise
-                prep.bad(split, name, SourceProblem("unreadable file", str(err)))
+                message = str(err).removeprefix(f"{path}: ")
+                prep.bad(split, name, SourceProblem("unreadable file", message))
                 continue
             poses, trans = smpl_motion_from_zup(aa, trans, src_fps, self.fps)
             out.setdefault(split, []).append(Clip(name, poses, trans, label, self.fps))
