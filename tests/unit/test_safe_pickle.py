@@ -1,8 +1,10 @@
 """The allow-list unpickler: plain data in, anything that calls code refused before it runs."""
 
 import collections
+import io
 import os
 import pickle
+import zipfile
 
 import numpy as np
 import pytest
@@ -90,3 +92,76 @@ def test_truncated_or_missing_files_are_named(tmp_path):
         load_npz(tmp_path / "a.npz")
     with pytest.raises(BadInputError, match="nope.npz: no such file"):
         load_npz(tmp_path / "nope.npz")
+
+
+class Crafted:
+    """Pickles as ``func(*args)`` then BUILD with ``state``, the way numpy's objects do."""
+
+    def __init__(self, func, args, state=None):
+        self.reduced = (func, args) if state is None else (func, args, state)
+
+    def __reduce__(self):
+        return self.reduced
+
+
+try:
+    from numpy._core.multiarray import _reconstruct
+except ImportError:  # numpy < 2
+    from numpy.core.multiarray import _reconstruct
+
+CRAFTED = {
+    # a dtype state numpy never writes: the stock unpickler crashes the interpreter on it
+    "dtype state": Crafted(np.dtype, ("i8", False, True), (3, "<", 20046, -1, -1, 0)),
+    "dtype code": Crafted(np.dtype, ("M8[ns]", False, True)),
+    "structured dtype": Crafted(
+        np.dtype, ("V8", False, True), np.dtype([("a", "O")]).__reduce__()[2]
+    ),
+    # raw bytes as the pointers of an object array
+    "object array from bytes": Crafted(
+        _reconstruct, (np.ndarray, (0,), b"b"), (1, (2,), np.dtype("O"), False, b"A" * 16)
+    ),
+    "array data size": Crafted(
+        _reconstruct, (np.ndarray, (0,), b"b"), (1, (100,), np.dtype("f8"), False, b"A" * 16)
+    ),
+    "placeholder shape": Crafted(_reconstruct, (np.ndarray, (10**12,), b"b")),
+    "ndarray called": Crafted(np.ndarray, ((10**12,),)),
+    "bytes of a size": Crafted(bytes, (10**12,)),
+    "bytearray of a size": Crafted(bytearray, (10**12,)),
+    "other codec": Crafted(__import__("_codecs").encode, ("x", "rot13")),
+    "range": Crafted(range, (10**18,)),
+    "state of a dict": Crafted(collections.OrderedDict, (), {"items": 1}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CRAFTED))
+def test_allowed_names_with_arguments_numpy_never_writes_are_refused(tmp_path, case):
+    path = tmp_path / "crafted.pkl"
+    path.write_bytes(pickle.dumps({"y": [CRAFTED[case]]}, protocol=2))
+    with pytest.raises(UnsafePickleError, match=r"crafted.pkl: refused"):
+        load_pickle(path)
+
+
+def test_pickles_of_older_numpy_and_python_load(tmp_path):
+    # numpy 1.x names its reconstructors numpy.core.*; Python 2's numpy wrote dtype(code, 0, 1)
+    data = {"poses": [np.arange(6.0).reshape(2, 3)], "y": [np.int64(3)]}
+    raw = pickle.dumps(data, protocol=2).replace(b"numpy._core", b"numpy.core")
+    raw = raw.replace(b"\x89\x88\x87", b"K\x00K\x01\x87")  # (code, False, True) -> (code, 0, 1)
+    assert b"numpy.core.multiarray" in raw and b"K\x00K\x01\x87" in raw
+    path = tmp_path / "old.pkl"
+    path.write_bytes(raw)
+    got = load_pickle(path)
+    assert np.array_equal(got["poses"][0], data["poses"][0]) and got["y"] == [3]
+
+
+def test_sizes_claimed_by_a_damaged_file_are_never_allocated(tmp_path):
+    path = tmp_path / "big.pkl"
+    path.write_bytes(b"\x80\x05\x96" + (2**40).to_bytes(8, "little") + b"abc.")  # BYTEARRAY8
+    with pytest.raises(BadInputError, match="big.pkl: truncated or corrupt pickle"):
+        load_pickle(path)
+    member = io.BytesIO()
+    header = {"descr": "<f8", "fortran_order": False, "shape": (10**12,)}
+    np.lib.format.write_array_header_1_0(member, header)
+    with zipfile.ZipFile(tmp_path / "big.npz", "w") as archive:
+        archive.writestr("x.npy", member.getvalue() + bytes(32))
+    with pytest.raises(BadInputError, match=r"big.npz \[x\]: truncated array"):
+        load_npz(tmp_path / "big.npz")
