@@ -17,20 +17,22 @@ import torch
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.body.skeleton import smpl_skeleton
-from posegpt.body.transforms import resample
+from posegpt.body.transforms import joints_heading, resample
 from posegpt.cli.prepare import main as prepare_main
 from posegpt.cli.train import train
 from posegpt.data import preparation
 from posegpt.data.babel import BABEL_CLASSES
-from posegpt.data.humanact12 import COARSE_CLASSES, FINE_CLASSES
+from posegpt.data.humanact12 import COARSE_CLASSES, FINE_CLASSES, upright_joints
 from posegpt.errors import ConfigError
 from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT
 from tests.fixtures.datasets import (
     GRAB_SEQUENCES,
+    motion,
     write_babel,
     write_grab,
+    write_grab_npz,
     write_humanact12,
 )
 from tests.helpers import raises_user_error
@@ -101,6 +103,22 @@ def test_humanact12_poses_prepares_upright_labelled_clips(compose_cfg, datasets)
         assert np.abs(joints - m.joints()).max() < 1e-4
     summary = json.loads(dm.summary_path.read_text())
     assert summary["splits"]["train"] == {**summary["splits"]["train"], "kept": 12, "skipped": {}}
+
+
+def test_humanact12_published_frame_is_turned_upright(shared_data):
+    """The fixtures write HumanAct12 in the frame the code assumes; this checks that frame
+    on published data: motions generated in HumanAct12's own frame (Action2Motion's VAE)
+    have y down and face -z, and come out upright facing +z."""
+    raw = np.load(shared_data / "action2motion" / "generated_joints.npy").reshape(-1, 24, 3)
+    assert (raw[:, HEAD, 1] < raw[:, PELVIS, 1]).all()
+    ours = upright_joints(raw)
+    assert (ours[:, HEAD, 1] - ours[:, PELVIS, 1] > 0.3).all()
+    assert (np.abs(joints_heading(torch.from_numpy(ours)).numpy()) < np.pi / 2).all()
+    ankles, toes = (
+        [smpl_skeleton().index(f"{s}_ankle") for s in ("left", "right")],
+        [smpl_skeleton().index(f"{s}_foot") for s in ("left", "right")],
+    )
+    assert (ours[:, toes, 2] > ours[:, ankles, 2]).mean() > 0.95  # the feet point forward
 
 
 def test_humanact12_a2m_joints_fine_classes(compose_cfg, datasets):
@@ -242,6 +260,10 @@ def test_cache_is_reused_and_rebuilt_when_sources_settings_or_code_change(
     (grab.root / "grab" / "s1" / "banana_pass_1.npz").unlink()
     again = build_datamodule(to_primitive(compose_cfg("train", overrides).data))
     assert len(again.load_split("train")) == 5
+    # a subject unpacked later (GRAB comes one archive per subject): rebuilt with it
+    write_grab_npz(grab.root / "grab" / "s3" / "cup_lift_1.npz", motion("bow", 120, 120.0, 9))
+    again = build_datamodule(to_primitive(compose_cfg("train", overrides).data))
+    assert len(again.load_split("train")) == 6
     # a setting changed: another cache beside it, and summary.json follows the one in use
     other = build_datamodule(to_primitive(compose_cfg("train", [*overrides, "data.fps=20"]).data))
     other.prepare_data()
@@ -367,3 +389,5 @@ def test_class_set_settings_are_checked(compose_cfg, datasets):
         build(compose_cfg, datasets, "babel", "data.num_classes=7")
     with raises_user_error(ConfigError, r"data.format must be one of poses, a2m_joints"):
         build(compose_cfg, datasets, "humanact12", "data.format=joints")
+    with raises_user_error(ConfigError, r"data.on_bad must be 'error' or 'skip', got 'skipp'"):
+        build(compose_cfg, datasets, "grab", "data.on_bad=skipp")

@@ -149,8 +149,12 @@ class GrabDataModule(PreparedDataModule):
 
     def build(self, prep: Preparation) -> dict[str, list[Clip]]:
         self.require_root("GRAB's grab/s1 ... grab/s10 folders")
+        subjects = self.subject_dirs()
+        # GRAB comes one subject per archive: a subject folder added later rebuilds
+        prep.record(self.root / "grab")
+        prep.record(subjects[0].parent)
         files = []
-        for folder in self.subject_dirs():
+        for folder in subjects:
             prep.record(folder)
             files.extend(sorted(folder.glob("*.npz")))
         out: dict[str, list[Clip]] = {}

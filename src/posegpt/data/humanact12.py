@@ -328,6 +328,7 @@ class HumanAct12DataModule(PreparedDataModule):
 
     def _read_a2m(self, prep: Preparation) -> tuple[list, list[str]]:
         folder = self._a2m_folder()
+        prep.record(self.root / "HumanAct12")  # present or not: one added later is read
         prep.record(folder)
         files = sorted(folder.glob("*.npy"))
         if not files:
