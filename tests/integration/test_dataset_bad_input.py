@@ -174,6 +174,10 @@ A2M_CASES: dict[str, tuple[Callable[[Path], Path], str]] = {
         lambda f: _write_npy(f, a2m_name(9, "1399", 40), upside_down(GOOD[0])[1]),
         "unknown action code A1399",
     ),
+    "too short": (
+        lambda f: _write_npy(f, a2m_name(9, "0101", 5), upside_down(GOOD[0])[1][:5]),
+        r"too short \(5 < 8 frames\)",
+    ),
 }
 
 

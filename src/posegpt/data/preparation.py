@@ -161,6 +161,8 @@ class PreparedDataModule(MotionDataModule):
                 f"${{class_names:{self.dataset_name},${{data.num_classes}}}}"
             )
         super().__init__(num_classes=num_classes, class_names=names, **kwargs)
+        if self.on_bad not in ("error", "skip"):  # before any input is judged by it
+            raise ConfigError(f"data.on_bad must be 'error' or 'skip', got {self.on_bad!r}")
         self.root = Path(root).expanduser()
         self.cache_dir = Path(cache_dir).expanduser()
         self._ready = False
@@ -296,13 +298,29 @@ class PreparedDataModule(MotionDataModule):
         return load_clips(self.cache_path, split)
 
 
+# Besides the dataset's own module, the code whose output the prepared clips hold: the
+# AMASS conversion, this file, clip validation, the safe unpickler, and the body helpers
+# (rotations, resampling, the frame changes, the skeleton the root translation uses).
+_CLIP_CODE = (
+    "posegpt/data/amass.py",
+    "posegpt/data/preparation.py",
+    "posegpt/data/clips.py",
+    "posegpt/data/safe_pickle.py",
+    "posegpt/body/rotations.py",
+    "posegpt/body/transforms.py",
+    "posegpt/body/skeleton.py",
+    "posegpt/body/assets/smpl_skeleton.json",
+)
+
+
 @cache
 def _code_digest(module_file: str) -> str:
-    """Hash of the code that makes the clips (the dataset's module, the AMASS conversion
-    and this file), so a new version of it rebuilds the caches of the old one."""
+    """Hash of the code that makes the clips (the dataset's module and ``_CLIP_CODE``), so
+    a new version of it rebuilds the caches of the old one."""
+    package_root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
-    for name in (module_file, str(Path(__file__).with_name("amass.py")), __file__):
-        digest.update(Path(name).read_bytes())
+    for path in (Path(module_file), *(package_root / name for name in _CLIP_CODE)):
+        digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
 
