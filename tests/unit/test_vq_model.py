@@ -104,7 +104,7 @@ def test_features_and_ground_relative_translation():
 
 
 def test_velocity_trajectory_integrates_the_ground_displacement():
-    model = tiny()
+    model = tiny(trajectory="velocity")
     feats = torch.randn(50, 150)
     model.set_feature_stats(feats)
     pos, vel = slice(144, 147), slice(147, 150)
@@ -116,7 +116,7 @@ def test_velocity_trajectory_integrates_the_ground_displacement():
     for t in range(1, 6):
         assert torch.allclose(trans[:, t, [0, 2]], step[:, 1 : t + 1, [0, 2]].sum(1), atol=1e-6)
     assert torch.allclose(trans[..., 1], height[..., 1])
-    direct = tiny(trajectory="position")
+    direct = tiny()  # trajectory='position', the default
     direct.set_feature_stats(feats)
     assert torch.allclose(direct._trajectory(out), height)
     with pytest.raises(ValueError, match="trajectory"):
