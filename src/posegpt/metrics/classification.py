@@ -1,9 +1,14 @@
-"""Classification metrics for multi-label data (BABEL) that torchmetrics does not offer."""
+"""Classification metrics: top-1-in-labels accuracy and mean average precision for
+multi-label data (BABEL), and the accuracy a label set calls for."""
 
 from __future__ import annotations
 
+import warnings
+from typing import Any
+
 import torch
 from torchmetrics import Metric
+from torchmetrics.classification import MulticlassAccuracy, MultilabelAveragePrecision
 
 
 class TopOneInLabels(Metric):
@@ -34,3 +39,43 @@ class TopOneInLabels(Metric):
 
     def compute(self) -> torch.Tensor:
         return self.hits / self.total.clamp(min=1)
+
+
+class MeanAveragePrecision(MultilabelAveragePrecision):
+    """Macro mean of the per-class average precision over the classes present.
+
+    A class without a positive sample has no defined average precision; torchmetrics'
+    macro average counts it as 0, which drags the mean down by the share of absent
+    classes. Here it is left out of the mean (:attr:`classes_scored` says how many
+    counted in the last :meth:`compute`); NaN when no class has a positive.
+    ``update(logits, target)``: logits (B, C), target (B, C) multi-hot.
+    """
+
+    def __init__(self, num_labels: int, **kwargs: Any) -> None:
+        super().__init__(num_labels=num_labels, average="none", **kwargs)
+        self.add_state(
+            "positives", default=torch.zeros(num_labels, dtype=torch.long), dist_reduce_fx="sum"
+        )
+        self.classes_scored = 0
+
+    def update(self, preds: torch.Tensor, target: torch.Tensor) -> None:
+        super().update(preds, target.long())
+        self.positives += target.gt(0).sum(0)
+
+    def compute(self) -> torch.Tensor:
+        with warnings.catch_warnings():  # the absent classes this metric leaves out
+            warnings.filterwarnings("ignore", message="No positive samples found in target")
+            per_class = super().compute()
+        present = self.positives > 0
+        self.classes_scored = int(present.sum())
+        if not self.classes_scored:
+            return per_class.new_tensor(float("nan"))
+        return per_class[present].mean()
+
+
+def label_accuracy(num_classes: int, multi_label: bool) -> Metric:
+    """The accuracy of predicted classes against labels: micro accuracy (the reference
+    accuracy) for class ids, top-1-in-labels for multi-hot labels. ``update(logits, labels)``."""
+    if multi_label:
+        return TopOneInLabels()
+    return MulticlassAccuracy(num_classes=num_classes, average="micro")

@@ -13,11 +13,10 @@ import torch
 import torch.nn.functional as F
 from hydra.utils import instantiate
 from torchmetrics import MetricCollection
-from torchmetrics.classification import MulticlassAccuracy, MultilabelAveragePrecision
 
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
-from posegpt.metrics.classification import TopOneInLabels
+from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
 
 
@@ -53,13 +52,9 @@ class ClassifierStage(L.LightningModule):
 
     @staticmethod
     def _make_metrics(num_classes: int, multi_label: bool, split: str) -> MetricCollection:
+        metrics = {"accuracy": label_accuracy(num_classes, multi_label)}
         if multi_label:
-            metrics = {
-                "accuracy": TopOneInLabels(),
-                "map": MultilabelAveragePrecision(num_labels=num_classes, average="macro"),
-            }
-        else:
-            metrics = {"accuracy": MulticlassAccuracy(num_classes=num_classes, average="micro")}
+            metrics["map"] = MeanAveragePrecision(num_labels=num_classes)
         return MetricCollection(metrics, prefix=f"{split}/")
 
     def evaluator_input(self, batch: MotionBatch) -> torch.Tensor:
