@@ -1,4 +1,4 @@
-"""Score a checkpoint: python eval.py ckpt=<path> [split=test]"""
+"""Score a checkpoint or motions: python eval.py ckpt=<path> | motions=<npz> evaluator=..."""
 
 import hydra
 from omegaconf import DictConfig

@@ -1,17 +1,62 @@
-# Primary config of `python eval.py`: score a checkpoint.
-#   python eval.py ckpt=<run dir>/checkpoints/last.ckpt [split=test] [data=...]
-# By default the data the checkpoint was trained on is used; data=<name> picks another.
+# Primary config of `python eval.py`: score a checkpoint, or motions with the protocol.
+#   python eval.py ckpt=<classifier ckpt> [split=test] [data=...]    accuracy, per class, confusion
+#   python eval.py motions=<npz> evaluator=classifier evaluator.ckpt=<classifier ckpt>
+#   python eval.py motions=<npz> data=humanact12 evaluator=a2m_humanact12 evaluator.ckpt=<tar>
+#   python eval.py motions=<npz> reference=<npz> evaluator=...       against a reference file
+#   python eval.py evaluator=... [data=...]                          the real row only
+# A classifier checkpoint is scored on its own data unless data=<name> picks another.
 defaults:
   - _self_
   - hydra: default
   - paths: default
   - data: null
+  - evaluator: null
+  - logger: csv
   - optional local: default
 
 task_name: eval
 run_name: ${split}
 seed: 0
-ckpt: ???
+# A checkpoint: a classifier (scored on split), or a stage that generates motion.
+ckpt: null
+# Motions made by any model: an npz with joints (N, T, 24, 3) metres and action (N,) ids
+# or (N, C) multi-hot; optional length (N,) and fps. sample.py writes this form.
+motions: null
+# Real motions of the same form to compare with, in place of the split of data.
+reference: null
+# The frame of the joints in motions= and reference=: posegpt (ours and sample.py's: y up,
+# facing +z) | a2m (HumanAct12 as Action2Motion publishes it: y down, facing -z).
+motions_frame: posegpt
+# The row name in metrics.md (null: the file or checkpoint name).
+name: null
+# The split real clips come from (ACTOR and MDM score HumanAct12 against all its clips:
+# split=train is the closest here).
 split: test
-# Classifier GRU start state: null keeps the checkpoint's, or randn | zeros.
+# Classifier checkpoint scoring: the GRU start state (null keeps the checkpoint's; randn | zeros).
 hidden_init: null
+# auto (cuda when available) | cpu | cuda
+device: auto
+# Where metrics.json, metrics.md and the loggers' files go.
+out: ${paths.output_dir}
+eval:
+  # generation | forecast (needs ckpt= of a stage that forecasts)
+  task: generation
+  # Motions per set and repetition (MDM: 1000); a motions= file with fewer uses all of them.
+  num_samples: 1000
+  # Repetitions with seeds 0..n-1; mean and 1.96 * std / sqrt(n).
+  repetitions: 20
+  # S_d pairs for diversity, S_l pairs per class for multimodality.
+  diversity_pairs: 200
+  multimodality_pairs: 20
+  # Read the evaluator at the end of the padded crop (short motions padded with their last
+  # pose, as the reference code does); false: at each motion's own last frame.
+  pad_short: true
+  # Motions per evaluator / model call.
+  batch_size: 256
+  # Forecasting: frames given, continuations per input, and the distance of ADE / FDE /
+  # APD: joint (mean per-joint error) | pose (norm of the whole pose, as DLow).
+  observed_frames: 10
+  samples_per_input: 10
+  distance: joint
+  # Passed to the generating stage (its sampling keys: temperature, top_k, ...).
+  sampling: {}

@@ -45,9 +45,10 @@ def test_trace_sqrt_is_stable_for_singular_covariances():
     value = trace_sqrt_product(cov, cov)
     assert torch.isfinite(value)
     assert float(value) == pytest.approx(float(torch.trace(cov)), rel=1e-6)  # Tr((C C)^1/2) = Tr C
-    # round-off of the 21 zero eigenvalues enters as its square root: ~1e-8 of the trace
+    # round-off of the 21 zero eigenvalues enters as its square root: ~1e-8 of the trace,
+    # on either side of 0 (clamped)
     zero = frechet_distance(cov.new_zeros(30), cov, cov.new_zeros(30), cov)
-    assert abs(float(zero)) < 1e-6 * float(torch.trace(cov))
+    assert 0 <= float(zero) < 1e-6 * float(torch.trace(cov))
 
 
 def test_identical_sets_give_zero_and_real_features_can_be_kept():

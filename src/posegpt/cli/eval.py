@@ -1,66 +1,127 @@
-"""The body of ``python eval.py``: score a classifier checkpoint on a split of its data."""
+"""The body of ``python eval.py``: score a classifier checkpoint, or run the protocol.
+
+What is scored depends on what the config names:
+
+- ``ckpt=<classifier ckpt>``: its accuracy on ``split``, per class, and the confusion;
+- ``ckpt=<generating ckpt>``: the generation protocol on motions it generates (a stage
+  implementing :class:`~posegpt.metrics.protocol.GeneratingStage`), or with
+  ``eval.task=forecast`` the forecasting protocol (``ForecastingStage``);
+- ``motions=<npz>``: the generation protocol on motions made by any model, against the
+  real clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
+- only an ``evaluator``: the real row (two independent draws of real clips).
+
+Protocol results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 import torch
+from hydra.utils import instantiate
+from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig
+from torchmetrics.classification import MulticlassConfusionMatrix
 
+from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
+from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
+from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
+from posegpt.metrics.motion_set import MotionSet, RealClips, read_motion_set
+from posegpt.metrics.protocol import (
+    ForecastingStage,
+    GeneratedSource,
+    GeneratingStage,
+    MotionPool,
+    ProtocolSettings,
+    from_generator,
+    from_motion_set,
+    run_forecast_protocol,
+    run_generation_protocol,
+)
+from posegpt.metrics.report import (
+    FORECAST_COLUMNS,
+    GENERATION_COLUMNS,
+    flat_scalars,
+    log_results,
+    markdown_table,
+    write_results,
+)
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage
-from posegpt.utils.config import to_primitive
+from posegpt.utils.config import flat_config, to_primitive
 
 log = logging.getLogger(__name__)
+
+TASKS = ("generation", "forecast")
 
 
 @torch.no_grad()
 def evaluate_classifier(
     module: ClassifierStage, loader: torch.utils.data.DataLoader, class_names: list[str]
 ) -> dict:
-    """Accuracy overall and per class, and the confusion matrix (rows: true class)."""
+    """Accuracy overall and per class, the confusion matrix (rows: true class; a
+    multi-hot clip counts under its first label) and, for multi-hot labels, mean average
+    precision."""
     num_classes = len(class_names)
-    confusion = torch.zeros(num_classes, num_classes, dtype=torch.long)
-    hits = total = 0
+    multi_label = bool(module.hparams.multi_label)
+    accuracy = label_accuracy(num_classes, multi_label)
+    confusion = MulticlassConfusionMatrix(num_classes=num_classes)
+    average_precision = MeanAveragePrecision(num_labels=num_classes) if multi_label else None
+    total = 0
     for batch in loader:
         logits = module(batch)
-        pred = logits.argmax(-1)
-        if batch.action.ndim == 2:
-            hits += int(batch.action.gather(1, pred[:, None]).gt(0).sum())
-            target = batch.action.argmax(-1)
-        else:
-            target = batch.action
-            hits += int((pred == target).sum())
-        total += batch.batch_size
-        confusion += torch.bincount(target * num_classes + pred, minlength=num_classes**2).view(
-            num_classes, num_classes
+        accuracy.update(logits, batch.action)
+        confusion.update(
+            logits.argmax(-1), batch.action.argmax(-1) if multi_label else batch.action
         )
-    support = confusion.sum(1)
+        if average_precision is not None:
+            average_precision.update(logits, batch.action)
+        total += batch.batch_size
+    matrix = confusion.compute()
+    support = matrix.sum(1)
     per_class = {
-        name: (float(confusion[c, c] / support[c]) if support[c] else None)
+        name: (float(matrix[c, c] / support[c]) if support[c] else None)
         for c, name in enumerate(class_names)
     }
-    return {
-        "accuracy": hits / max(total, 1),
+    results = {
+        "accuracy": float(accuracy.compute()),
         "num_clips": total,
         "per_class_accuracy": per_class,
-        "confusion": confusion.tolist(),
+        "confusion": matrix.tolist(),
     }
+    if average_precision is not None:
+        results["map"] = float(average_precision.compute())
+    return results
 
 
-@report_user_errors
-def evaluate(cfg: DictConfig) -> dict:
-    """Evaluate ``cfg.ckpt`` on ``cfg.split``; writes ``metrics.json`` to the run dir."""
-    L.seed_everything(cfg.seed)
-    module, stored = load_stage(cfg.ckpt)
-    if not isinstance(module, ClassifierStage):
-        raise CheckpointError(
-            f"ckpt={cfg.ckpt}: eval.py scores classifier checkpoints; this is {type(module).__name__}"
-        )
+def _loggers(cfg: DictConfig, out: Path) -> list[Logger]:
+    """The ``logger`` group's loggers, writing beside the results in ``out``."""
+    nodes = cfg.get("logger") or {}
+    return [
+        instantiate(node, save_dir=str(out))
+        for node in nodes.values()
+        if isinstance(node, DictConfig) and "_target_" in node
+    ]
+
+
+def _device(cfg: DictConfig) -> torch.device:
+    name = cfg.get("device", "auto")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name not in ("cpu", "cuda"):
+        raise ConfigError(f"device must be auto, cpu or cuda; got {name!r}")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda, but no CUDA device is available")
+    return torch.device(name)
+
+
+def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str, Any]) -> dict:
+    """``ckpt=<classifier ckpt>``: accuracy on ``split`` of its data (or ``data=...``)."""
     if cfg.get("hidden_init"):
         if cfg.hidden_init not in ("randn", "zeros"):
             raise ConfigError(f"hidden_init must be randn or zeros, got {cfg.hidden_init!r}")
@@ -72,9 +133,13 @@ def evaluate(cfg: DictConfig) -> dict:
         module, datamodule.eval_dataloader(cfg.split), datamodule.class_names
     )
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
-    out = Path(cfg.paths.output_dir)
+    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    scalars = {"eval/accuracy": results["accuracy"]}
+    if "map" in results:
+        scalars["eval/map"] = results["map"]
+    log_results(_loggers(cfg, out), scalars, flat_config(cfg))
     log.info(
         "%s accuracy on %s (%d clips): %.4f",
         type(module).__name__,
@@ -84,3 +149,233 @@ def evaluate(cfg: DictConfig) -> dict:
     )
     log.info("metrics written to %s", out / "metrics.json")
     return results
+
+
+def build_evaluator(cfg: DictConfig, device: torch.device) -> MotionEvaluator:
+    """The ``evaluator`` group's evaluator, on ``device``."""
+    node = cfg.get("evaluator")
+    if not node:
+        raise ConfigError(
+            "the protocol needs an evaluator: evaluator=classifier evaluator.ckpt=<classifier "
+            "ckpt> (python train.py stage=classifier ...), or evaluator=a2m_humanact12 "
+            "evaluator.ckpt=<the published Action2Motion GRU> for HumanAct12"
+        )
+    if node.get("ckpt", None) in (None, "???", ""):
+        raise ConfigError(f"evaluator.ckpt is required (evaluator: {node._target_})")
+    evaluator = instantiate(node)
+    if not isinstance(evaluator, MotionEvaluator):
+        raise ConfigError(
+            f"evaluator._target_ must build a MotionEvaluator, got {type(evaluator).__name__}"
+        )
+    return evaluator.to(device)
+
+
+def _datamodule(cfg: DictConfig, fallback: dict[str, Any] | None, what: str) -> MotionDataModule:
+    data_cfg = to_primitive(cfg.data) if cfg.get("data") else fallback
+    if not data_cfg:
+        raise ConfigError(
+            f"{what}: which real clips? give data=<name> (or reference=<npz> for motions=...)"
+        )
+    datamodule = build_datamodule(data_cfg)
+    datamodule.prepare_data()
+    return datamodule
+
+
+def _check_labels(
+    evaluator: MotionEvaluator, num_classes: int, multi_label: bool, what: str
+) -> None:
+    if num_classes != evaluator.num_classes:
+        raise ConfigError(
+            f"{what} has {num_classes} classes, the evaluator ({evaluator.description}) "
+            f"{evaluator.num_classes}"
+        )
+    if evaluator.class_names is not None and multi_label != evaluator.multi_label:
+        raise ConfigError(f"{what} and the evaluator disagree on multi-label classes")
+
+
+def _real_pool(
+    cfg: DictConfig, evaluator: MotionEvaluator, fallback_data: dict[str, Any] | None
+) -> tuple[MotionPool, str]:
+    """The real motions (a reference file or a split of a dataset) and their description."""
+    frame = cfg.get("motions_frame", "posegpt")
+    if cfg.get("reference"):
+        pool = read_motion_set(cfg.reference, "reference", frame, evaluator.num_classes)
+        return pool, f"reference={cfg.reference}"
+    datamodule = _datamodule(cfg, fallback_data or evaluator.data_config, "eval.py")
+    _check_labels(
+        evaluator,
+        datamodule.num_classes,
+        datamodule.multi_label,
+        f"data ({type(datamodule).__name__})",
+    )
+    if evaluator.class_names is not None and list(evaluator.class_names) != datamodule.class_names:
+        log.warning(
+            "the evaluator's classes (%s) differ from the data's (%s)",
+            ", ".join(evaluator.class_names),
+            ", ".join(datamodule.class_names),
+        )
+    pool = RealClips(datamodule.dataset(cfg.split), datamodule.fps)
+    return pool, f"{type(datamodule).__name__} {cfg.split} split ({len(pool)} clips)"
+
+
+def _settings(cfg: DictConfig, num_samples: int | None = None) -> ProtocolSettings:
+    e = cfg.eval
+    return ProtocolSettings(
+        num_samples=num_samples if num_samples is not None else int(e.num_samples),
+        repetitions=int(e.repetitions),
+        diversity_pairs=int(e.diversity_pairs),
+        multimodality_pairs=int(e.multimodality_pairs),
+        batch_size=int(e.batch_size),
+        pad_short=bool(e.pad_short),
+    )
+
+
+def run_generation(
+    cfg: DictConfig,
+    evaluator: MotionEvaluator,
+    generated: GeneratedSource | None,
+    name: str,
+    fallback_data: dict[str, Any] | None = None,
+    num_available: int | None = None,
+) -> dict:
+    """The generation protocol (or the real row alone when ``generated`` is None);
+    writes metrics.json and metrics.md to ``out`` and logs the scalars."""
+    real, real_desc = _real_pool(cfg, evaluator, fallback_data)
+    num = int(cfg.eval.num_samples)
+    if num_available is not None and num_available < num:
+        log.info(
+            "eval.num_samples=%d, but the file has %d motions: using all of them",
+            num,
+            num_available,
+        )
+        num = num_available
+    settings = _settings(cfg, num)
+    result = run_generation_protocol(evaluator, real, settings, generated)
+    rows = {"Real": result.real}
+    if generated is not None:
+        rows[name] = result.metrics
+    n = settings.repetitions
+    markdown = "\n".join(
+        [
+            f"# Evaluation: {name if generated is not None else 'real motions'}",
+            "",
+            markdown_table(rows, GENERATION_COLUMNS),
+            "",
+            f"Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}), "
+            f"{settings.num_samples} motions per set. Real motions: {real_desc}. Evaluator: "
+            f"{evaluator.description}, hidden_init={evaluator.hidden_init}. Real row: two "
+            "independent draws of real motions. → : closer to the real row is better.",
+        ]
+    )
+    results = {
+        "metrics": result.metrics,
+        "real": result.real,
+        "num_samples": settings.num_samples,
+        "repetitions": n,
+        "real_motions": real_desc,
+        "evaluator": evaluator.description,
+        "per_repetition": result.repetitions,
+        "config": to_primitive(cfg),
+    }
+    _finish(cfg, results, markdown, {"metrics": result.metrics, "real": result.real})
+    return results
+
+
+def run_forecast(
+    cfg: DictConfig, module: ForecastingStage, stored: dict[str, Any], name: str
+) -> dict:
+    """``eval.task=forecast``: best-of-N ADE / FDE and APD on the held-out clips of ``split``."""
+    datamodule = _datamodule(cfg, stored.get("data"), f"ckpt={cfg.ckpt}")
+    e = cfg.eval
+    result = run_forecast_protocol(
+        module.forecaster(**to_primitive(e.sampling)),
+        datamodule.dataset(cfg.split),
+        observed_frames=int(e.observed_frames),
+        samples_per_input=int(e.samples_per_input),
+        repetitions=int(e.repetitions),
+        batch_size=int(e.batch_size),
+        distance=e.distance,
+    )
+    n = int(e.repetitions)
+    markdown = "\n".join(
+        [
+            f"# Forecasting: {name}",
+            "",
+            markdown_table({name: result.metrics}, FORECAST_COLUMNS),
+            "",
+            f"Metres; best of N = {e.samples_per_input} samples after {e.observed_frames} "
+            f"observed frames, distance={e.distance}, over {result.num_inputs} clips of the "
+            f"{cfg.split} split ({result.skipped} too short, skipped). Mean ± 1.96 std / "
+            f"sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}).",
+        ]
+    )
+    results = {
+        "metrics": result.metrics,
+        "num_inputs": result.num_inputs,
+        "skipped": result.skipped,
+        "per_repetition": result.repetitions,
+        "config": to_primitive(cfg),
+    }
+    _finish(cfg, results, markdown, {"metrics": result.metrics})
+    return results
+
+
+def _finish(cfg: DictConfig, results: dict, markdown: str, sections: dict) -> None:
+    out = Path(cfg.out)
+    json_path, md_path = write_results(out, results, markdown)
+    log_results(_loggers(cfg, out), flat_scalars(sections), flat_config(cfg))
+    log.info("\n%s", markdown)
+    log.info("metrics written to %s and %s", json_path, md_path)
+
+
+def _check_config(cfg: DictConfig) -> None:
+    if cfg.eval.task not in TASKS:
+        raise ConfigError(f"eval.task must be one of {', '.join(TASKS)}; got {cfg.eval.task!r}")
+    frame = cfg.get("motions_frame", "posegpt")
+    if frame not in FRAMES:
+        raise ConfigError(f"motions_frame={frame!r}: frames are {', '.join(FRAMES)}")
+    if cfg.get("motions") and cfg.get("ckpt"):
+        raise ConfigError("give ckpt=... or motions=..., not both")
+    if cfg.eval.task == "forecast" and not cfg.get("ckpt"):
+        raise ConfigError(
+            "eval.task=forecast scores a model that forecasts: give ckpt=<its checkpoint>"
+        )
+
+
+@report_user_errors
+def evaluate(cfg: DictConfig) -> dict:
+    """Evaluate what ``cfg`` names (see the module docstring); returns the results."""
+    L.seed_everything(cfg.seed, verbose=False)
+    _check_config(cfg)
+    device = _device(cfg)
+    if cfg.get("ckpt"):
+        module, stored = load_stage(cfg.ckpt)
+        if isinstance(module, ClassifierStage):
+            return score_classifier(cfg, module, stored)
+        name = cfg.get("name") or Path(cfg.ckpt).stem
+        sampling = to_primitive(cfg.eval.sampling)
+        if cfg.eval.task == "forecast":
+            if not isinstance(module, ForecastingStage):
+                raise CheckpointError(
+                    f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot forecast"
+                )
+            return run_forecast(cfg, module.to(device), stored, name)
+        if not isinstance(module, GeneratingStage):
+            raise CheckpointError(
+                f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint neither classifies nor "
+                "generates motion"
+            )
+        evaluator = build_evaluator(cfg, device)
+        generator = module.to(device).motion_generator(**sampling)
+        source = from_generator(generator, int(cfg.eval.batch_size))
+        return run_generation(cfg, evaluator, source, name, fallback_data=stored.get("data"))
+    evaluator = build_evaluator(cfg, device)
+    if cfg.get("motions"):
+        motions: MotionSet = read_motion_set(
+            cfg.motions, "motions", cfg.get("motions_frame", "posegpt"), evaluator.num_classes
+        )
+        name = cfg.get("name") or Path(cfg.motions).stem
+        return run_generation(
+            cfg, evaluator, from_motion_set(motions), name, num_available=len(motions)
+        )
+    return run_generation(cfg, evaluator, None, "real")

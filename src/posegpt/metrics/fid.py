@@ -32,12 +32,16 @@ def trace_sqrt_product(cov_a: torch.Tensor, cov_b: torch.Tensor) -> torch.Tensor
 def frechet_distance(
     mu_a: torch.Tensor, cov_a: torch.Tensor, mu_b: torch.Tensor, cov_b: torch.Tensor
 ) -> torch.Tensor:
-    """Frechet distance between the Gaussians (mu_a, cov_a) and (mu_b, cov_b), in float64."""
+    """Frechet distance between the Gaussians (mu_a, cov_a) and (mu_b, cov_b), in float64.
+
+    Clamped at 0: a distance, which round-off can push a hair below 0 for (near) equal
+    singular covariances."""
     mu_a, cov_a, mu_b, cov_b = (x.double() for x in (mu_a, cov_a, mu_b, cov_b))
     diff = mu_a - mu_b
-    return (
+    value = (
         diff @ diff + torch.trace(cov_a) + torch.trace(cov_b) - 2 * trace_sqrt_product(cov_a, cov_b)
     )
+    return value.clamp(min=0)
 
 
 class FrechetDistance(Metric):
@@ -91,8 +95,10 @@ class FrechetDistance(Metric):
     def compute(self) -> torch.Tensor:
         return frechet_distance(*self._moments("real"), *self._moments("gen"))
 
-    def reset(self) -> None:
-        if self.reset_real_features:
+    def reset(self, real: bool | None = None) -> None:
+        """Drop the generated statistics, and the real ones when ``real`` is true (None:
+        as ``reset_real_features`` says)."""
+        if self.reset_real_features if real is None else real:
             super().reset()
             return
         kept = {k: getattr(self, k).clone() for k in ("real_sum", "real_outer", "real_count")}

@@ -37,9 +37,10 @@ def checkpoint_config(path: str | Path, key: str = "ckpt") -> dict[str, Any]:
     return config
 
 
-def load_stage(path: str | Path) -> tuple[L.LightningModule, dict[str, Any]]:
-    """The LightningModule of a checkpoint, in eval mode, and the run config."""
-    config = checkpoint_config(path)
+def load_stage(path: str | Path, key: str = "ckpt") -> tuple[L.LightningModule, dict[str, Any]]:
+    """The LightningModule of a checkpoint, in eval mode, and the run config (``key``: the
+    config key the path came from, for error messages)."""
+    config = checkpoint_config(path, key)
     cls = get_class(config["stage"]["module"]["_target_"])
     module = cls.load_from_checkpoint(path, map_location="cpu", weights_only=True)
     return module.eval(), config

@@ -1,0 +1,407 @@
+"""The evaluation protocol of action-conditioned motion generation, and of forecasting.
+
+Generation (the protocol HumanAct12 results are reported with; see
+docs/evaluation.md), one repetition with seed r:
+
+1. draw ``num_samples`` real clips (labels, lengths and random crops from seed (r, 0));
+2. get as many generated motions: a model generates them for the labels and lengths of
+   that draw (:class:`MotionGenerator`), or they are drawn from a file of motions made
+   by any model;
+3. draw a second, independent set of real clips (seed (r, 1)): the "real" row;
+4. score both against the first draw with the evaluator: FID, accuracy (and mean
+   average precision for multi-label data), diversity and multimodality.
+
+``repetitions`` repetitions with seeds 0..n-1 give mean and 1.96 * std / sqrt(n) (std
+over repetitions, ddof 0, as the reference tables compute it).
+
+Forecasting: every held-out clip longer than ``observed_frames`` is cut after them; a
+model proposes ``samples_per_input`` continuations (:class:`Forecaster`), scored by
+best-of-N ADE and FDE and by APD (:mod:`posegpt.metrics.forecast`).
+
+The model side is two seams a generating stage implements (:class:`GeneratingStage`,
+:class:`ForecastingStage`); everything here works on joint positions only.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.data.datamodule import MotionDataset
+from posegpt.errors import BadInputError, ConfigError
+from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
+from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
+from posegpt.metrics.evaluator import MotionEvaluator
+from posegpt.metrics.fid import FrechetDistance
+from posegpt.metrics.forecast import ForecastMetrics
+from posegpt.metrics.motion_set import MotionSet, Seed, pad_after_length
+
+log = logging.getLogger(__name__)
+
+
+class MotionGenerator(Protocol):
+    """Generates motions for given labels and lengths.
+
+    ``action`` (N,) class ids or (N, C) multi-hot, ``length`` (N,) frames, ``seed`` an int
+    that fixes every random draw -> joints (N, T, 24, 3), T >= max(length), metres, in our
+    frame (y up, facing +z); frames past a motion's length are ignored.
+    """
+
+    def __call__(self, action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor: ...
+
+
+class Forecaster(Protocol):
+    """Continues observed motions.
+
+    ``observed``: a MotionBatch of the first K frames of B clips (rot6d (B, K, 24, 6),
+    trans (B, K, 3), action, length = K); ``length`` (B,) the total frames wanted (K plus
+    the future); ``num_samples`` N; ``seed`` an int that fixes every random draw ->
+    joints (B, N, T, 24, 3), T >= max(length): whole motions, the observed frames
+    included, in the world frame of ``observed.joints()``.
+    """
+
+    def __call__(
+        self, observed: MotionBatch, length: torch.Tensor, num_samples: int, seed: int
+    ) -> torch.Tensor: ...
+
+
+@runtime_checkable
+class GeneratingStage(Protocol):
+    """A stage whose checkpoints ``eval.py ckpt=...`` scores by the generation protocol.
+
+    ``sampling`` holds ``eval.sampling`` (temperature, top_k, ...: the stage's own keys).
+    """
+
+    def motion_generator(self, **sampling: Any) -> MotionGenerator: ...
+
+
+@runtime_checkable
+class ForecastingStage(Protocol):
+    """A stage whose checkpoints ``eval.py ckpt=... eval.task=forecast`` scores."""
+
+    def forecaster(self, **sampling: Any) -> Forecaster: ...
+
+
+class MotionPool(Protocol):
+    """Where the real motions come from: a :class:`~posegpt.metrics.motion_set.RealClips`
+    or a :class:`~posegpt.metrics.motion_set.MotionSet` (a reference file)."""
+
+    def __len__(self) -> int: ...
+
+    def draw(self, num: int, seed: Seed) -> MotionSet: ...
+
+
+# One repetition's generated set, from the real draw whose labels and lengths it copies.
+GeneratedSource = Callable[[MotionSet, int], MotionSet]
+
+
+@dataclass
+class ProtocolSettings:
+    """The protocol's numbers (``eval.*``).
+
+    num_samples: motions per set and repetition (1000 in MDM).
+    repetitions: repetitions with seeds 0..n-1 (20).
+    diversity_pairs: S_d (200). multimodality_pairs: S_l per class (20).
+    batch_size: motions per evaluator (and generator) call.
+    pad_short: the evaluator reads every motion at the end of the set's T frames, short
+        ones padded with their last pose (what the reference implementations do with
+        60-frame crops); false reads each at its own last frame.
+    """
+
+    num_samples: int = 1000
+    repetitions: int = 20
+    diversity_pairs: int = 200
+    multimodality_pairs: int = 20
+    batch_size: int = 256
+    pad_short: bool = True
+
+    def __post_init__(self) -> None:
+        for key in (
+            "num_samples",
+            "repetitions",
+            "diversity_pairs",
+            "multimodality_pairs",
+            "batch_size",
+        ):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"eval.{key} must be at least 1, got {getattr(self, key)}")
+        if self.num_samples < 2:
+            raise ConfigError(
+                f"eval.num_samples must be at least 2 (FID needs two), got {self.num_samples}"
+            )
+
+
+def summarize(values: Sequence[float]) -> dict[str, float]:
+    """Mean and 95% interval 1.96 * std / sqrt(n) (std with ddof 0) of repeated values."""
+    arr = np.asarray(values, dtype=np.float64)
+    return {"mean": float(arr.mean()), "ci95": float(1.96 * arr.std() / np.sqrt(len(arr)))}
+
+
+def _chunks(num: int, size: int) -> Iterator[slice]:
+    for start in range(0, num, size):
+        yield slice(start, min(start + size, num))
+
+
+def chunk_seed(seed: int, chunk: int) -> int:
+    """The seed of one chunk of a repetition's calls to a model (a 31-bit int)."""
+    return int(np.random.SeedSequence([seed, chunk]).generate_state(1)[0] >> 1)
+
+
+def evaluate_features(
+    evaluator: MotionEvaluator, motions: MotionSet, batch_size: int, pad_short: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Features (N, D) and logits (N, C) of a set, in chunks of ``batch_size``."""
+    if (
+        motions.fps is not None
+        and evaluator.fps is not None
+        and abs(motions.fps - evaluator.fps) > 1e-6
+    ):
+        raise ConfigError(
+            f"motions at {motions.fps:g} fps, but the evaluator ({evaluator.description}) "
+            f"expects {evaluator.fps:g} fps"
+        )
+    device = evaluator.rotation.device
+    features, logits = [], []
+    for part in _chunks(len(motions), batch_size):
+        joints = motions.joints[part].to(device)
+        length = motions.length[part].to(device)
+        if pad_short:
+            length = torch.full_like(length, joints.shape[1])
+        out = evaluator(joints, length)
+        features.append(out.features.cpu())
+        logits.append(out.logits.cpu())
+    return torch.cat(features), torch.cat(logits)
+
+
+def score_set(
+    features: torch.Tensor,
+    logits: torch.Tensor,
+    action: torch.Tensor,
+    reference: torch.Tensor,
+    settings: ProtocolSettings,
+    seed: int,
+) -> dict[str, float]:
+    """FID against the reference features, accuracy (and ``map`` for multi-hot labels),
+    diversity and multimodality of one set."""
+    multi_label = action.ndim == 2
+    num_classes = logits.shape[1]
+    fid = FrechetDistance(num_features=features.shape[1])
+    fid.update(reference, real=True)
+    fid.update(features, real=False)
+    accuracy = label_accuracy(num_classes, multi_label)
+    accuracy.update(logits, action)
+    scores = {"fid": float(fid.compute()), "accuracy": float(accuracy.compute())}
+    if multi_label:
+        ap = MeanAveragePrecision(num_labels=num_classes)
+        ap.update(logits, action)
+        scores["map"] = float(ap.compute())
+        features, labels, _ = expand_multi_label(features, action)
+    else:
+        labels = action
+    diversity = Diversity(num_pairs=settings.diversity_pairs, seed=seed)
+    diversity.update(features)
+    multimodality = Multimodality(num_classes, settings.multimodality_pairs, seed=seed)
+    multimodality.update(features, labels)
+    scores["diversity"] = float(diversity.compute())
+    scores["multimodality"] = float(multimodality.compute())
+    scores["multimodality_classes"] = multimodality.classes_scored
+    return scores
+
+
+def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSource:
+    """Generated sets from a model: the labels and lengths of the real draw, generated in
+    chunks of ``batch_size`` (chunk c of repetition r gets seed ``chunk_seed(r, c)``)."""
+
+    def generate(condition: MotionSet, seed: int) -> MotionSet:
+        frames = condition.joints.shape[1]
+        parts = []
+        for c, part in enumerate(_chunks(len(condition), batch_size)):
+            length = condition.length[part]
+            joints = generator(condition.action[part], length, chunk_seed(seed, c))
+            if (
+                joints.ndim != 4
+                or joints.shape[0] != length.shape[0]
+                or joints.shape[2:] != (24, 3)
+            ):
+                raise ValueError(
+                    f"the generator returned joints of shape {tuple(joints.shape)} for "
+                    f"{length.shape[0]} motions; expected ({length.shape[0]}, T, 24, 3)"
+                )
+            if joints.shape[1] < int(length.max()):
+                raise ValueError(
+                    f"the generator returned {joints.shape[1]} frames for lengths up to {int(length.max())}"
+                )
+            joints = joints[:, :frames].float().cpu()
+            if joints.shape[1] < frames:  # pad to the real draw's frames with the last pose
+                joints = torch.cat(
+                    [joints, joints[:, -1:].expand(-1, frames - joints.shape[1], -1, -1)], 1
+                )
+            parts.append(pad_after_length(joints, length))
+        return MotionSet(torch.cat(parts), condition.action, condition.length, condition.fps)
+
+    return generate
+
+
+def from_motion_set(motions: MotionSet) -> GeneratedSource:
+    """Generated sets drawn from a file of motions made by any model (as many as the real
+    draw; labels and lengths are the file's own)."""
+
+    def draw(condition: MotionSet, seed: int) -> MotionSet:
+        return motions.draw(len(condition), [seed, 2])
+
+    return draw
+
+
+@dataclass
+class ProtocolResult:
+    """Per-metric ``{"mean", "ci95"}`` of the generated set (``metrics``) and the real row
+    (``real``), and every repetition's values."""
+
+    metrics: dict[str, dict[str, float]]
+    real: dict[str, dict[str, float]]
+    repetitions: list[dict[str, dict[str, float]]] = field(default_factory=list)
+    num_samples: int = 0
+
+
+SUMMARIZED = ("fid", "accuracy", "map", "diversity", "multimodality")
+
+
+def _summaries(rows: list[dict[str, float]]) -> dict[str, dict[str, float]]:
+    return {key: summarize([r[key] for r in rows]) for key in SUMMARIZED if key in rows[0]}
+
+
+def run_generation_protocol(
+    evaluator: MotionEvaluator,
+    real: MotionPool,
+    settings: ProtocolSettings,
+    generated: GeneratedSource | None = None,
+) -> ProtocolResult:
+    """The protocol (see the module docstring); ``generated=None`` computes the real row
+    only. The evaluator's random start states are drawn from torch's global generator,
+    seeded with r at each repetition."""
+    rows = []
+    for r in range(settings.repetitions):
+        condition = real.draw(settings.num_samples, [r, 0])
+        second = real.draw(settings.num_samples, [r, 1])
+        gen = generated(condition, r) if generated is not None else None
+        torch.manual_seed(r)
+        reference, _ = evaluate_features(
+            evaluator, condition, settings.batch_size, settings.pad_short
+        )
+        row = {
+            "real": score_set(
+                *evaluate_features(evaluator, second, settings.batch_size, settings.pad_short),
+                second.action,
+                reference,
+                settings,
+                r,
+            )
+        }
+        if gen is not None:
+            row["generated"] = score_set(
+                *evaluate_features(evaluator, gen, settings.batch_size, settings.pad_short),
+                gen.action,
+                reference,
+                settings,
+                r,
+            )
+        rows.append(row)
+        shown = row.get("generated", row["real"])
+        log.info(
+            "repetition %d/%d: %s",
+            r + 1,
+            settings.repetitions,
+            ", ".join(f"{k} {shown[k]:.4f}" for k in SUMMARIZED if k in shown),
+        )
+    return ProtocolResult(
+        metrics=_summaries([row["generated"] for row in rows]) if generated is not None else {},
+        real=_summaries([row["real"] for row in rows]),
+        repetitions=rows,
+        num_samples=settings.num_samples,
+    )
+
+
+@dataclass
+class ForecastResult:
+    """``{"ade", "fde", "apd"}`` as ``{"mean", "ci95"}``, every repetition's values, the
+    inputs scored and those skipped (no frame after the observed ones)."""
+
+    metrics: dict[str, dict[str, float]]
+    repetitions: list[dict[str, float]]
+    num_inputs: int
+    skipped: int
+
+
+def run_forecast_protocol(
+    forecaster: Forecaster,
+    dataset: MotionDataset,
+    observed_frames: int,
+    samples_per_input: int,
+    repetitions: int,
+    batch_size: int,
+    distance: str = "joint",
+) -> ForecastResult:
+    """Best-of-N ADE / FDE and APD over the clips of ``dataset`` (centre crops), with
+    seeds 0..repetitions-1 (batch b of repetition r gets ``chunk_seed(r, b)``)."""
+    if observed_frames < 1:
+        raise ConfigError(f"eval.observed_frames must be at least 1, got {observed_frames}")
+    if samples_per_input < 1 or repetitions < 1 or batch_size < 1:
+        raise ConfigError(
+            "eval.samples_per_input, eval.repetitions and eval.batch_size must be at least 1"
+        )
+    lengths = [min(clip.num_frames, dataset.seq_len) for clip in dataset.clips]
+    usable = [i for i, n in enumerate(lengths) if n > observed_frames]
+    skipped = len(lengths) - len(usable)
+    if skipped:
+        log.warning(
+            "forecasting: %d of %d clips have no frame after the %d observed ones; skipped",
+            skipped,
+            len(lengths),
+            observed_frames,
+        )
+    if not usable:
+        raise BadInputError(
+            f"forecasting: no clip is longer than eval.observed_frames={observed_frames}"
+        )
+    rows = []
+    for r in range(repetitions):
+        metric = ForecastMetrics(distance=distance)
+        for b, part in enumerate(_chunks(len(usable), batch_size)):
+            batch = collate_motion([dataset[i] for i in usable[part]])
+            if batch.rot6d is None:
+                raise ConfigError("forecasting needs data with SMPL rotations, not joints only")
+            observed = MotionBatch(
+                rot6d=batch.rot6d[:, :observed_frames],
+                trans=batch.trans[:, :observed_frames],
+                mask=batch.mask[:, :observed_frames],
+                action=batch.action,
+                length=torch.full_like(batch.length, observed_frames),
+                index=batch.index,
+                fps=batch.fps,
+            )
+            pred = forecaster(observed, batch.length, samples_per_input, chunk_seed(r, b))
+            expected = (batch.batch_size, samples_per_input)
+            if pred.ndim != 5 or pred.shape[:2] != expected or pred.shape[2] < batch.num_frames:
+                raise ValueError(
+                    f"the forecaster returned joints of shape {tuple(pred.shape)}; expected "
+                    f"({expected[0]}, {expected[1]}, T >= {batch.num_frames}, 24, 3)"
+                )
+            with torch.no_grad():
+                target = batch.joints()
+            future = batch.mask & (torch.arange(batch.num_frames) >= observed_frames)[None]
+            metric.update(pred[:, :, : batch.num_frames].float().cpu(), target, future)
+        rows.append({k: float(v) for k, v in metric.compute().items()})
+        log.info(
+            "repetition %d/%d: %s",
+            r + 1,
+            repetitions,
+            ", ".join(f"{k} {v:.4f}" for k, v in rows[-1].items()),
+        )
+    metrics = {key: summarize([row[key] for row in rows]) for key in ("ade", "fde", "apd")}
+    return ForecastResult(metrics, rows, num_inputs=len(usable), skipped=skipped)

@@ -1,0 +1,91 @@
+"""Protocol results as files and logged scalars: metrics.json, metrics.md, the run's loggers."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from lightning.pytorch.loggers import Logger
+
+# Column headers: arrows say which way is better (-> : closer to the real row).
+GENERATION_COLUMNS = {
+    "fid": "FID ↓",
+    "accuracy": "Accuracy ↑",
+    "map": "mAP ↑",
+    "diversity": "Diversity →",
+    "multimodality": "Multimodality →",
+}
+FORECAST_COLUMNS = {"ade": "ADE ↓", "fde": "FDE ↓", "apd": "APD ↑"}
+
+
+def json_safe(value: Any) -> Any:
+    """A copy with NaN and infinities as None (JSON has neither)."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def format_summary(summary: Mapping[str, float]) -> str:
+    """``mean ± ci95`` with three decimals ('-' when undefined)."""
+    mean, ci95 = summary["mean"], summary["ci95"]
+    if not math.isfinite(mean):
+        return "-"
+    return f"{mean:.3f} ± {ci95:.3f}"
+
+
+def markdown_table(
+    rows: Mapping[str, Mapping[str, Mapping[str, float]]], columns: Mapping[str, str]
+) -> str:
+    """A table with one row per entry of ``rows`` (name -> metric -> summary), the
+    columns of ``columns`` that some row has."""
+    shown = [key for key in columns if any(key in row for row in rows.values())]
+    lines = [
+        "| | " + " | ".join(columns[key] for key in shown) + " |",
+        "| --- |" + " --- |" * len(shown),
+    ]
+    for name, row in rows.items():
+        cells = [format_summary(row[key]) if key in row else "" for key in shown]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_results(out: Path, results: Mapping[str, Any], markdown: str) -> tuple[Path, Path]:
+    """``<out>/metrics.json`` and ``<out>/metrics.md``; returns both paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    json_path, md_path = out / "metrics.json", out / "metrics.md"
+    json_path.write_text(json.dumps(json_safe(results), indent=2))
+    md_path.write_text(markdown if markdown.endswith("\n") else markdown + "\n")
+    return json_path, md_path
+
+
+def flat_scalars(sections: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[str, float]:
+    """``{"eval/fid": mean, "eval/fid_ci95": ci95, "eval/real/fid": ...}`` from
+    ``{"metrics": {...}, "real": {...}}`` (undefined values left out)."""
+    scalars = {}
+    for section, metrics in sections.items():
+        prefix = "eval/" if section == "metrics" else f"eval/{section}/"
+        for key, summary in metrics.items():
+            if math.isfinite(summary["mean"]):
+                scalars[f"{prefix}{key}"] = summary["mean"]
+                scalars[f"{prefix}{key}_ci95"] = summary["ci95"]
+    return scalars
+
+
+def log_results(
+    loggers: Iterable[Logger], scalars: Mapping[str, float], hparams: Mapping[str, Any]
+) -> None:
+    """Send the config and the scalars to every logger, and close them."""
+    for logger in loggers:
+        with warnings.catch_warnings():  # the output folder already holds the results
+            warnings.filterwarnings("ignore", message="Experiment logs directory .* exists")
+            logger.log_hyperparams(dict(hparams))
+            logger.log_metrics(dict(scalars), step=0)
+            logger.finalize("success")
