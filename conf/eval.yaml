@@ -58,5 +58,10 @@ eval:
   observed_frames: 10
   samples_per_input: 10
   distance: joint
-  # Passed to the generating stage (its sampling keys: temperature, top_k, ...).
-  sampling: {}
+  # Passed to the generating stage's motion_generator / forecaster (as sample.py's keys:
+  # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off)).
+  sampling:
+    temperature: 1.0
+    top_k: null
+    top_p: null
+    guidance: 1.0

@@ -103,14 +103,12 @@ def test_multi_hot_labels_duplicate_samples_once_per_label():
 
 
 def test_bad_input_and_too_few_samples():
-    with pytest.raises(ValueError, match="at least 2 samples"):
-        metric = Diversity()
-        metric.update(torch.zeros(1, 3))
-        metric.compute()
-    with pytest.raises(ValueError, match="no class has two or more samples"):
-        metric = Multimodality(num_classes=3)
-        metric.update(torch.zeros(2, 3), torch.tensor([0, 1]))
-        metric.compute()
+    diversity = Diversity()
+    diversity.update(torch.zeros(1, 3))
+    assert torch.isnan(diversity.compute())  # undefined, not 0
+    multimodality = Multimodality(num_classes=3)
+    multimodality.update(torch.zeros(2, 3), torch.tensor([0, 1]))
+    assert torch.isnan(multimodality.compute()) and multimodality.classes_scored == 0
     with pytest.raises(ValueError, match=r"labels must be in 0\.\.2"):
         Multimodality(num_classes=3).update(torch.zeros(2, 3), torch.tensor([0, 3]))
     with pytest.raises(ValueError, match="multi-hot"):

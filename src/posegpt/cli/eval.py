@@ -255,6 +255,13 @@ def run_generation(
     if generated is not None:
         rows[name] = result.metrics
     n = settings.repetitions
+    scored = min(s["multimodality_classes"] for row in result.repetitions for s in row.values())
+    note = (
+        f" Multimodality over as few as {scored} of {evaluator.num_classes} classes (those "
+        "with two or more motions in a set)."
+        if scored < evaluator.num_classes
+        else ""
+    )
     markdown = "\n".join(
         [
             f"# Evaluation: {name if generated is not None else 'real motions'}",
@@ -264,7 +271,7 @@ def run_generation(
             f"Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}), "
             f"{settings.num_samples} motions per set. Real motions: {real_desc}. Evaluator: "
             f"{evaluator.description}, hidden_init={evaluator.hidden_init}. Real row: two "
-            "independent draws of real motions. → : closer to the real row is better.",
+            f"independent draws of real motions. → : closer to the real row is better.{note}",
         ]
     )
     results = {
@@ -340,6 +347,7 @@ def _check_config(cfg: DictConfig) -> None:
         raise ConfigError(
             "eval.task=forecast scores a model that forecasts: give ckpt=<its checkpoint>"
         )
+    _settings(cfg)  # the protocol's numbers, checked before any data is loaded
 
 
 @report_user_errors

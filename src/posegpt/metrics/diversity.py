@@ -96,8 +96,8 @@ class Diversity(_FeatureSet):
     """Mean distance of ``num_pairs`` random pairs of features (S_d; 200 in the protocol).
 
     ``update(features, index=None)``: features (B, D); index (B,) the samples' positions
-    in the whole set, which fixes the order the pairs are drawn in under DDP. Needs at
-    least two samples.
+    in the whole set, which fixes the order the pairs are drawn in under DDP. NaN (not
+    defined) for fewer than two samples.
     """
 
     def __init__(self, num_pairs: int = 200, seed: int = 0, **kwargs: Any) -> None:
@@ -110,7 +110,7 @@ class Diversity(_FeatureSet):
         features, _ = self._gathered()
         n = features.shape[0]
         if n < 2:
-            raise ValueError(f"Diversity: needs at least 2 samples, got {n}")
+            return torch.tensor(float("nan"), dtype=torch.float64)
         g = self._generator()
         first = torch.randint(0, n, (self.num_pairs,), generator=g)
         second = torch.randint(0, n, (self.num_pairs,), generator=g)
@@ -125,8 +125,8 @@ class Multimodality(_FeatureSet):
     than two samples (absent from the set, or a single sample, whose only pair is itself)
     is left out: the mean is over the ``pairs_per_class`` pairs of each class that has
     two or more samples, not over ``pairs_per_class * num_classes`` (dividing by every
-    class, as one reference does, biases the value low). :attr:`classes_scored` holds
-    how many classes counted in the last :meth:`compute`.
+    class, as one reference does, biases the value low); NaN when no class has two.
+    :attr:`classes_scored` holds how many classes counted in the last :meth:`compute`.
     """
 
     def __init__(
@@ -161,5 +161,5 @@ class Multimodality(_FeatureSet):
             distances.append((features[first] - features[second]).norm(dim=-1))
         self.classes_scored = len(distances)
         if not distances:
-            raise ValueError("Multimodality: no class has two or more samples")
+            return torch.tensor(float("nan"), dtype=torch.float64)
         return torch.cat(distances).mean()

@@ -12,9 +12,9 @@ For a stage that generates a small set every few validation epochs (the prior)::
     self.log_dict({f"val/{k}": v for k, v in self.generated_score.compute().items()})
     self.generated_score.reset()                      # val/fid, val/accuracy_generated
 
-The evaluator is kept out of the stage's checkpoints and stays in eval mode
-(:class:`~posegpt.metrics.evaluator.MotionEvaluator`); the metric states are sums, so the
-values are correct under DDP (each rank adds its share of real and generated motions).
+The evaluator stays frozen in eval mode and out of the stage's checkpoints (it is held
+outside the module tree and follows the inputs' device); the metric states are sums, so
+the values are correct under DDP (each rank adds its share of real and generated motions).
 """
 
 from __future__ import annotations
@@ -57,10 +57,17 @@ class GeneratedMotionScore(nn.Module):
             evaluator = instantiate(dict(evaluator))
         if not isinstance(evaluator, MotionEvaluator):
             raise TypeError(f"evaluator must be a MotionEvaluator, got {type(evaluator).__name__}")
-        self.evaluator = evaluator
+        # Held outside the module tree: Lightning neither counts it as a module left in eval
+        # mode nor converts its precision, and no state dict sees it; it follows the inputs'
+        # device instead.
+        self.__dict__["_evaluator"] = evaluator
         self.pad_short = pad_short
         self.fid = FrechetDistance(evaluator.feature_dim, reset_real_features=not keep_real)
         self.accuracy = label_accuracy(evaluator.num_classes, multi_label)
+
+    @property
+    def evaluator(self) -> MotionEvaluator:
+        return self._evaluator
 
     @property
     def has_real(self) -> bool:
@@ -80,7 +87,7 @@ class GeneratedMotionScore(nn.Module):
             raise ValueError("GeneratedMotionScore: generated motions need their labels")
         if self.pad_short:
             length = torch.full_like(length, joints.shape[1])
-        out = self.evaluator(joints, length)
+        out = self._evaluator.to(joints.device)(joints, length)
         self.fid.update(out.features, real=real)
         if not real:
             self.accuracy.update(out.logits, action.to(out.logits.device))

@@ -155,5 +155,5 @@ class RealClips:
             [self.crops[(int(i), int(s))] for i, s in zip(chosen, crop_seeds, strict=True)]
         )
         with torch.no_grad():
-            joints = batch.joints()
+            joints = batch.joints().float()
         return MotionSet(joints, batch.action, batch.length, self.fps)
