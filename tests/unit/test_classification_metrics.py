@@ -47,3 +47,32 @@ def test_mean_average_precision_leaves_absent_classes_out():
     reference = np.mean([numpy_average_precision(scores[:, c], target[:, c]) for c in present])
     assert float(metric.compute()) == pytest.approx(reference, rel=1e-5)
     assert metric.classes_scored == 4
+
+
+def test_classifier_scoring_counts_multi_label_hits_with_the_shared_metric():
+    from posegpt.cli.eval import evaluate_classifier
+    from posegpt.data.batch import MotionBatch
+    from posegpt.stages.classifier import ClassifierStage
+
+    torch.manual_seed(0)
+    net = {"_target_": "posegpt.models.classifier.ActionClassifier", "hidden_init": "zeros"}
+    stage = ClassifierStage(net, num_classes=3, multi_label=True).eval()
+    b, t = 6, 8
+    rot6d = torch.zeros(b, t, 24, 6)
+    rot6d[..., 0] = rot6d[..., 3] = 1
+    action = torch.tensor([[1.0, 0, 1], [0, 1, 0], [1, 1, 0], [0, 0, 1], [1, 0, 0], [0, 1, 1]])
+    batch = MotionBatch(
+        rot6d,
+        torch.randn(b, t, 3),
+        torch.ones(b, t, dtype=torch.bool),
+        action,
+        torch.full((b,), t),
+        torch.arange(b),
+        20.0,
+    )
+    results = evaluate_classifier(stage, [batch], ["a", "b", "c"])
+    with torch.no_grad():
+        top = stage(batch).argmax(-1)
+    assert results["accuracy"] == pytest.approx(float(action[torch.arange(b), top].mean()))
+    assert 0 <= results["map"] <= 1 and results["num_clips"] == 6
+    assert np.array(results["confusion"]).sum() == 6
