@@ -41,6 +41,7 @@ def test_motions_reference_and_real_row_with_our_classifier(compose_cfg, tmp_pat
             "trainer=cpu",
             "trainer.max_epochs=1",
             "trainer.limit_train_batches=2",
+            "trainer.log_every_n_steps=1",
         ],
     )
     train(cfg)

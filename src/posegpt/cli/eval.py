@@ -361,7 +361,6 @@ def evaluate(cfg: DictConfig) -> dict:
         if isinstance(module, ClassifierStage):
             return score_classifier(cfg, module, stored)
         name = cfg.get("name") or Path(cfg.ckpt).stem
-        sampling = to_primitive(cfg.eval.sampling)
         if cfg.eval.task == "forecast":
             if not isinstance(module, ForecastingStage):
                 raise CheckpointError(
@@ -374,7 +373,7 @@ def evaluate(cfg: DictConfig) -> dict:
                 "generates motion"
             )
         evaluator = build_evaluator(cfg, device)
-        generator = module.to(device).motion_generator(**sampling)
+        generator = module.to(device).motion_generator(**to_primitive(cfg.eval.sampling))
         source = from_generator(generator, int(cfg.eval.batch_size))
         return run_generation(cfg, evaluator, source, name, fallback_data=stored.get("data"))
     evaluator = build_evaluator(cfg, device)

@@ -50,7 +50,8 @@ class MotionGenerator(Protocol):
 
     ``action`` (N,) class ids or (N, C) multi-hot, ``length`` (N,) frames, ``seed`` an int
     that fixes every random draw -> joints (N, T, 24, 3), T >= max(length), metres, in our
-    frame (y up, facing +z); frames past a motion's length are ignored.
+    frame (y up, facing +z); frames past a motion's length are ignored. Inputs come on the
+    CPU; the output may be on any device.
     """
 
     def __call__(self, action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor: ...
@@ -63,7 +64,8 @@ class Forecaster(Protocol):
     trans (B, K, 3), action, length = K); ``length`` (B,) the total frames wanted (K plus
     the future); ``num_samples`` N; ``seed`` an int that fixes every random draw ->
     joints (B, N, T, 24, 3), T >= max(length): whole motions, the observed frames
-    included, in the world frame of ``observed.joints()``.
+    included, in the world frame of ``observed.joints()``. Inputs come on the CPU; the
+    output may be on any device.
     """
 
     def __call__(
@@ -290,6 +292,14 @@ def run_generation_protocol(
         condition = real.draw(settings.num_samples, [r, 0])
         second = real.draw(settings.num_samples, [r, 1])
         gen = generated(condition, r) if generated is not None else None
+        if r == 0 and gen is not None and gen.joints.shape[1] != condition.joints.shape[1]:
+            log.warning(
+                "generated motions have %d frames, the real ones %d: the evaluator reads "
+                "each set at %s",
+                gen.joints.shape[1],
+                condition.joints.shape[1],
+                "its own last frame" if settings.pad_short else "each motion's length",
+            )
         torch.manual_seed(r)
         reference, _ = evaluate_features(
             evaluator, condition, settings.batch_size, settings.pad_short
