@@ -1,0 +1,122 @@
+"""How the GPT prior is told the action and the length of the motion it generates.
+
+Embeddings of the action (one label, or the sum of the embeddings of the labels of a
+multi-hot vector) and of the length in frames, each ``width`` wide, enter the input of
+the transformer by one of the supplement's three strategies:
+
+- ``token``: added to the first input (the start token), which every later position
+  attends to (the action and the length are constant over time, so one token holds them);
+- ``sum``: added to the input at every position;
+- ``concat``: the input, position, action and length embeddings of every position are
+  concatenated and linearly projected back to ``width`` (the supplement's best).
+
+The action table has one extra row, the *null action*: condition dropout in training
+replaces the action by it, which classifier-free guidance needs at sampling.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from posegpt.models.transformer import DecodingLinear
+
+STRATEGIES = ("token", "sum", "concat")
+
+
+class Conditioning(nn.Module):
+    """Action and length embeddings and their combination with the inputs.
+
+    Args:
+        width: embedding width (the GPT's).
+        num_actions: labels 0..num_actions-1 (row num_actions is the null action).
+        max_frames: longest length embedded (lengths 0..max_frames).
+        strategy: 'token', 'sum' or 'concat'.
+        action, length: condition on the action, on the length.
+    """
+
+    def __init__(
+        self,
+        width: int,
+        num_actions: int,
+        max_frames: int,
+        strategy: str = "concat",
+        action: bool = True,
+        length: bool = True,
+    ) -> None:
+        super().__init__()
+        if strategy not in STRATEGIES:
+            raise ValueError(
+                f"model.prior.conditioning must be one of {', '.join(STRATEGIES)}, got {strategy!r}"
+            )
+        if action and num_actions < 1:
+            raise ValueError("model.prior: action conditioning needs at least one action")
+        self.strategy = strategy
+        self.num_actions = num_actions
+        self.max_frames = max_frames
+        self.action_emb = nn.Embedding(num_actions + 1, width) if action else None
+        self.length_emb = nn.Embedding(max_frames + 1, width) if length else None
+        self.num_conditions = int(action) + int(length)
+        # the (B, 0, width) conditions of an unconditional prior, on the module's device
+        self.register_buffer("nothing", torch.zeros(1, 0, width), persistent=False)
+        self.proj = (
+            DecodingLinear((2 + self.num_conditions) * width, width)
+            if strategy == "concat"
+            else None
+        )
+
+    def forward(
+        self,
+        action: torch.Tensor | None,
+        length: torch.Tensor | None,
+        batch: int,
+        drop: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """The condition embeddings (batch, num_conditions, width).
+
+        action: (B,) labels or (B, C) multi-hot; length: (B,) frames; drop: (B,) bool, True
+        where the action is replaced by the null action (or None).
+        """
+        parts = []
+        if self.action_emb is not None:
+            table = self.action_emb.weight
+            if action is None:
+                raise ValueError("this prior is conditioned on an action; none was given")
+            if action.ndim == 1:
+                emb = self.action_emb(action)
+            else:  # multi-hot: the sum of the embeddings of its labels
+                emb = action.to(table.dtype) @ table[: self.num_actions]
+            if drop is not None:
+                emb = torch.where(drop[:, None], table[self.num_actions], emb)
+            parts.append(emb)
+        if self.length_emb is not None:
+            if length is None:
+                raise ValueError("this prior is conditioned on the length; none was given")
+            parts.append(self.length_emb(length))
+        if not parts:
+            return self.nothing.expand(batch, -1, -1)
+        return torch.stack(parts, 1)
+
+    def combine(
+        self, tokens: torch.Tensor, positions: torch.Tensor, cond: torch.Tensor, first: int
+    ) -> torch.Tensor:
+        """Inputs (B, n, width) of sequence positions first..first+n-1.
+
+        tokens (B, n, width) token embeddings, positions (n, width) their position
+        embeddings, cond (B, num_conditions, width) from :meth:`forward`.
+        """
+        b, n, w = tokens.shape
+        if self.strategy == "concat":
+            parts = [tokens, positions.expand(b, n, w)]
+            if cond.shape[1]:
+                parts.append(cond.flatten(1)[:, None].expand(b, n, cond.shape[1] * w))
+            return self.proj(torch.cat(parts, -1))
+        x = tokens + positions
+        if not cond.shape[1]:
+            return x
+        total = cond.sum(1, keepdim=True)
+        if self.strategy == "sum":
+            return x + total
+        if first > 0:  # token: only the start token carries the condition
+            return x
+        return torch.cat([x[:, :1] + total, x[:, 1:]], 1)

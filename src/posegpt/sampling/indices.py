@@ -1,0 +1,69 @@
+"""Sampling index grids from the GPT prior, with a KV cache (or, for comparison, without)."""
+
+from __future__ import annotations
+
+import torch
+
+from posegpt.errors import ConfigError
+from posegpt.models.gpt import MotionGPT
+from posegpt.sampling.logits import Picker
+from posegpt.stages.vq import evaluating
+
+
+@torch.inference_mode()
+def sample_indices(
+    gpt: MotionGPT,
+    steps: int,
+    action: torch.Tensor | None = None,
+    length: torch.Tensor | None = None,
+    prefix: torch.Tensor | None = None,
+    *,
+    batch: int | None = None,
+    temperature: float = 1.0,
+    top_k: int | None = None,
+    top_p: float | None = None,
+    guidance: float = 1.0,
+    generator: torch.Generator | None = None,
+    use_cache: bool = True,
+) -> torch.Tensor:
+    """Index grids (B, steps, K) drawn step by step (in eval mode, whatever gpt's mode).
+
+    action: (B,) labels or (B, C) multi-hot; length: (B,) target lengths in frames;
+    prefix: (B, P, K) known first steps, kept as they are (P <= steps); batch: B when
+    nothing else gives it. temperature, top_k, top_p shape each draw; guidance != 1 mixes
+    the conditioned and null-action logits (needs a prior trained with cond_dropout > 0);
+    generator makes the draws reproducible. use_cache=False recomputes every position at
+    every step (the reference cost the KV cache removes; same results).
+    """
+    given = [t for t in (action, length, prefix) if t is not None]
+    b = given[0].shape[0] if given else batch
+    if b is None:
+        raise ConfigError("sample_indices: give action, length, prefix or batch")
+    if steps > gpt.max_steps:
+        raise ConfigError(
+            f"sample_indices: {steps} steps exceed model.prior.max_steps={gpt.max_steps}"
+        )
+    if guidance != 1.0 and gpt.cond_dropout == 0:
+        raise ConfigError(
+            "guidance needs a prior trained with model.prior.cond_dropout > 0 (its null "
+            "action is untrained otherwise)"
+        )
+    pick = Picker(temperature, top_k, top_p, guidance, generator)
+    device = gpt.start.device
+    with evaluating(gpt):
+        cond = gpt.condition(action, length, b)
+        if pick.guided:
+            drop = torch.ones(b, dtype=torch.bool, device=device)
+            cond = torch.cat([cond, gpt.condition(action, length, b, drop)])
+        rows = cond.shape[0]
+        grid = torch.empty(rows, steps, gpt.num_codebooks, dtype=torch.long, device=device)
+        known = 0
+        if prefix is not None:
+            known = prefix.shape[1]
+            if known > steps:
+                raise ConfigError(f"sample_indices: a prefix of {known} steps exceeds {steps}")
+            grid[:, :known] = prefix.repeat(rows // b, 1, 1)
+        cache = gpt.new_cache(steps) if use_cache else None
+        for t in range(known, steps):
+            grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
+    return grid[:b]

@@ -1,0 +1,290 @@
+"""The GPT prior: KV cache against full recompute, heads, conditioning, training, init."""
+
+import pytest
+import torch
+from torch import nn
+
+from posegpt.metrics.tokens import TokenMetrics, masked_nll
+from posegpt.models.gpt import HEADS, MotionGPT
+from posegpt.models.transformer import DecodingLinear, TransformerBlock
+from posegpt.sampling import sample_indices
+from posegpt.utils.optim import decay_groups
+
+K, V, ACTIONS = 2, 16, 5
+STRATEGIES = ("token", "sum", "concat")
+
+
+def tiny_gpt(head="autoregressive", conditioning="concat", **kwargs) -> MotionGPT:
+    torch.manual_seed(0)
+    kwargs = {
+        "width": 32,
+        "num_layers": 2,
+        "heads": 2,
+        "head_dim": 8,
+        "ff_dim": 64,
+        "dropout": 0.0,
+        "max_steps": 24,
+        "max_frames": 64,
+        **kwargs,
+    }
+    return MotionGPT(K, V, ACTIONS, conditioning=conditioning, head=head, **kwargs)
+
+
+def grid(b=3, t=7, seed=1) -> torch.Tensor:
+    return torch.randint(0, V, (b, t, K), generator=torch.Generator().manual_seed(seed))
+
+
+class TeacherForcing:
+    """A picker that records the logits it sees and answers with the known indices."""
+
+    def __init__(self, target: torch.Tensor, independent: bool) -> None:
+        self.target, self.independent = target, independent
+        self.logits: list[torch.Tensor] = []
+        self.t = self.k = 0
+
+    def __call__(self, logits: torch.Tensor) -> torch.Tensor:
+        self.logits.append(logits.clone())
+        if self.independent:
+            return self.target[:, self.t]
+        out = self.target[:, self.t, self.k]
+        self.k = (self.k + 1) % K
+        return out
+
+    def per_step(self) -> torch.Tensor:
+        """(B, T, K, V) from what was recorded."""
+        if self.independent:
+            return torch.stack(self.logits, 1)
+        return torch.stack(self.logits, 1).unflatten(1, (-1, K))
+
+
+def decode_teacher_forced(gpt: MotionGPT, target: torch.Tensor, cond, use_cache: bool):
+    gpt.eval()
+    pick = TeacherForcing(target, gpt.head.__class__.__name__ == "IndependentHeads")
+    cache = gpt.new_cache(target.shape[1]) if use_cache else None
+    with torch.inference_mode():
+        for t in range(target.shape[1]):
+            pick.t = t
+            out = gpt.next_indices(target[:, :t], cond, cache, pick)
+            assert torch.equal(out, target[:, t])
+    return pick.per_step()
+
+
+@pytest.mark.parametrize("head", HEADS)
+@pytest.mark.parametrize("conditioning", STRATEGIES)
+def test_cached_decoding_matches_full_recompute_and_the_training_pass(head, conditioning):
+    gpt = tiny_gpt(head, conditioning)
+    target = grid()
+    action, length = torch.tensor([0, 3, 4]), torch.tensor([14, 9, 13])
+    cond = gpt.condition(action, length, 3)
+    cached = decode_teacher_forced(gpt, target, cond, use_cache=True)
+    full = decode_teacher_forced(gpt, target, cond, use_cache=False)
+    assert cached.shape == (3, 7, K, V)
+    torch.testing.assert_close(cached, full, atol=1e-5, rtol=0)
+    # the teacher-forced training pass gives the logits that step-by-step sampling sees
+    with torch.no_grad():
+        trained = gpt.eval()(target, action, length)
+    torch.testing.assert_close(cached, trained, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("head", HEADS)
+def test_same_samples_with_and_without_the_cache_for_a_seed(head):
+    gpt = tiny_gpt(head)
+    action, length = torch.tensor([1, 2]), torch.tensor([20, 40])
+    runs = [
+        sample_indices(
+            gpt,
+            12,
+            action,
+            length,
+            temperature=1.3,
+            top_k=10,
+            top_p=0.95,
+            generator=torch.Generator().manual_seed(7),
+            use_cache=use_cache,
+        )
+        for use_cache in (True, False)
+    ]
+    assert runs[0].shape == (2, 12, K) and runs[0].max() < V
+    assert torch.equal(runs[0], runs[1])
+    again = sample_indices(
+        gpt,
+        12,
+        action,
+        length,
+        temperature=1.3,
+        top_k=10,
+        top_p=0.95,
+        generator=torch.Generator().manual_seed(7),
+    )
+    assert torch.equal(again, runs[0])
+    other = sample_indices(gpt, 12, action, length, generator=torch.Generator().manual_seed(8))
+    assert not torch.equal(other, runs[0])
+
+
+def test_a_prefix_is_kept_and_continued():
+    gpt = tiny_gpt()
+    prefix = grid(2, 4)
+    out = sample_indices(
+        gpt,
+        9,
+        torch.tensor([0, 1]),
+        torch.tensor([18, 18]),
+        prefix,
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert out.shape == (2, 9, K) and torch.equal(out[:, :4], prefix)
+
+
+def test_chunks_fed_to_a_cached_block_equal_one_full_pass():
+    torch.manual_seed(0)
+    block = TransformerBlock(2, 16, 2, 8, 32, 0.0, causal=True, linear=DecodingLinear).eval()
+    x = torch.randn(2, 9, 16)
+    with torch.no_grad():
+        full = block(x, None)
+        cache = block.new_cache(9)
+        parts = [block(x[:, a:b], None, cache) for a, b in ((0, 3), (3, 4), (4, 8), (8, 9))]
+    torch.testing.assert_close(torch.cat(parts, 1), full, atol=1e-6, rtol=0)
+    with pytest.raises(ValueError, match="exceed"):
+        block(x[:, :1], None, cache)
+    with pytest.raises(ValueError, match="causal"):
+        TransformerBlock(1, 16, 2, 8, 32, 0.0, causal=False).new_cache(4)
+
+
+def test_decoding_linear_equals_linear_and_follows_weight_updates():
+    torch.manual_seed(0)
+    fast, ref = DecodingLinear(8, 5), nn.Linear(8, 5)
+    ref.load_state_dict(fast.state_dict())
+    x = torch.randn(3, 4, 8)
+    with torch.no_grad():
+        torch.testing.assert_close(fast(x), ref(x))
+        fast.weight.add_(1.0)
+        ref.weight.add_(1.0)
+        torch.testing.assert_close(fast(x[:1, :1]), ref(x[:1, :1]))
+    assert fast(x).requires_grad  # with autograd on it is nn.Linear
+    assert set(fast.state_dict()) == {"weight", "bias"}
+
+
+@pytest.mark.parametrize(
+    "head,conditioning",
+    [
+        ("autoregressive", "concat"),
+        ("independent", "concat"),
+        ("flattened", "concat"),
+        ("autoregressive", "token"),
+        ("autoregressive", "sum"),
+    ],
+)
+def test_each_head_and_strategy_learns_a_batch(head, conditioning):
+    gpt = tiny_gpt(head, conditioning, cond_dropout=0.1).train()
+    # two actions with their own deterministic index patterns
+    target = torch.stack([torch.arange(8) % V, (3 * torch.arange(8) + 5) % V], 0)
+    target = torch.stack([target, target.flip(-1)], -1).repeat(4, 1, 1)  # (8, 8, K)
+    action = torch.tensor([0, 1]).repeat(4)
+    length = torch.full((8,), 16)
+    mask = torch.ones(8, 8, dtype=torch.bool)
+    mask[0, 6:] = False
+    optimizer = torch.optim.AdamW(decay_groups(gpt, 0.01), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        loss = masked_nll(gpt(target, action, length), target, mask).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses[::10]
+
+
+def test_condition_embeddings_multi_hot_null_and_dropout():
+    gpt = tiny_gpt(cond_dropout=0.5)
+    table = gpt.cond.action_emb.weight
+    hot = torch.tensor([[1.0, 0, 1.0, 0, 0]])
+    cond = gpt.condition(hot, torch.tensor([10]), 1)
+    torch.testing.assert_close(cond[0, 0], table[0] + table[2])
+    torch.testing.assert_close(cond[0, 1], gpt.cond.length_emb.weight[10])
+    dropped = gpt.condition(torch.tensor([3]), torch.tensor([10]), 1, torch.tensor([True]))
+    torch.testing.assert_close(dropped[0, 0], table[ACTIONS])
+    torch.manual_seed(0)
+    gpt.train()
+    target, action, length = grid(64, 3), torch.zeros(64, dtype=torch.long), torch.full((64,), 6)
+    a = gpt(target, action, length)
+    gpt.eval()
+    b = gpt(target, action, length)
+    changed = (a - b).abs().flatten(1).amax(1) > 1e-6  # rows whose action was dropped
+    assert 10 < int(changed.sum()) < 54
+    none = tiny_gpt(action_cond=False, length_cond=False, conditioning="sum")
+    assert none.condition(None, None, 4).shape == (4, 0, 32)
+    assert sample_indices(none, 3, batch=2).shape == (2, 3, K)
+
+
+def test_guidance_mixes_conditioned_and_null_logits():
+    gpt = tiny_gpt(cond_dropout=0.2)
+    out = sample_indices(
+        gpt,
+        5,
+        torch.tensor([1, 2]),
+        torch.tensor([9, 9]),
+        guidance=3.0,
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert out.shape == (2, 5, K)
+    with pytest.raises(ValueError, match="cond_dropout"):
+        sample_indices(tiny_gpt(), 5, torch.tensor([1]), torch.tensor([9]), guidance=2.0)
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="model.prior.head"):
+        tiny_gpt(head="mlp")
+    with pytest.raises(ValueError, match="model.prior.conditioning"):
+        tiny_gpt(conditioning="film")
+    with pytest.raises(ValueError, match="divisible"):
+        tiny_gpt(width=33)
+    with pytest.raises(ValueError, match="max_steps"):
+        sample_indices(tiny_gpt(), 25, torch.tensor([0]), torch.tensor([9]))
+    with pytest.raises(ValueError, match="max_steps"):
+        tiny_gpt()(grid(1, 26), torch.tensor([0]), torch.tensor([9]))
+    with pytest.raises(ValueError, match="temperature"):
+        sample_indices(tiny_gpt(), 3, torch.tensor([0]), torch.tensor([9]), temperature=0)
+
+
+def test_init_and_weight_decay_groups():
+    gpt = tiny_gpt(num_layers=4)
+    proj = gpt.blocks.layers[0].attn.proj.weight
+    qkv = gpt.blocks.layers[0].attn.qkv.weight
+    assert proj.std() < 0.6 * qkv.std()  # residual projections scaled by 1/sqrt(2 layers)
+    assert gpt.blocks.layers[0].attn.qkv.bias.abs().max() == 0
+    extra = gpt.head.extra[0].weight  # starts as the independent head for codebook 1
+    first = gpt.head.emb_dim
+    assert torch.equal(extra[:, first : first + V], torch.eye(V))
+    decay, keep = decay_groups(gpt, 0.1)
+    decayed = {id(p) for p in decay["params"]}
+    assert id(qkv) in decayed and id(gpt.head.proj.weight) in decayed
+    for p in (
+        gpt.tok_emb.weight,
+        gpt.pos_emb,
+        gpt.start,
+        gpt.ln_f.weight,
+        gpt.cond.action_emb.weight,
+    ):
+        assert id(p) not in decayed
+    assert keep["weight_decay"] == 0.0
+    assert len(decay["params"]) + len(keep["params"]) == len(list(gpt.parameters()))
+
+
+def test_token_metrics_against_a_direct_computation():
+    torch.manual_seed(0)
+    logits, target = torch.randn(2, 4, K, V), grid(2, 4)
+    mask = torch.tensor([[1, 1, 1, 0], [1, 1, 0, 0]], dtype=torch.bool)
+    metric = TokenMetrics()
+    metric.update(logits[:1], target[:1], mask[:1])
+    metric.update(logits[1:], target[1:], mask[1:])
+    out = metric.compute()
+    nll, hits = [], []
+    for b in range(2):
+        for t in range(4):
+            if mask[b, t]:
+                for k in range(K):
+                    nll.append(-logits[b, t, k].log_softmax(-1)[target[b, t, k]])
+                    hits.append(float(logits[b, t, k].argmax() == target[b, t, k]))
+    torch.testing.assert_close(out["loss"], torch.stack(nll).mean())
+    torch.testing.assert_close(out["perplexity"], torch.stack(nll).mean().exp())
+    assert out["token_accuracy"].item() == pytest.approx(sum(hits) / len(hits))
