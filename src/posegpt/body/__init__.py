@@ -15,12 +15,14 @@ from posegpt.body.rotations import (
 )
 from posegpt.body.skeleton import NUM_JOINTS, Skeleton, smpl_skeleton
 from posegpt.body.transforms import (
+    canonical_frame,
     canonicalize,
     heading_angle,
     mirror,
     resample,
     root_to_origin,
     rotate_global,
+    uncanonicalize,
     zup_to_yup,
 )
 
@@ -30,6 +32,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "axis_angle_to_quat",
     "axis_angle_to_rot6d",
+    "canonical_frame",
     "canonicalize",
     "forward_kinematics",
     "forward_kinematics_matrix",
@@ -45,6 +48,7 @@ __all__ = [
     "rot6d_to_matrix",
     "rotate_global",
     "smpl_skeleton",
+    "uncanonicalize",
     "yaw_matrix",
     "zup_to_yup",
 ]

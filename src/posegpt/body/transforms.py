@@ -54,6 +54,18 @@ def zup_to_yup(
     return rotate_global(rotmat, trans, rot, skeleton)
 
 
+def canonical_frame(
+    rotmat: torch.Tensor, trans: torch.Tensor, skeleton: Skeleton | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The yaw rotation (..., 3, 3) and ground shift (..., 3) that :func:`canonicalize`
+    applies to a motion rotmat (..., T, J, 3, 3), trans (..., T, 3): the canonical motion
+    is ``rotate_global(motion, rot)`` with ``shift`` subtracted from its translation."""
+    rot = yaw_matrix(-heading_angle(rotmat[..., 0, 0, :, :]))
+    root0 = (rot @ (trans[..., 0, :] + _root_rest(skeleton, trans)).unsqueeze(-1)).squeeze(-1)
+    shift = root0 * torch.tensor([1.0, 0.0, 1.0], dtype=trans.dtype, device=trans.device)
+    return rot, shift
+
+
 def canonicalize(
     rotmat: torch.Tensor, trans: torch.Tensor, skeleton: Skeleton | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -61,11 +73,23 @@ def canonicalize(
 
     rotmat (T, J, 3, 3), trans (T, 3).
     """
-    yaw = heading_angle(rotmat[0, 0])
-    rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(-yaw), skeleton)
-    root0 = trans[0] + _root_rest(skeleton, trans)
-    shift = torch.stack([root0[0], torch.zeros_like(root0[1]), root0[2]])
+    rot, shift = canonical_frame(rotmat, trans, skeleton)
+    rotmat, trans = rotate_global(rotmat, trans, rot, skeleton)
     return rotmat, trans - shift
+
+
+def uncanonicalize(
+    rotmat: torch.Tensor,
+    trans: torch.Tensor,
+    rot: torch.Tensor,
+    shift: torch.Tensor,
+    skeleton: Skeleton | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Undo :func:`canonicalize` with the frame (rot, shift) of :func:`canonical_frame`:
+    puts a motion generated in the canonical frame back where the original motion was.
+    rotmat (..., T, J, 3, 3), trans (..., T, 3), rot (..., 3, 3), shift (..., 3)."""
+    back = rot.transpose(-1, -2)[..., None, :, :]
+    return rotate_global(rotmat, trans + shift[..., None, :], back, skeleton)
 
 
 def root_to_origin(joints: torch.Tensor) -> torch.Tensor:
