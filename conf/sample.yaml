@@ -1,7 +1,8 @@
 # Primary config of `python sample.py`.
 #   python sample.py num_samples=8 action=jump            real clips of data=... (reference motions)
-# ckpt=null draws reference motions from the dataset; a generating checkpoint (the prior
-# stage) samples new ones.
+#   python sample.py ckpt=<prior ckpt> action=jump num_samples=4 length=80
+#   python sample.py ckpt=<prior ckpt> action=turn observed=clip.npz observed_frames=10
+# ckpt=null draws reference motions from the dataset; a prior checkpoint samples new ones.
 defaults:
   - _self_
   - hydra: default
@@ -15,9 +16,26 @@ seed: 0
 ckpt: null
 split: val
 num_samples: 8
-# Action name or id; null draws from every action.
+# Action name or id (a list sets several labels on multi-label data); null: every action
+# in turn.
 action: null
+# Frames per generated motion; null: the prior's training crop length (its data.seq_len).
+length: null
+# An npz motion to continue: `poses` (T, 72) axis-angle or `rot6d` (T, 24, 6), `trans`
+# (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.
+observed: null
+observed_frames: null
+# Sampling: temperature > 0, top_k (null: all codes), top_p (null: no nucleus cut),
+# guidance (classifier-free; 1 = off; needs a prior trained with cond_dropout > 0).
+temperature: 1.0
+top_k: null
+top_p: null
+guidance: 1.0
+# auto (cuda when available) | cpu | cuda
+device: auto
 # Where samples.npz and the renderings go.
 out: ${paths.output_dir}
+# npz | bvh (also one BVH file per motion)
+format: npz
 # gif | mp4 | none
 render: gif

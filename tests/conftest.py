@@ -37,9 +37,14 @@ def cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("cache")
 
 
-@pytest.fixture
-def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
-    """Compose a primary config as the CLI would, with every path under tmp_path."""
+def compose_config(
+    root: Path,
+    cache_dir: Path,
+    config_name: str = "train",
+    overrides: list[str] | None = None,
+    run: str = "run",
+):
+    """Compose a primary config as the CLI would, with every path under ``root``."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
@@ -47,20 +52,54 @@ def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
 
     import posegpt.cli  # noqa: F401  (registers resolvers)
 
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=overrides or [], return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.root_dir = str(root)
+        cfg.paths.log_dir = str(root / "logs")
+        cfg.paths.cache_dir = str(cache_dir)
+        cfg.paths.output_dir = str(root / run)
+        del cfg["hydra"]
+    return cfg
+
+
+@pytest.fixture
+def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
+    """Compose a primary config as the CLI would, with every path under tmp_path."""
+    from hydra.core.global_hydra import GlobalHydra
+
     def _compose(config_name: str = "train", overrides: list[str] | None = None, run: str = "run"):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            cfg = compose(
-                config_name=config_name, overrides=overrides or [], return_hydra_config=True
-            )
-        HydraConfig.instance().set_config(cfg)
-        with open_dict(cfg):
-            cfg.paths.root_dir = str(tmp_path)
-            cfg.paths.log_dir = str(tmp_path / "logs")
-            cfg.paths.cache_dir = str(cache_dir)
-            cfg.paths.output_dir = str(tmp_path / run)
-            del cfg["hydra"]
-        return cfg
+        return compose_config(tmp_path, cache_dir, config_name, overrides, run)
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+# A tiny causal VQ, trained for a few steps: enough to encode and decode for the prior.
+TINY_VQ = [
+    *TINY_DATA,
+    "stage=vq",
+    "logger=none",
+    "trainer=cpu",
+    "trainer.max_epochs=1",
+    "trainer.limit_train_batches=3",
+    "trainer.num_sanity_val_steps=0",
+    "data.seq_len=32",
+    "model.vq.causal=true",
+    "callbacks.reconstruction_videos.every_n_epochs=0",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_vq_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> Path:
+    """A stage=vq checkpoint of the tiny causal VQ, trained once per session."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train
+
+    root = tmp_path_factory.mktemp("tiny_vq")
+    train(compose_config(root, cache_dir, "train", TINY_VQ))
+    GlobalHydra.instance().clear()
+    return root / "run" / "checkpoints" / "last.ckpt"

@@ -40,3 +40,35 @@ vq_optim:
   schedule: constant
   batch_size: 64
   max_epochs: 1000
+# The reference README's generator command: 8 layers, 4 heads, width 256 (its default
+# gpt_nembd, so heads of 64) with minGPT's 4x feed-forward, dropout 0.2 on embeddings,
+# attention and residuals, a 512-step block, class and length conditioning added at every
+# step by concatenation (embed_every_step 1, concat_emb 1), independent heads without bias
+# (autoreg_pq is left at 0), 64-frame crops; its train_gpt.py defaults: Adam, lr 1e-5,
+# batch 32.
+prior:
+  _target_: posegpt.models.gpt.MotionGPT
+  width: 256
+  num_layers: 8
+  heads: 4
+  head_dim: 64
+  ff_dim: 1024
+  dropout: 0.2
+  max_steps: 512
+  max_frames: 1023
+  conditioning: concat
+  head: independent
+  action_cond: true
+  length_cond: true
+  cond_dropout: 0.0
+prior_optim:
+  seq_len: 64
+  lr: 1.0e-5
+  betas: [0.9, 0.999]
+  weight_decay: 0.0
+  warmup_steps: 0
+  schedule: constant
+  batch_size: 32
+  max_epochs: 1000
+  token_copies: 8
+  video_every_n_epochs: 50

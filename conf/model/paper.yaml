@@ -39,3 +39,33 @@ vq_optim:
   schedule: constant
   batch_size: 64
   max_epochs: 1000
+# G: 8 layers, attention 4 heads of dim 256, input width 256, dropout 0.2, learned 1-D
+# positions, action and length embeddings concatenated with the input (the supplement's
+# best strategy), the auto-regressive head over the K indices; Adam, lr 5e-5, default
+# betas. (Not in the supplement: the feed-forward width, 4 x 256 as in minGPT, batch 32.)
+prior:
+  _target_: posegpt.models.gpt.MotionGPT
+  width: 256
+  num_layers: 8
+  heads: 4
+  head_dim: 256
+  ff_dim: 1024
+  dropout: 0.2
+  max_steps: 512
+  max_frames: 1024
+  conditioning: concat
+  head: autoregressive
+  action_cond: true
+  length_cond: true
+  cond_dropout: 0.0
+prior_optim:
+  seq_len: 64
+  lr: 5.0e-5
+  betas: [0.9, 0.999]
+  weight_decay: 0.0
+  warmup_steps: 0
+  schedule: constant
+  batch_size: 32
+  max_epochs: 1000
+  token_copies: 8
+  video_every_n_epochs: 50

@@ -36,3 +36,30 @@ vq_optim:
   schedule: cosine
   batch_size: 32
   max_epochs: 40
+# The GPT prior: K, V come from the VQ checkpoint, the number of actions from the data.
+prior:
+  _target_: posegpt.models.gpt.MotionGPT
+  width: 128
+  num_layers: 4
+  heads: 4
+  head_dim: 32
+  ff_dim: 512
+  dropout: 0.1
+  max_steps: 128
+  max_frames: 256
+  conditioning: concat
+  head: autoregressive
+  action_cond: true
+  length_cond: true
+  cond_dropout: 0.1
+prior_optim:
+  seq_len: 64
+  lr: 1.0e-3
+  betas: [0.9, 0.95]
+  weight_decay: 0.05
+  warmup_steps: 100
+  schedule: cosine
+  batch_size: 32
+  max_epochs: 150
+  token_copies: 8
+  video_every_n_epochs: 50

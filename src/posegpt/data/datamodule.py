@@ -11,7 +11,7 @@ that are canonicalised (first frame facing +z above the origin), augmented in tr
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import lightning as L
 import numpy as np
@@ -105,6 +105,11 @@ class MotionDataModule(L.LightningDataModule):
         multi_label: labels are multi-hot vectors (BABEL).
         on_bad: 'error' (stop with a message naming the clip) or 'skip' (count and go on).
         seed: the seed of shuffling, crops and augmentation.
+        tokens: how a stage that trains on VQ indices (the prior) gets them: 'online'
+            (it encodes every training batch) or 'cache' (it encodes ``token_copies``
+            augmented crops of every clip once, and the training loader serves those, see
+            :meth:`serve_train_items`).
+        token_copies: augmented copies per clip in the token cache.
     """
 
     def __init__(
@@ -123,8 +128,14 @@ class MotionDataModule(L.LightningDataModule):
         multi_label: bool = False,
         on_bad: str = "error",
         seed: int = 0,
+        tokens: str = "online",
+        token_copies: int = 1,
     ) -> None:
         super().__init__()
+        if tokens not in ("online", "cache"):
+            raise ConfigError(f"data.tokens must be 'online' or 'cache', got {tokens!r}")
+        if token_copies < 1:
+            raise ConfigError(f"data.token_copies must be at least 1, got {token_copies}")
         if len(class_names) != num_classes:
             raise ConfigError(
                 f"data.class_names has {len(class_names)} names but data.num_classes is {num_classes}"
@@ -152,6 +163,9 @@ class MotionDataModule(L.LightningDataModule):
         self.multi_label = multi_label
         self.on_bad = on_bad
         self.seed = seed
+        self.tokens = tokens
+        self.token_copies = int(token_copies)
+        self.train_items: tuple[Dataset, Callable[[list], object]] | None = None
         self.datasets: dict[str, MotionDataset] = {}
         self.skipped: dict[str, SkipReport] = {}
 
@@ -227,8 +241,18 @@ class MotionDataModule(L.LightningDataModule):
         for split in needed:
             self.dataset(split)
 
+    def serve_train_items(self, dataset: Dataset, collate_fn: Callable[[list], object]) -> None:
+        """Serve training batches of ``collate_fn`` over ``dataset`` (one item per training
+        clip, keyed ``(clip index, sample seed)`` like :class:`MotionDataset`) instead of
+        motion crops: the prior stage's cached VQ indices."""
+        if len(dataset) != len(self.dataset("train")):
+            raise ValueError("serve_train_items: the dataset must have one item per training clip")
+        self.train_items = (dataset, collate_fn)
+
     def _loader(self, split: str, train: bool) -> DataLoader:
-        dataset = self.dataset(split)
+        dataset, collate_fn = self.dataset(split), collate_motion
+        if train and self.train_items is not None:
+            dataset, collate_fn = self.train_items
         if len(dataset) == 0:
             raise BadInputError(f"{type(self).__name__}: the {split} split has no clips")
         sampler = SeededSampler(len(dataset), self.seed, shuffle=train, augment=train)
@@ -238,7 +262,7 @@ class MotionDataModule(L.LightningDataModule):
             batch_size=batch_size,
             sampler=sampler,
             num_workers=self.num_workers,
-            collate_fn=collate_motion,
+            collate_fn=collate_fn,
             # Its own generator: starting an epoch's iterator then draws nothing from the
             # global RNG, whose state EpochSeed controls (exact resume).
             generator=torch.Generator().manual_seed(self.seed),

@@ -1,0 +1,43 @@
+# @package _global_
+# The GPT prior over the indices of a frozen VQ (PoseGPT's second stage).
+#   python train.py stage=prior data=synthetic model=tiny vq_ckpt=<stage=vq run>/checkpoints/last.ckpt
+stage:
+  name: prior
+  monitor: val/loss
+  mode: min
+  module:
+    _target_: posegpt.stages.prior.PriorStage
+    net: ${model.prior}
+    vq_ckpt: ${vq_ckpt}
+    num_classes: ${data.num_classes}
+    class_names: ${data.class_names}
+    multi_label: ${data.multi_label}
+    lr: ${model.prior_optim.lr}
+    betas: ${model.prior_optim.betas}
+    weight_decay: ${model.prior_optim.weight_decay}
+    warmup_steps: ${model.prior_optim.warmup_steps}
+    schedule: ${model.prior_optim.schedule}
+    token_cache_dir: ${paths.cache_dir}/tokens
+# The stage=vq checkpoint whose frozen encoder and decoder the prior works with.
+vq_ckpt: null
+data:
+  batch_size: ${model.prior_optim.batch_size}
+  seq_len: ${model.prior_optim.seq_len}
+  # cache: encode token_copies augmented crops of every training clip once (rebuilt when
+  # the VQ checkpoint or the data change); online: encode every training batch.
+  tokens: cache
+  token_copies: ${model.prior_optim.token_copies}
+trainer:
+  max_epochs: ${model.prior_optim.max_epochs}
+  gradient_clip_val: 1.0
+callbacks:
+  sample_videos:
+    _target_: posegpt.viz.callbacks.SampleVideos
+    every_n_epochs: ${model.prior_optim.video_every_n_epochs}
+    # frames per sample (null: data.seq_len); one video per action, the first max_actions
+    length: null
+    max_actions: 12
+    temperature: 1.0
+    top_k: null
+    top_p: null
+    seed: ${seed}
