@@ -124,3 +124,94 @@ def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
     assert len(sweeps) == 1
     assert sorted(p.name for p in sweeps[0].iterdir() if p.is_dir()) == ["0", "1"]
     assert (sweeps[0] / "multirun.yaml").is_file()
+
+
+def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys):
+    from tests.conftest import TINY_VQ
+
+    vq_run, prior_run = tmp_path / "vq", tmp_path / "prior"
+    proc = cli("train.py", *TINY_VQ, f"hydra.run.dir={vq_run}", env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = cli(
+        "train.py",
+        *TINY_DATA,
+        "stage=prior",
+        "model=tiny",
+        f"vq_ckpt={vq_run / 'checkpoints' / 'last.ckpt'}",
+        "trainer=cpu",
+        "trainer.max_epochs=1",
+        "trainer.limit_train_batches=3",
+        "trainer.num_sanity_val_steps=0",
+        "data.seq_len=32",
+        "data.token_copies=2",
+        "logger=csv",
+        "callbacks.sample_videos.every_n_epochs=0",
+        f"hydra.run.dir={prior_run}",
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((prior_run / "summary.json").read_text())
+    assert {"val/loss", "val/token_accuracy", "val/perplexity"} <= summary["metrics"].keys()
+
+    clip = tmp_path / "clip.npz"
+    rng = np.random.default_rng(0)
+    poses = (0.2 * rng.standard_normal((12, 72))).astype(np.float32)
+    walk = np.cumsum(0.02 * rng.standard_normal((12, 3)), 0)
+    trans = (walk + np.array([0.0, 0.9, 0.0])).astype(np.float32)
+    np.savez(clip, poses=poses, trans=trans)
+    out = tmp_path / "samples"
+    proc = cli(
+        "sample.py",
+        f"ckpt={prior_run / 'checkpoints' / 'last.ckpt'}",
+        "action=jump",
+        "num_samples=2",
+        "length=23",
+        f"observed={clip}",
+        "observed_frames=5",
+        "temperature=0.9",
+        "top_k=20",
+        "top_p=0.9",
+        "seed=3",
+        "format=bvh",
+        f"out={out}",
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(out / "samples.npz") as data:
+        assert data["joints"].shape == (2, 23, 24, 3) and data["joints"].dtype == np.float32
+        assert data["poses"].shape == (2, 23, 72) and data["trans"].shape == (2, 23, 3)
+        assert data["action"].tolist() == [2, 2] and data["length"].tolist() == [23, 23]
+        assert float(data["fps"]) == 20.0
+        assert np.array_equal(data["trans"][:, :5], np.broadcast_to(trans[:5], (2, 5, 3)))
+        assert np.allclose(data["poses"][:, :5], poses[:5], atol=1e-5)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [
+        "sample_000_jump.bvh",
+        "sample_000_jump.gif",
+        "sample_001_jump.bvh",
+        "sample_001_jump.gif",
+        "samples.npz",
+    ]
+    bvh = (out / "sample_000_jump.bvh").read_text()
+    assert bvh.startswith("HIERARCHY\nROOT pelvis") and "Frames: 23" in bvh
+
+    # in process (no interpreter start-up): from scratch, every action in turn
+    from posegpt.cli.sample import sample
+
+    prior = prior_run / "checkpoints" / "last.ckpt"
+    scratch = tmp_path / "scratch"
+    cfg = compose_cfg("sample", [f"ckpt={prior}", "num_samples=3", "render=none", f"out={scratch}"])
+    with np.load(sample(cfg)) as data:
+        assert data["action"].tolist() == [0, 1, 2] and data["joints"].shape == (3, 32, 24, 3)
+    for overrides, message in (
+        ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
+        ([f"ckpt={prior}", "guidance=-1"], "guidance must be non-negative"),
+        ([f"ckpt={prior}", "length=400"], "length 400 exceeds what the models cover"),
+        ([f"ckpt={prior}", "observed_frames=3"], "observed_frames needs observed="),
+        ([f"ckpt={prior}", "action=[walk,run]"], "this data has one label per clip"),
+        ([f"ckpt={prior}", "top_p=0"], "top_p must be in"),
+    ):
+        with pytest.raises(SystemExit) as stop:
+            sample(compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"]))
+        assert stop.value.code == 2
+        assert message in capsys.readouterr().err, message

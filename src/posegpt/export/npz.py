@@ -1,10 +1,16 @@
-"""The samples file format: ``samples.npz``, read by eval.py and by users' own tools."""
+"""The samples file format (``samples.npz``, read by eval.py and by users' own tools), and
+the motion files sample.py continues (``observed=...``)."""
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from posegpt.body.rotations import axis_angle_to_rot6d
+from posegpt.errors import BadInputError
 
 
 def write_samples(
@@ -53,3 +59,46 @@ def read_samples(path: str | Path) -> dict[str, np.ndarray]:
     """Read a samples file (no pickle)."""
     with np.load(path, allow_pickle=False) as data:
         return {key: data[key] for key in data.files}
+
+
+def read_motion(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """One motion from an npz (no pickle): ``poses`` (T, 72) or (T, 24, 3) SMPL
+    axis-angle, or ``rot6d`` (T, 24, 6) or (T, 144); ``trans`` (T, 3) metres, y-up;
+    optional ``fps``. Returns rot6d (T, 24, 6), trans (T, 3), fps (None when absent).
+    Bad files raise BadInputError naming the file and the key."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise BadInputError(f"{path}: cannot be read as an npz motion ({err})") from err
+    if "trans" not in arrays or not ({"poses", "rot6d"} & arrays.keys()):
+        raise BadInputError(
+            f"{path}: needs 'trans' and 'poses' (axis-angle) or 'rot6d'; it has {sorted(arrays)}"
+        )
+    trans = np.asarray(arrays["trans"], dtype=np.float32)
+    frames = trans.shape[0] if trans.ndim == 2 else -1
+    if "rot6d" in arrays:
+        key, rot6d = "rot6d", np.asarray(arrays["rot6d"], dtype=np.float32)
+        ok = rot6d.shape in ((frames, 24, 6), (frames, 144))
+        rot6d = rot6d.reshape(frames, 24, 6) if ok else rot6d
+    else:
+        key, poses = "poses", np.asarray(arrays["poses"], dtype=np.float32)
+        ok = poses.shape in ((frames, 72), (frames, 24, 3))
+        rot6d = (
+            axis_angle_to_rot6d(torch.from_numpy(poses.reshape(frames, 24, 3))).numpy()
+            if ok
+            else poses
+        )
+    if trans.ndim != 2 or trans.shape[1] != 3 or frames < 1 or not ok:
+        raise BadInputError(
+            f"{path}: '{key}' {arrays[key].shape} and 'trans' {trans.shape} are not one motion of "
+            f"T >= 1 frames ({key} (T, {'72' if key == 'poses' else '24, 6'}), trans (T, 3); "
+            "a samples.npz holds several: save one of them)"
+        )
+    if not (np.isfinite(rot6d).all() and np.isfinite(trans).all()):
+        raise BadInputError(f"{path}: NaN or inf in '{key}' or 'trans'")
+    fps = float(arrays["fps"]) if "fps" in arrays else None
+    if fps is not None and not (np.isfinite(fps) and fps > 0):
+        raise BadInputError(f"{path}: 'fps' must be positive, got {fps}")
+    return rot6d, trans, fps
