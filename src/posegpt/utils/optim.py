@@ -61,7 +61,8 @@ def decay_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]:
     """Two parameter groups: weight decay on the matrices that multiply activations
     (weights of linear layers and other parameters named ``weight`` with two or more
     dimensions, outside embeddings), none on biases, norms, embeddings, position tables
-    and learned tokens, which decay would only pull towards zero (nanoGPT's split)."""
+    and learned tokens, which decay would only pull towards zero (nanoGPT's split).
+    Named, so the learning-rate monitor logs ``train/lr/decay`` and ``train/lr/no_decay``."""
     embeddings = {id(m.weight) for m in module.modules() if isinstance(m, torch.nn.Embedding)}
     decay, keep = [], []
     for name, param in module.named_parameters():
@@ -70,6 +71,6 @@ def decay_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]:
         is_matrix = name.rsplit(".", 1)[-1] == "weight" and param.ndim >= 2
         (decay if is_matrix and id(param) not in embeddings else keep).append(param)
     return [
-        {"params": decay, "weight_decay": weight_decay},
-        {"params": keep, "weight_decay": 0.0},
+        {"params": decay, "weight_decay": weight_decay, "name": "decay"},
+        {"params": keep, "weight_decay": 0.0, "name": "no_decay"},
     ]
