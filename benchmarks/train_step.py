@@ -1,11 +1,21 @@
-"""Seconds per training step, encode and decode of a VQ config on CPU (JSON).
+"""Seconds per training step of a VQ or prior config on CPU (JSON).
 
     python benchmarks/train_step.py [--model official] [--batch 64] [--frames 64] [--threads 2]
+    python benchmarks/train_step.py --stage prior [--model official] [--batch 32] [--frames 64]
 
-Builds ``model.vq`` of the chosen size from conf/model/<model>.yaml, times a full training
-step (forward, the stage's losses, backward, Adam step), an encode and a decode of a batch
-of real-looking motion in fp32, and a 2048x2048 matmul in the same run for scale. Prints
-and writes JSON (benchmarks/results/train_step_<model>.json) with the medians and the
+VQ (the default): builds ``model.vq`` of the chosen size from conf/model/<model>.yaml,
+times a full training step (forward, the stage's losses, backward, Adam step), an encode
+and a decode of a batch of real-looking motion in fp32. Writes
+benchmarks/results/train_step_<model>.json.
+
+Prior (``--stage prior``): builds ``model.prior`` with the K and V of that size's VQ and
+times its training step on cached indices (what ``data.tokens=cache`` feeds it): the
+teacher-forced forward over the frames / f latent steps, the masked cross-entropy,
+backward and the optimizer step the stage configures (weight-decay groups), in train mode
+(dropout on); in fp32, and for scale under bf16 autocast (``trainer.precision=bf16-mixed``).
+Writes benchmarks/results/train_step_prior_<model>.json.
+
+Both time a 2048x2048 matmul in the same run for scale, and print the medians and the
 achieved GFLOP/s of the step (from the forward FLOPs counted by torch, times three).
 """
 
@@ -26,9 +36,13 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from posegpt.body.rotations import axis_angle_to_rot6d
 from posegpt.data.batch import MotionBatch
+from posegpt.metrics.tokens import masked_nll
+from posegpt.models.gpt import MotionGPT
 from posegpt.stages.vq import VQStage
+from posegpt.utils.optim import decay_groups
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
 
 
 def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -43,12 +57,77 @@ def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
     return statistics.median(times)
 
 
+def machine() -> dict:
+    return {"cpus": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__}
+
+
+def matmul_gflops() -> float:
+    a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    return round(2 * 2048**3 / timed(lambda: a @ m, 10) / 1e9, 1)
+
+
+def prior_step(args: argparse.Namespace, conf: dict) -> dict:
+    """The prior's training step on cached indices (see the module docstring)."""
+    net = {**conf["prior"]}
+    net.pop("_target_")
+    quantizer = conf["vq"]["quantizer"]
+    k, v = quantizer["num_codebooks"], quantizer["codebook_size"]
+    gpt = MotionGPT(k, v, 12, **net).train()
+    optim = conf["prior_optim"]
+    cls = torch.optim.AdamW if optim["weight_decay"] else torch.optim.Adam
+    optimizer = cls(  # as the stage's adam_with_schedule builds it
+        decay_groups(gpt, optim["weight_decay"]),
+        lr=optim["lr"],
+        betas=tuple(optim["betas"]),
+        foreach=True,
+    )
+    b = args.batch or optim["batch_size"]
+    steps = -(-args.frames // conf["vq"]["downsample"])
+    indices = torch.randint(0, v, (b, steps, k))
+    mask = torch.ones(b, steps, dtype=torch.bool)
+    action, length = torch.arange(b) % 12, torch.full((b,), args.frames)
+
+    def step(bf16: bool = False) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss = masked_nll(gpt(indices, action, length), indices, mask).mean()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    with FlopCounterMode(display=False) as counter:
+        gpt(indices, action, length)
+    forward_flops = counter.get_total_flops()
+    step_s = timed(step, args.repeats)
+    bf16_s = timed(lambda: step(bf16=True), args.repeats)
+    return {
+        "benchmark": "prior_train_step",
+        "model": args.model,
+        "batch": b,
+        "frames": args.frames,
+        "latent_steps": steps,
+        "codebooks": k,
+        "codebook_size": v,
+        "head": net["head"],
+        "tokens": "cached indices (no VQ encode in the step)",
+        "threads": args.threads,
+        "dtype": "float32",
+        "parameters": sum(p.numel() for p in gpt.parameters()),
+        "machine": machine(),
+        "train_step_s": round(step_s, 4),
+        "forward_gflop": round(forward_flops / 1e9, 2),
+        "train_step_gflops_per_s": round(3 * forward_flops / step_s / 1e9, 1),
+        "train_step_bf16_mixed_s": round(bf16_s, 4),  # trainer.precision=bf16-mixed
+        "matmul_2048_gflops_per_s": matmul_gflops(),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument("--stage", choices=("vq", "prior"), default="vq")
     parser.add_argument("--model", default="official")
-    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--batch", type=int, default=None, help="vq: 64; prior: the config's")
     parser.add_argument("--frames", type=int, default=64)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
@@ -57,9 +136,18 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
-    net = OmegaConf.to_container(
-        OmegaConf.load(ROOT / "conf" / "model" / f"{args.model}.yaml").vq, resolve=True
+    conf = OmegaConf.to_container(
+        OmegaConf.load(ROOT / "conf" / "model" / f"{args.model}.yaml"), resolve=True
     )
+    if args.stage == "prior":
+        result = prior_step(args, conf)
+        print(json.dumps(result, indent=2))
+        out = args.out or RESULTS / f"train_step_prior_{args.model}.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        return
+    args.batch = args.batch or 64
+    net = conf["vq"]
     stage = VQStage(net, lr=5e-5)
     stage.log = stage.log_dict = lambda *a, **k: None  # no trainer in a micro-benchmark
     optimizer = torch.optim.Adam(

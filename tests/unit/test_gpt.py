@@ -150,18 +150,22 @@ def test_chunks_fed_to_a_cached_block_equal_one_full_pass():
         TransformerBlock(1, 16, 2, 8, 32, 0.0, causal=False).new_cache(4)
 
 
-def test_decoding_linear_equals_linear_and_follows_weight_updates():
+@pytest.mark.parametrize("bias", [True, False])
+def test_decoding_linear_equals_linear_and_follows_weight_updates(bias):
     torch.manual_seed(0)
-    fast, ref = DecodingLinear(8, 5), nn.Linear(8, 5)
+    fast, ref = DecodingLinear(8, 5, bias=bias), nn.Linear(8, 5, bias=bias)
     ref.load_state_dict(fast.state_dict())
-    x = torch.randn(3, 4, 8)
     with torch.no_grad():
-        torch.testing.assert_close(fast(x), ref(x))
+        for shape in ((1, 8), (1, 1, 8), (3, 4, 8), (70, 8)):  # one row, a few, many
+            x = torch.randn(shape)
+            torch.testing.assert_close(fast(x), ref(x), atol=1e-6, rtol=1e-5)
         fast.weight.add_(1.0)
         ref.weight.add_(1.0)
-        torch.testing.assert_close(fast(x[:1, :1]), ref(x[:1, :1]))
+        x = torch.randn(5, 8)
+        torch.testing.assert_close(fast(x), ref(x), atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(fast(x[:1]), ref(x[:1]), atol=1e-6, rtol=1e-5)
     assert fast(x).requires_grad  # with autograd on it is nn.Linear
-    assert set(fast.state_dict()) == {"weight", "bias"}
+    assert set(fast.state_dict()) == set(ref.state_dict())
 
 
 @pytest.mark.parametrize(

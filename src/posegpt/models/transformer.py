@@ -38,31 +38,50 @@ def attention_mask(
 class DecodingLinear(nn.Linear):
     """nn.Linear (same parameters, same state dict) that is faster at incremental decoding.
 
-    With autograd off it multiplies by a transposed (in, out) copy of its weight, kept
-    between calls and refreshed whenever the weight changes: for one input row (a
-    decoding step at batch 1) MKL's product with that layout is about 1.6x faster than
-    with the (out, in) one, and for a few dozen rows it is no slower.
+    With autograd off, on the CPU in float32, it multiplies by copies of its weight made
+    once (and again whenever the weight changes): packed by oneDNN for several input rows
+    (one decoding step of a batch), which saves re-packing the weight at every call, about
+    1.3x faster than MKL at 32 rows; transposed to (in, out) for a single row (batch 1),
+    where MKL's product is about 1.4x faster than with the (out, in) layout. Anywhere else
+    (training, GPU, other dtypes) it is nn.Linear.
     """
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        self._key: tuple[int, int] | None = None
         self._kn: torch.Tensor | None = None
-        self._kn_key: tuple[int, int, torch.device] | None = None
+        self._packed: torch.Tensor | None = None
+
+    def _prepare(self, key: tuple[int, int]) -> None:
+        w = self.weight.detach()
+        self._kn = w.t().contiguous()
+        self._packed = None
+        if torch.backends.mkldnn.is_available():
+            try:
+                self._packed = torch.ops.mkldnn._reorder_linear_weight(w, 32)
+            except (RuntimeError, AttributeError):  # a build without these oneDNN ops
+                self._packed = None
+        self._key = key
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if torch.is_grad_enabled():
-            return super().forward(x)
         w = self.weight
-        key = (w.data_ptr(), w._version, w.device)
-        if self._kn_key != key:
-            self._kn = w.detach().t().contiguous()
-            self._kn_key = key
+        if (
+            torch.is_grad_enabled()
+            or w.device.type != "cpu"
+            or x.dtype != torch.float32
+            or w.dtype != torch.float32
+        ):
+            return super().forward(x)
+        key = (w.data_ptr(), w._version)
+        if self._key != key:
+            self._prepare(key)
         rows = x.reshape(-1, x.shape[-1])
-        out = (
-            torch.mm(rows, self._kn)
-            if self.bias is None
-            else torch.addmm(self.bias, rows, self._kn)
-        )
+        if rows.shape[0] > 1 and self._packed is not None:
+            out = torch.ops.mkldnn._linear_pointwise(rows, self._packed, self.bias, "none", [], "")
+        elif self.bias is None:
+            out = torch.mm(rows, self._kn)
+        else:
+            out = torch.addmm(self.bias, rows, self._kn)
         return out.view(*x.shape[:-1], out.shape[-1])
 
 
