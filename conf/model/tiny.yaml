@@ -60,6 +60,6 @@ prior_optim:
   warmup_steps: 100
   schedule: cosine
   batch_size: 32
-  max_epochs: 150
+  max_epochs: 100
   token_copies: 8
   video_every_n_epochs: 50
