@@ -37,7 +37,10 @@ def test_every_config_group_exists():
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("stage", STAGES)
 def test_stage_by_model_composes_on_synthetic(compose_cfg, stage, model):
-    cfg = compose_cfg("train", [f"stage={stage}", "data=synthetic", f"model={model}"])
+    overrides = [f"stage={stage}", "data=synthetic", f"model={model}"]
+    if stage == "prior":  # an untrained VQ of the size, as a prior checkpoint rebuilds it
+        overrides += ["+stage.module.vq_net=${model.vq}", "+stage.module.vq_data.fps=20.0"]
+    cfg = compose_cfg("train", overrides)
     OmegaConf.resolve(cfg)
     assert cfg.stage.name == stage
     module = build_module(cfg.stage.module)  # every size builds every stage

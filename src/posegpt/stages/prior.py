@@ -197,7 +197,7 @@ class PriorStage(L.LightningModule):
             action,
             length,
             fps=self.fps,
-            canonical=self.hparams.vq_data["canonicalize"],
+            canonical=self.hparams.vq_data.get("canonicalize", True),
             **kwargs,
         )
 
