@@ -71,7 +71,8 @@ def test_root_to_origin():
     joints = torch.randn(2, 5, 24, 3)
     moved = root_to_origin(joints)
     assert torch.allclose(moved[:, 0, 0], torch.zeros(2, 3))
-    assert torch.allclose(moved - joints, (moved - joints)[:, :1, :1].expand_as(joints))
+    # float rounding of (joints - root) - joints is ~1e-7: compare with an absolute tolerance
+    assert torch.allclose(moved - joints, (moved - joints)[:, :1, :1].expand_as(joints), atol=1e-6)
 
 
 def test_mirror_reflects_joints_and_is_an_involution():
