@@ -12,8 +12,7 @@ Prior (``--stage prior``): builds ``model.prior`` with the K and V of that size'
 times its training step on cached indices (what ``data.tokens=cache`` feeds it): the
 teacher-forced forward over the frames / f latent steps, the masked cross-entropy,
 backward and the optimizer step the stage configures (weight-decay groups), in train mode
-(dropout on); in fp32, and for scale under bf16 autocast (``trainer.precision=bf16-mixed``).
-Writes benchmarks/results/train_step_prior_<model>.json.
+(dropout on), in fp32. Writes benchmarks/results/train_step_prior_<model>.json.
 
 Both time a 2048x2048 matmul in the same run for scale, and print the medians and the
 achieved GFLOP/s of the step (from the forward FLOPs counted by torch, times three).
@@ -87,9 +86,8 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
     mask = torch.ones(b, steps, dtype=torch.bool)
     action, length = torch.arange(b) % 12, torch.full((b,), args.frames)
 
-    def step(bf16: bool = False) -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            loss = masked_nll(gpt(indices, action, length), indices, mask).mean()
+    def step() -> None:
+        loss = masked_nll(gpt(indices, action, length), indices, mask).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -98,7 +96,6 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
         gpt(indices, action, length)
     forward_flops = counter.get_total_flops()
     step_s = timed(step, args.repeats)
-    bf16_s = timed(lambda: step(bf16=True), args.repeats)
     return {
         "benchmark": "prior_train_step",
         "model": args.model,
@@ -116,7 +113,6 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
         "train_step_s": round(step_s, 4),
         "forward_gflop": round(forward_flops / 1e9, 2),
         "train_step_gflops_per_s": round(3 * forward_flops / step_s / 1e9, 1),
-        "train_step_bf16_mixed_s": round(bf16_s, 4),  # trainer.precision=bf16-mixed
         "matmul_2048_gflops_per_s": matmul_gflops(),
     }
 

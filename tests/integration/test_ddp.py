@@ -1,5 +1,6 @@
 """Two CPU processes (gloo): a stage trains under DDP with the self-sharding sampler."""
 
+import pytest
 import torch
 
 from posegpt.cli.train import train
@@ -47,3 +48,32 @@ def test_vq_trains_under_ddp_cpu_with_rank_zero_videos(compose_cfg, tmp_path):
     ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
     assert ckpt["global_step"] == 2
     assert (tmp_path / "run" / "videos" / "recon_epoch000_0.gif").is_file()
+
+
+@pytest.mark.slow
+def test_prior_trains_under_ddp_cpu_on_cached_tokens_with_rank_zero_videos(
+    compose_cfg, tmp_path, cache_dir, tiny_vq_ckpt
+):
+    cfg = compose_cfg(
+        "train",
+        [
+            *TINY_DATA,
+            "stage=prior",
+            f"vq_ckpt={tiny_vq_ckpt}",
+            "trainer=ddp_cpu",
+            "logger=csv",
+            "trainer.max_epochs=1",
+            "trainer.limit_train_batches=2",
+            "trainer.num_sanity_val_steps=0",
+            "data.seq_len=32",
+            "data.token_copies=3",
+            "model.prior.num_layers=1",
+            "callbacks.sample_videos.every_n_epochs=1",
+            "callbacks.sample_videos.max_actions=1",
+        ],
+    )
+    metrics = train(cfg)  # rank 0 builds the token cache while rank 1 waits at the barrier
+    ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert ckpt["global_step"] == 2 and "val/loss" in metrics
+    assert (tmp_path / "run" / "videos" / "samples_epoch000_walk.gif").is_file()
+    assert any((cache_dir / "tokens").glob("tokens-*.npz"))

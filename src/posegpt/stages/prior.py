@@ -76,8 +76,8 @@ class PriorStage(L.LightningModule):
             self.hparams.update(vq_net=dict(vq.hparams.net), vq_data=vq_data)
         else:
             vq = VQStage(net=vq_net)  # its weights come with this stage's checkpoint
-        # frozen; VQStage.encode / decode run in eval mode whatever the stage's mode
-        self.vq = vq.requires_grad_(False)
+        # frozen, in eval mode (VQStage.encode / decode also make sure of it)
+        self.vq = vq.eval().requires_grad_(False)
         q = vq.net.quantizer
         self.gpt: MotionGPT = instantiate(
             net,
