@@ -104,7 +104,7 @@ def generate(
                 f"generate: {rot6d.shape[1]} observed frames exceed the shortest length "
                 f"({int(length.min())})"
             )
-        if not vq.net.enc_blocks[0].causal:
+        if not vq.hparams.net.get("causal", False):
             log.warning(
                 "the VQ encoder is not causal (model.vq.causal=false): the indices of the "
                 "observed frames differ from those it produced for whole clips in training"
