@@ -15,6 +15,7 @@ from posegpt.body.rotations import (
 )
 from posegpt.body.skeleton import NUM_JOINTS, Skeleton, smpl_skeleton
 from posegpt.body.transforms import (
+    canonical_frame,
     canonicalize,
     canonicalize_joints,
     heading_angle,
@@ -26,6 +27,7 @@ from posegpt.body.transforms import (
     root_to_origin,
     rotate_global,
     rotate_joints,
+    uncanonicalize,
     zup_to_yup,
 )
 
@@ -35,6 +37,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "axis_angle_to_quat",
     "axis_angle_to_rot6d",
+    "canonical_frame",
     "canonicalize",
     "canonicalize_joints",
     "forward_kinematics",
@@ -55,6 +58,7 @@ __all__ = [
     "rotate_global",
     "rotate_joints",
     "smpl_skeleton",
+    "uncanonicalize",
     "yaw_matrix",
     "zup_to_yup",
 ]
