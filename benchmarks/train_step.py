@@ -41,7 +41,7 @@ from posegpt.data.batch import MotionBatch
 from posegpt.metrics.tokens import masked_nll
 from posegpt.models.gpt import MotionGPT
 from posegpt.stages.vq import VQStage
-from posegpt.utils.optim import decay_groups
+from posegpt.utils.optim import parameter_groups
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -78,7 +78,7 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
     optim = conf["prior_optim"]
     cls = torch.optim.AdamW if optim["weight_decay"] else torch.optim.Adam
     optimizer = cls(  # as the stage's adam_with_schedule builds it
-        decay_groups(gpt, optim["weight_decay"]),
+        parameter_groups(gpt, optim["weight_decay"]),
         lr=optim["lr"],
         betas=tuple(optim["betas"]),
         foreach=True,

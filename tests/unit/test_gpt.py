@@ -8,7 +8,7 @@ from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import HEADS, MotionGPT
 from posegpt.models.transformer import DecodingLinear, TransformerBlock
 from posegpt.sampling import sample_indices
-from posegpt.utils.optim import decay_groups
+from posegpt.utils.optim import parameter_groups
 
 K, V, ACTIONS = 2, 16, 5
 STRATEGIES = ("token", "sum", "concat")
@@ -187,7 +187,7 @@ def test_each_head_and_strategy_learns_a_batch(head, conditioning):
     length = torch.full((8,), 16)
     mask = torch.ones(8, 8, dtype=torch.bool)
     mask[0, 6:] = False
-    optimizer = torch.optim.AdamW(decay_groups(gpt, 0.01), lr=3e-3)
+    optimizer = torch.optim.AdamW(parameter_groups(gpt, 0.01), lr=3e-3)
     losses = []
     for _ in range(40):
         loss = masked_nll(gpt(target, action, length), target, mask).mean()
@@ -250,7 +250,7 @@ def test_bad_settings_are_refused():
         sample_indices(tiny_gpt(), 3, torch.tensor([0]), torch.tensor([9]), temperature=0)
 
 
-def test_init_and_weight_decay_groups():
+def test_init_and_weight_parameter_groups():
     gpt = tiny_gpt(num_layers=4)
     proj = gpt.blocks.layers[0].attn.proj.weight
     qkv = gpt.blocks.layers[0].attn.qkv.weight
@@ -259,7 +259,7 @@ def test_init_and_weight_decay_groups():
     extra = gpt.head.extra[0].weight  # starts as the independent head for codebook 1
     first = gpt.head.emb_dim
     assert torch.equal(extra[:, first : first + V], torch.eye(V))
-    decay, keep = decay_groups(gpt, 0.1)
+    decay, keep = parameter_groups(gpt, 0.1)
     decayed = {id(p) for p in decay["params"]}
     assert id(qkv) in decayed and id(gpt.head.proj.weight) in decayed
     for p in (

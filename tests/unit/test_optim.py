@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
+from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 
 class Net(nn.Module):
@@ -46,7 +46,7 @@ def test_adam_is_fused_on_cpu_and_groups_keep_their_decay():
     assert [g["weight_decay"] for g in opt.param_groups] == [0.1, 0.0]
 
 
-class Clipped(L.LightningModule):
+class Clipped(FusedClipping, L.LightningModule):
     """One linear layer whose gradient norm is far above the clip value."""
 
     def __init__(self) -> None:
@@ -60,7 +60,7 @@ class Clipped(L.LightningModule):
     def configure_gradient_clipping(
         self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None
     ):
-        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
+        super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)
         norms = torch.stack([p.grad.norm() for p in self.parameters()])
         self.norms.append(float(torch.linalg.vector_norm(norms)))
 

@@ -17,10 +17,10 @@ from torchmetrics import MetricCollection
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
-from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
+from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 
-class ClassifierStage(L.LightningModule):
+class ClassifierStage(FusedClipping, L.LightningModule):
     """Lightning wrapper of :class:`posegpt.models.classifier.ActionClassifier`.
 
     Args:
@@ -102,14 +102,6 @@ class ClassifierStage(L.LightningModule):
 
     def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
         self._step(batch, "test")
-
-    def configure_gradient_clipping(
-        self,
-        optimizer: torch.optim.Optimizer,
-        gradient_clip_val: float | None = None,
-        gradient_clip_algorithm: str | None = None,
-    ) -> None:
-        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     def configure_optimizers(self) -> dict:
         hp = self.hparams

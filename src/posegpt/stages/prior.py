@@ -32,12 +32,12 @@ from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.motion import Generated, generate, latent_steps
 from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import load_stage
-from posegpt.utils.optim import adam_with_schedule, decay_groups
+from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 log = logging.getLogger(__name__)
 
 
-class PriorStage(L.LightningModule):
+class PriorStage(FusedClipping, L.LightningModule):
     """Lightning wrapper of :class:`posegpt.models.gpt.MotionGPT` over a frozen VQ.
 
     Args:
@@ -204,8 +204,8 @@ class PriorStage(L.LightningModule):
     def configure_optimizers(self) -> dict:
         hp = self.hparams
         return adam_with_schedule(
-            decay_groups(self.gpt, hp.weight_decay),
-            self.trainer if hp.schedule == "cosine" else None,
+            parameter_groups(self.gpt, hp.weight_decay),
+            self._trainer,
             lr=hp.lr,
             betas=hp.betas,
             weight_decay=hp.weight_decay,

@@ -25,7 +25,7 @@ from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
-from posegpt.utils.optim import adam_with_schedule, clip_gradients, parameter_groups
+from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 LOSS_KEYS = {
     "rot_weight",
@@ -64,7 +64,7 @@ def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return (err * weight).sum() / weight.sum().clamp(min=1)
 
 
-class VQStage(L.LightningModule):
+class VQStage(FusedClipping, L.LightningModule):
     """Lightning wrapper of :class:`posegpt.models.vq.MotionVQ`.
 
     Args:
@@ -236,14 +236,6 @@ class VQStage(L.LightningModule):
         """Indices (B, T/f, K) with their mask -> rotation matrices (B, T, 24, 3, 3), trans (B, T, 3)."""
         with evaluating(self.net):
             return self.net.decode(indices, mask, num_frames)
-
-    def configure_gradient_clipping(
-        self,
-        optimizer: torch.optim.Optimizer,
-        gradient_clip_val: float | None = None,
-        gradient_clip_algorithm: str | None = None,
-    ) -> None:
-        clip_gradients(self, optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     def configure_optimizers(self) -> dict:
         hp = self.hparams

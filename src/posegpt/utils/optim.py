@@ -68,25 +68,28 @@ def _fused_supported(groups: list[dict], trainer: L.Trainer | None) -> bool:
     )
 
 
-def clip_gradients(
-    module: L.LightningModule,
-    optimizer: torch.optim.Optimizer,
-    clip_val: float | None,
-    algorithm: str | None,
-) -> None:
-    """A stage's ``configure_gradient_clipping``: gradients of a fused optimizer are never
-    scaled (see :func:`_fused_supported`), so they are clipped directly; Lightning's own
-    clipping refuses fused optimizers under any mixed precision."""
-    if not clip_val:
-        return
-    if not optimizer.defaults.get("fused"):
-        module.clip_gradients(optimizer, clip_val, algorithm)
-        return
-    params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
-    if algorithm == "value":
-        torch.nn.utils.clip_grad_value_(params, clip_val)
-    else:
-        torch.nn.utils.clip_grad_norm_(params, clip_val)
+class FusedClipping:
+    """LightningModule mixin: gradient clipping that works with the fused Adam of
+    :func:`adam_with_schedule`. Lightning's own clipping refuses fused optimizers under any
+    mixed precision; their gradients are never scaled (see :func:`_fused_supported`), so
+    they are clipped directly."""
+
+    def configure_gradient_clipping(
+        self,
+        optimizer: torch.optim.Optimizer,
+        gradient_clip_val: float | None = None,
+        gradient_clip_algorithm: str | None = None,
+    ) -> None:
+        if not gradient_clip_val:
+            return
+        if not optimizer.defaults.get("fused"):
+            self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+            return
+        params = [p for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+        if gradient_clip_algorithm == "value":
+            torch.nn.utils.clip_grad_value_(params, gradient_clip_val)
+        else:
+            torch.nn.utils.clip_grad_norm_(params, gradient_clip_val)
 
 
 def adam_with_schedule(
@@ -129,22 +132,3 @@ def adam_with_schedule(
         "optimizer": optimizer,
         "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "train/lr"},
     }
-
-
-def decay_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]:
-    """Two parameter groups: weight decay on the matrices that multiply activations
-    (weights of linear layers and other parameters named ``weight`` with two or more
-    dimensions, outside embeddings), none on biases, norms, embeddings, position tables
-    and learned tokens, which decay would only pull towards zero (nanoGPT's split).
-    Named, so the learning-rate monitor logs ``train/lr/decay`` and ``train/lr/no_decay``."""
-    embeddings = {id(m.weight) for m in module.modules() if isinstance(m, torch.nn.Embedding)}
-    decay, keep = [], []
-    for name, param in module.named_parameters():
-        if not param.requires_grad:
-            continue
-        is_matrix = name.rsplit(".", 1)[-1] == "weight" and param.ndim >= 2
-        (decay if is_matrix and id(param) not in embeddings else keep).append(param)
-    return [
-        {"params": decay, "weight_decay": weight_decay, "name": "decay"},
-        {"params": keep, "weight_decay": 0.0, "name": "no_decay"},
-    ]
