@@ -14,7 +14,8 @@ Prior (``--stage prior``): builds ``model.prior`` with the K and V of that size'
 times its training step on cached indices (what ``data.tokens=cache`` feeds it): the
 teacher-forced forward over the frames / f latent steps, the masked cross-entropy,
 backward and the optimizer step the stage configures (weight-decay groups), in train mode
-(dropout on), in fp32. Writes benchmarks/results/train_step_prior_<model>.json.
+(dropout on), in fp32 or bf16-mixed. Writes benchmarks/results/train_step_prior_<model>.json
+(``..._bf16.json``).
 
 Both time 2048x2048 matmuls (fp32, and bf16 for the VQ) in the same run for scale, and
 print the medians and the achieved GFLOP/s of the step (from the forward FLOPs counted by
@@ -41,7 +42,7 @@ from posegpt.data.batch import MotionBatch
 from posegpt.metrics.tokens import masked_nll
 from posegpt.models.gpt import MotionGPT
 from posegpt.stages.vq import VQStage
-from posegpt.utils.optim import parameter_groups
+from posegpt.utils.optim import adam_with_schedule, parameter_groups
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -76,13 +77,16 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
     k, v = quantizer["num_codebooks"], quantizer["codebook_size"]
     gpt = MotionGPT(k, v, 12, **net).train()
     optim = conf["prior_optim"]
-    cls = torch.optim.AdamW if optim["weight_decay"] else torch.optim.Adam
-    optimizer = cls(  # as the stage's adam_with_schedule builds it
+    optimizer = adam_with_schedule(  # as the stage builds it (fused Adam)
         parameter_groups(gpt, optim["weight_decay"]),
+        None,
         lr=optim["lr"],
         betas=tuple(optim["betas"]),
-        foreach=True,
-    )
+        weight_decay=optim["weight_decay"],
+        warmup_steps=0,
+        schedule="constant",
+    )["optimizer"]
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision != "32")
     b = args.batch or optim["batch_size"]
     steps = -(-args.frames // conf["vq"]["downsample"])
     indices = torch.randint(0, v, (b, steps, k))
@@ -90,7 +94,8 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
     action, length = torch.arange(b) % 12, torch.full((b,), args.frames)
 
     def step() -> None:
-        loss = masked_nll(gpt(indices, action, length), indices, mask).mean()
+        with autocast:
+            loss = masked_nll(gpt(indices, action, length), indices, mask).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -110,7 +115,7 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
         "head": net["head"],
         "tokens": "cached indices (no VQ encode in the step)",
         "threads": args.threads,
-        "dtype": "float32",
+        "precision": args.precision,
         "parameters": sum(p.numel() for p in gpt.parameters()),
         "machine": machine(),
         "train_step_s": round(step_s, 4),
@@ -142,7 +147,8 @@ def main() -> None:
     if args.stage == "prior":
         result = prior_step(args, conf)
         print(json.dumps(result, indent=2))
-        out = args.out or RESULTS / f"train_step_prior_{args.model}.json"
+        suffix = "" if args.precision == "32" else "_bf16"
+        out = args.out or RESULTS / f"train_step_prior_{args.model}{suffix}.json"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
         return
