@@ -168,6 +168,33 @@ def test_decoding_linear_equals_linear_and_follows_weight_updates(bias):
     assert set(fast.state_dict()) == set(ref.state_dict())
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_decoding_linear_follows_optimizer_steps(fused):
+    """The fused Adam kernel changes weights without bumping their version: evaluation
+    after a training step must still use the new weights (it used the old ones)."""
+    torch.manual_seed(0)
+    fast = DecodingLinear(8, 5)
+    opt = torch.optim.AdamW(fast.parameters(), lr=0.1, fused=fused)
+    x = torch.randn(6, 8)
+    for _ in range(3):
+        with torch.no_grad():  # evaluation between steps, without a mode switch
+            torch.testing.assert_close(fast(x), nn.functional.linear(x, fast.weight, fast.bias))
+        opt.zero_grad()
+        fast(x).square().sum().backward()
+        opt.step()
+    fast.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(fast(x), nn.functional.linear(x, fast.weight, fast.bias))
+    with torch.no_grad():  # a step under no_grad between two no-grad calls: the mode switch
+        fast.weight.grad = torch.ones_like(fast.weight)
+        before = fast(x)
+        opt.step()
+        fast.train().eval()
+        after = fast(x)
+    assert not torch.equal(before, after)
+    torch.testing.assert_close(after, nn.functional.linear(x, fast.weight, fast.bias))
+
+
 @pytest.mark.parametrize(
     "head,conditioning",
     [

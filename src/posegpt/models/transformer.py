@@ -44,6 +44,11 @@ class DecodingLinear(nn.Linear):
     1.3x faster than MKL at 32 rows; transposed to (in, out) for a single row (batch 1),
     where MKL's product is about 1.4x faster than with the (out, in) layout. Anywhere else
     (training, GPU, other dtypes) it is nn.Linear.
+
+    The copies are dropped by a new version of the weight (an in-place change or a load),
+    by a change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the
+    fused Adam kernel changes the weight without bumping its version, so the version alone
+    would keep serving the weight of before the first training step.
     """
 
     def __init__(self, *args, **kwargs) -> None:
@@ -63,14 +68,20 @@ class DecodingLinear(nn.Linear):
                 self._packed = None
         self._key = key
 
+    def _drop_copies(self) -> None:
+        self._key = self._kn = self._packed = None
+
+    def train(self, mode: bool = True) -> DecodingLinear:
+        if mode != self.training:
+            self._drop_copies()
+        return super().train(mode)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         w = self.weight
-        if (
-            torch.is_grad_enabled()
-            or w.device.type != "cpu"
-            or x.dtype != torch.float32
-            or w.dtype != torch.float32
-        ):
+        if torch.is_grad_enabled():  # training: an optimizer step may follow
+            self._drop_copies()
+            return super().forward(x)
+        if w.device.type != "cpu" or x.dtype != torch.float32 or w.dtype != torch.float32:
             return super().forward(x)
         key = (w.data_ptr(), w._version)
         if self._key != key:
