@@ -103,3 +103,28 @@ def tiny_vq_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> P
     train(compose_config(root, cache_dir, "train", TINY_VQ))
     GlobalHydra.instance().clear()
     return root / "run" / "checkpoints" / "last.ckpt"
+
+
+# A tiny classifier, trained for a few steps: an evaluator for the prior's scores.
+TINY_CLASSIFIER = [
+    *TINY_DATA,
+    "stage=classifier",
+    "logger=none",
+    "trainer=cpu",
+    "trainer.max_epochs=1",
+    "trainer.limit_train_batches=3",
+    "trainer.num_sanity_val_steps=0",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_classifier_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> Path:
+    """A stage=classifier checkpoint on the tiny synthetic data, trained once per session."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train
+
+    root = tmp_path_factory.mktemp("tiny_classifier")
+    train(compose_config(root, cache_dir, "train", TINY_CLASSIFIER))
+    GlobalHydra.instance().clear()
+    return root / "run" / "checkpoints" / "last.ckpt"

@@ -18,6 +18,16 @@ stage:
     warmup_steps: ${model.prior_optim.warmup_steps}
     schedule: ${model.prior_optim.schedule}
     token_cache_dir: ${paths.cache_dir}/tokens
+    # FID and accuracy of generated motions during training (val/fid, val/accuracy_generated):
+    # an evaluator config, e.g. from the evaluator group:
+    #   +evaluator@stage.module.evaluator=classifier stage.module.evaluator.ckpt=<classifier ckpt>
+    # null: off. One motion per validation clip (its label and length), at the first
+    # validation, every score_every_n_epochs epochs and after the last; score_batches caps
+    # the validation batches generated for (null: all). Select checkpoints by it with
+    # stage.monitor=val/fid stage.mode=min.
+    evaluator: null
+    score_every_n_epochs: 5
+    score_batches: null
 # The stage=vq checkpoint whose frozen encoder and decoder the prior works with.
 vq_ckpt: null
 data:

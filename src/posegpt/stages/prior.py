@@ -8,7 +8,15 @@ once into a cache of ``data.token_copies`` augmented crops per clip
 validation clips (centre crops) in both modes, so its figures compare across them.
 
 Loss: cross-entropy of every index of every valid step. Logs ``train/loss``,
-``val/loss``, ``val/token_accuracy`` and ``val/perplexity``.
+``val/loss``, ``val/token_accuracy`` and ``val/perplexity``. With an ``evaluator``, it
+also generates one motion per validation clip (its label and length) at the first
+validation of a fit, every ``score_every_n_epochs`` epochs and after the last, and logs
+their FID against the validation clips and the evaluator's accuracy on them
+(``val/fid``, ``val/accuracy_generated``), which checkpoint selection can monitor
+(``stage.monitor=val/fid stage.mode=min``).
+
+For evaluation, :meth:`PriorStage.motion_generator` and :meth:`PriorStage.forecaster`
+are the seams of :mod:`posegpt.metrics.protocol` (``eval.py ckpt=<prior ckpt>``).
 """
 
 from __future__ import annotations
@@ -16,25 +24,50 @@ from __future__ import annotations
 import logging
 import time
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from hydra.utils import instantiate
 
+from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.batch import MotionBatch
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.data.tokens import TokenBatch, TokenDataset, cache_key, collate_tokens, encode_dataset
 from posegpt.errors import CheckpointError, ConfigError
+from posegpt.metrics.generated import GeneratedMotionScore
+from posegpt.metrics.protocol import Forecaster, MotionGenerator
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import MotionGPT
+from posegpt.sampling.logits import check_settings
 from posegpt.sampling.motion import Generated, generate, latent_steps
 from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.optim import adam_with_schedule, decay_groups
 
 log = logging.getLogger(__name__)
+
+# Motions the forecaster generates per call of the sampler.
+FORECAST_CHUNK = 256
+# The sampling settings the seams take (eval.sampling.*), with their defaults.
+SAMPLING_DEFAULTS = {"temperature": 1.0, "top_k": None, "top_p": None, "guidance": 1.0}
+
+
+def sampling_settings(sampling: Mapping[str, Any]) -> dict[str, Any]:
+    """The sampling settings with defaults filled in, checked (unknown keys and values
+    that cannot sample are refused, naming them)."""
+    unknown = sorted(set(sampling) - set(SAMPLING_DEFAULTS))
+    if unknown:
+        raise ConfigError(
+            f"sampling: unknown key(s) {', '.join(unknown)}; the prior takes "
+            f"{', '.join(SAMPLING_DEFAULTS)}"
+        )
+    settings = {**SAMPLING_DEFAULTS, **sampling}
+    check_settings(**settings)
+    return settings
 
 
 class PriorStage(L.LightningModule):
@@ -48,6 +81,14 @@ class PriorStage(L.LightningModule):
         lr, betas, weight_decay: AdamW settings (decay on weight matrices only);
             warmup_steps and schedule ('constant' or 'cosine') shape the learning rate.
         token_cache_dir: where ``data.tokens=cache`` keeps the encoded training set.
+        evaluator: the config (with ``_target_``) of a
+            :class:`~posegpt.metrics.evaluator.MotionEvaluator` that scores generated
+            motions during training (``val/fid``, ``val/accuracy_generated``); None: off.
+            Built at fit start only, so a checkpoint loads without it.
+        score_every_n_epochs: how often that score is computed (besides the first
+            validation of a fit and the last epoch).
+        score_batches: validation batches (per process) whose clips are generated for
+            and scored against; None: all.
         vq_net, vq_data: filled in from ``vq_ckpt`` on first construction (the VQ's model
             config, and the frame rate and canonicalisation of its data); a checkpoint of
             this stage rebuilds its VQ from them, without the VQ checkpoint.
@@ -66,16 +107,27 @@ class PriorStage(L.LightningModule):
         warmup_steps: int = 0,
         schedule: str = "constant",
         token_cache_dir: str = ".cache/tokens",
+        evaluator: dict[str, Any] | None = None,
+        score_every_n_epochs: int = 5,
+        score_batches: int | None = None,
         vq_net: dict[str, Any] | None = None,
         vq_data: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        if evaluator is not None and score_every_n_epochs < 1:
+            raise ConfigError(
+                f"stage.module.score_every_n_epochs must be at least 1, got {score_every_n_epochs}"
+            )
+        if score_batches is not None and score_batches < 1:
+            raise ConfigError(
+                f"stage.module.score_batches must be at least 1 (or null: all), got {score_batches}"
+            )
         self.save_hyperparameters()
         if vq_net is None:
             vq, vq_data = self._load_vq(vq_ckpt)
             self.hparams.update(vq_net=dict(vq.hparams.net), vq_data=vq_data)
         else:
-            vq = VQStage(net=vq_net)  # its weights come with this stage's checkpoint
+            vq = self._rebuild_vq(vq_net)  # its weights come with this stage's checkpoint
         # frozen, in eval mode (VQStage.encode / decode also make sure of it)
         self.vq = vq.eval().requires_grad_(False)
         q = vq.net.quantizer
@@ -86,6 +138,18 @@ class PriorStage(L.LightningModule):
             num_actions=num_classes,
         )
         self.val_tokens = TokenMetrics()
+        # built at fit start (setup) when an evaluator is configured
+        self.generated_score: GeneratedMotionScore | None = None
+        self._scoring = False
+        self._scored_in_fit = False
+
+    @staticmethod
+    def _rebuild_vq(vq_net: dict[str, Any]) -> VQStage:
+        """The VQ of a prior checkpoint, from its config. Built outside ``__init__``: a
+        LightningModule built inside another's ``__init__`` takes that one's arguments
+        into its hyperparameters (Lightning collects those of every ``__init__`` frame up
+        the stack), which gave the VQ the GPT's ``net`` (and lost its ``causal`` flag)."""
+        return VQStage(net=vq_net)
 
     @staticmethod
     def _load_vq(path: str | None) -> tuple[VQStage, dict[str, Any]]:
@@ -120,6 +184,37 @@ class PriorStage(L.LightningModule):
                 f"steps, more than model.prior.max_steps={self.gpt.max_steps}"
             )
 
+    def setup(self, stage: str) -> None:
+        """At fit start: build the evaluator that scores generated motions, if configured,
+        and check that checkpoint selection only monitors what this stage logs."""
+        if stage != "fit":
+            return
+        hp = self.hparams
+        monitors = {c.monitor for c in self.trainer.checkpoint_callbacks if c.monitor}
+        if hp.evaluator is None:
+            scored = {"val/fid", "val/accuracy_generated"} & monitors
+            if scored:
+                raise ConfigError(
+                    f"stage.monitor={sorted(scored)[0]} needs an evaluator to score generated "
+                    "motions: stage.module.evaluator (e.g. +evaluator@stage.module.evaluator="
+                    "classifier stage.module.evaluator.ckpt=<classifier ckpt>)"
+                )
+            return
+        if self.generated_score is None:
+            score = GeneratedMotionScore(dict(hp.evaluator), multi_label=hp.multi_label)
+            evaluator = score.evaluator
+            if evaluator.num_classes != hp.num_classes:
+                raise ConfigError(
+                    f"stage.module.evaluator ({evaluator.description}) has "
+                    f"{evaluator.num_classes} classes, the data {hp.num_classes}"
+                )
+            if evaluator.fps is not None and abs(evaluator.fps - self.fps) > 1e-6:
+                raise ConfigError(
+                    f"stage.module.evaluator ({evaluator.description}) expects "
+                    f"{evaluator.fps:g} fps motions, the prior makes {self.fps:g} fps"
+                )
+            self.generated_score = score
+
     def on_fit_start(self) -> None:
         """Check the data against the VQ; with ``data.tokens=cache``, encode the training
         set (rank 0, once per VQ and data; the other ranks wait) and serve it."""
@@ -128,6 +223,7 @@ class PriorStage(L.LightningModule):
         warnings.filterwarnings("ignore", message=rf"Found {frozen} module\(s\) in eval mode")
         datamodule = self.trainer.datamodule
         self._check_data(datamodule)
+        self._scored_in_fit = False
         if datamodule.tokens != "cache":
             return
         dataset = datamodule.dataset("train")
@@ -174,9 +270,40 @@ class PriorStage(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=tokens.batch_size)
         return loss
 
+    def _score_due(self) -> bool:
+        """Whether this validation scores generated motions: at the first of a fit (so a
+        monitored val/fid exists from the start), every score_every_n_epochs epochs and
+        after the last epoch; never in the sanity check."""
+        if self.generated_score is None or self.trainer.sanity_checking:
+            return False
+        epoch = self.current_epoch
+        return (
+            not self._scored_in_fit
+            or epoch % self.hparams.score_every_n_epochs == 0
+            or epoch == self.trainer.max_epochs - 1
+        )
+
+    def on_validation_epoch_start(self) -> None:
+        self._scoring = self._score_due()
+
     def validation_step(self, batch: MotionBatch, batch_idx: int) -> None:
         tokens = self.tokenize(batch)
         self.val_tokens.update(self(tokens), tokens.indices, tokens.mask)
+        limit = self.hparams.score_batches
+        if self._scoring and (limit is None or batch_idx < limit):
+            self._score_batch(batch, batch_idx)
+
+    def _score_batch(self, batch: MotionBatch, batch_idx: int) -> None:
+        """Generate a motion for every clip of the batch (its label and length) and add
+        both to the score; the real clips only the first time (they do not change). The
+        seed depends on the batch and the process only, so every scoring draws the same
+        dice and the score moves with the model alone."""
+        score = self.generated_score
+        if not score.has_real:
+            score.update(batch.joints(), batch.length, real=True)
+        seed = int(np.random.SeedSequence([self.global_rank, batch_idx]).generate_state(1)[0] >> 1)
+        joints = self.motion_generator()(batch.action, batch.length, seed)
+        score.update(joints[:, : batch.num_frames], batch.length, batch.action)
 
     def on_validation_epoch_end(self) -> None:
         metrics = self.val_tokens.compute()
@@ -184,6 +311,13 @@ class PriorStage(L.LightningModule):
         self.log("val/token_accuracy", metrics["token_accuracy"])
         self.log("val/perplexity", metrics["perplexity"])
         self.val_tokens.reset()
+        if self._scoring:
+            scores = self.generated_score.compute()
+            self.log("val/fid", scores["fid"], prog_bar=True)
+            self.log("val/accuracy_generated", scores["accuracy_generated"])
+            self.generated_score.reset()
+            self._scored_in_fit = True
+            self._scoring = False
 
     def sample_motions(
         self, action: torch.Tensor | None, length: torch.Tensor, **kwargs: Any
@@ -200,6 +334,63 @@ class PriorStage(L.LightningModule):
             canonical=self.hparams.vq_data.get("canonicalize", True),
             **kwargs,
         )
+
+    def motion_generator(self, **sampling: Any) -> MotionGenerator:
+        """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed) ->
+        joints (N, max(length), 24, 3) in metres (forward kinematics of
+        :meth:`sample_motions`), on this stage's device. ``sampling``: temperature,
+        top_k, top_p, guidance (``eval.sampling``)."""
+        settings = sampling_settings(sampling)
+
+        def generate_joints(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
+            device = self.device
+            generator = torch.Generator(device=device).manual_seed(int(seed))
+            motion = self.sample_motions(
+                action.to(device), length.to(device), generator=generator, **settings
+            )
+            with torch.no_grad():
+                return forward_kinematics_matrix(motion.rotmat, motion.trans)
+
+        return generate_joints
+
+    def forecaster(self, **sampling: Any) -> Forecaster:
+        """The forecasting protocol's seam: (observed MotionBatch of K frames, length (B,)
+        total frames, num_samples N, seed) -> joints (B, N, max(length), 24, 3), each
+        sample starting with the observed frames verbatim, in their world frame, and
+        conditioned on the observed clip's label. ``sampling`` as :meth:`motion_generator`.
+        The B x N motions are generated :data:`FORECAST_CHUNK` at a time (the KV cache of a
+        paper-size prior for 256 inputs x 10 samples at once would take gigabytes)."""
+        settings = sampling_settings(sampling)
+
+        def forecast(
+            observed: MotionBatch, length: torch.Tensor, num_samples: int, seed: int
+        ) -> torch.Tensor:
+            if observed.rot6d is None:
+                raise ConfigError("forecasting needs data with SMPL rotations, not joints only")
+            device = self.device
+            action, total, rot6d, trans = (
+                x.to(device).repeat_interleave(num_samples, 0)
+                for x in (observed.action, length, observed.rot6d, observed.trans)
+            )
+            frames = int(length.max())
+            generator = torch.Generator(device=device).manual_seed(int(seed))
+            parts = []
+            for start in range(0, total.shape[0], FORECAST_CHUNK):
+                rows = slice(start, start + FORECAST_CHUNK)
+                motion = self.sample_motions(
+                    action[rows],
+                    total[rows],
+                    observed=(rot6d[rows], trans[rows]),
+                    generator=generator,
+                    **settings,
+                )
+                with torch.no_grad():
+                    joints = forward_kinematics_matrix(motion.rotmat, motion.trans)
+                held = joints[:, -1:].expand(-1, frames - joints.shape[1], -1, -1)
+                parts.append(torch.cat([joints, held], 1))
+            return torch.cat(parts).view(observed.batch_size, num_samples, frames, 24, 3)
+
+        return forecast
 
     def configure_optimizers(self) -> dict:
         hp = self.hparams

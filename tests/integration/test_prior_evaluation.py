@@ -1,0 +1,185 @@
+"""The prior stage scored by an evaluator: val/fid and val/accuracy_generated in training
+(and checkpoint selection by val/fid), and its checkpoints through eval.py's generation
+and forecasting protocols (the seams of posegpt.metrics.protocol)."""
+
+import json
+
+import pytest
+import torch
+from hydra.core.global_hydra import GlobalHydra
+
+from posegpt.cli.eval import evaluate
+from posegpt.cli.train import train
+from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.errors import ConfigError
+from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
+from posegpt.stages import prior as prior_module
+from posegpt.stages.prior import PriorStage
+from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
+from posegpt.viz.curves import read_metrics_csv
+from tests.conftest import TINY_DATA, compose_config
+
+
+def prior_overrides(vq_ckpt, classifier_ckpt=None) -> list[str]:
+    overrides = [
+        *TINY_DATA,
+        "stage=prior",
+        f"vq_ckpt={vq_ckpt}",
+        "trainer=cpu",
+        "trainer.max_epochs=3",
+        "trainer.limit_train_batches=2",
+        "trainer.num_sanity_val_steps=0",
+        "trainer.log_every_n_steps=1",
+        "data.seq_len=32",
+        "data.token_copies=1",
+        "model.prior.num_layers=2",
+        "model.prior.width=64",
+        "callbacks.sample_videos.every_n_epochs=0",
+    ]
+    if classifier_ckpt is not None:
+        overrides += [
+            "+evaluator@stage.module.evaluator=classifier",
+            f"stage.module.evaluator.ckpt={classifier_ckpt}",
+            "stage.module.evaluator.hidden_init=zeros",
+            "stage.module.score_every_n_epochs=2",
+            "stage.monitor=val/fid",
+            "stage.mode=min",
+        ]
+    return overrides
+
+
+@pytest.fixture(scope="module")
+def scored_prior(tmp_path_factory, cache_dir, tiny_vq_ckpt, tiny_classifier_ckpt):
+    """A tiny prior trained 3 epochs with the classifier scoring it every 2, selecting
+    checkpoints by val/fid: its run dir and final metrics."""
+    root = tmp_path_factory.mktemp("scored_prior")
+    overrides = [*prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt), "logger=csv"]
+    metrics = train(compose_config(root, cache_dir, "train", overrides))
+    GlobalHydra.instance().clear()
+    return root / "run", metrics
+
+
+def test_generated_motions_are_scored_in_training_and_select_checkpoints(scored_prior):
+    run, metrics = scored_prior
+    assert {"val/fid", "val/accuracy_generated"} <= set(metrics)
+    assert metrics["val/fid"] > 0 and 0 <= metrics["val/accuracy_generated"] <= 1
+    rows = read_metrics_csv(run / "metrics.csv")
+    scored = sorted(int(r["epoch"]) for r in rows if "val/fid" in r)
+    assert scored == [0, 2]  # the first validation, every 2nd epoch, the last
+    assert sorted(int(r["epoch"]) for r in rows if "val/loss" in r) == [0, 1, 2]
+    summary = json.loads((run / "summary.json").read_text())
+    best = read_checkpoint(summary["best_checkpoint"])
+    assert best["epoch"] in scored
+    monitor = next(v for k, v in best["callbacks"].items() if "val/fid" in k)
+    fids = {int(r["epoch"]): r["val/fid"] for r in rows if "val/fid" in r}
+    assert float(monitor["best_model_score"]) == pytest.approx(min(fids.values()), rel=1e-5)
+    # the evaluator is not in the checkpoint, and the checkpoint loads without it
+    assert not [k for k in best["state_dict"] if "evaluator" in k or "generated_score" in k]
+    stage, _ = load_stage(summary["best_checkpoint"])
+    assert isinstance(stage, PriorStage) and stage.generated_score is None
+
+
+def test_scores_need_an_evaluator_and_sane_settings(
+    compose_cfg, tiny_vq_ckpt, tiny_classifier_ckpt
+):
+    overrides = [*prior_overrides(tiny_vq_ckpt), "logger=none", "stage.monitor=val/fid"]
+    with pytest.raises(ConfigError, match="stage.monitor=val/fid needs an evaluator"):
+        train(compose_cfg("train", overrides))
+    bad = [
+        *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),
+        "logger=none",
+        "stage.module.score_every_n_epochs=0",
+    ]
+    with pytest.raises(ConfigError, match="score_every_n_epochs must be at least 1"):
+        train(compose_cfg("train", bad, run="bad"))
+
+
+def test_seams_generate_and_forecast(scored_prior, monkeypatch, caplog):
+    run, _ = scored_prior
+    stage, config = load_stage(run / "checkpoints" / "last.ckpt")
+    # the VQ rebuilt from the prior's checkpoint keeps its own config (causal encoder)
+    assert stage.vq.hparams.net == stage.hparams.vq_net and stage.vq.hparams.net["causal"]
+    assert isinstance(stage, GeneratingStage) and isinstance(stage, ForecastingStage)
+    generate = stage.motion_generator(temperature=0.9, top_k=20)
+    action, length = torch.tensor([0, 4, 11]), torch.tensor([20, 32, 9])
+    joints = generate(action, length, 3)
+    assert joints.shape == (3, 32, 24, 3) and torch.isfinite(joints).all()
+    assert torch.equal(generate(action, length, 3), joints)  # the seed fixes every draw
+    assert not torch.equal(generate(action, length, 4), joints)
+    with pytest.raises(ConfigError, match="unknown key"):
+        stage.motion_generator(temprature=1.0)
+    with pytest.raises(ConfigError, match="temperature must be positive"):
+        stage.motion_generator(temperature=0.0)
+
+    dataset = build_datamodule(config["data"]).dataset("val")
+    clips = collate_motion([dataset[i] for i in range(2)])
+    k = 6
+    observed = MotionBatch(
+        clips.rot6d[:, :k],
+        clips.trans[:, :k] + torch.tensor([2.0, 0.0, -1.0]),  # away from the origin
+        clips.mask[:, :k],
+        clips.action,
+        torch.full((2,), k),
+        clips.index,
+        clips.fps,
+    )
+    total = torch.tensor([20, 25])
+    monkeypatch.setattr(prior_module, "FORECAST_CHUNK", 2)  # chunks of 20 and 25 frames
+    futures = stage.forecaster()(observed, total, 3, 0)
+    assert futures.shape == (2, 3, 25, 24, 3)
+    assert torch.equal(futures[0, :, 20:], futures[0, :, 19:20].expand(-1, 5, -1, -1))
+    expected = observed.joints()
+    for n in range(3):  # every sample starts with the observed frames, where they were
+        assert torch.allclose(futures[:, n, :k], expected, atol=1e-5)
+    gap = (futures[:, :, k, 0] - expected[:, None, -1, 0]).norm(dim=-1)  # pelvis
+    assert gap.max() < 1.0
+    assert not torch.equal(futures[:, 0, k:], futures[:, 1, k:])
+    assert "not causal" not in caplog.text
+
+
+def test_eval_py_scores_a_prior_checkpoint(
+    compose_cfg, tmp_path, scored_prior, tiny_classifier_ckpt
+):
+    run, _ = scored_prior
+    ckpt = run / "checkpoints" / "last.ckpt"
+    out = tmp_path / "gen"
+    results = evaluate(
+        compose_cfg(
+            "eval",
+            [
+                f"ckpt={ckpt}",
+                "evaluator=classifier",
+                f"evaluator.ckpt={tiny_classifier_ckpt}",
+                "evaluator.hidden_init=zeros",
+                "eval.num_samples=16",
+                "eval.repetitions=2",
+                "eval.sampling.top_p=0.9",
+                f"out={out}",
+            ],
+        )
+    )
+    stored = json.loads((out / "metrics.json").read_text())
+    for section in ("metrics", "real"):
+        assert set(stored[section]) == {"fid", "accuracy", "diversity", "multimodality"}
+    assert stored["metrics"]["fid"]["mean"] > 0 and results["num_samples"] == 16
+    assert "| last |" in (out / "metrics.md").read_text()
+    assert stored["config"]["eval"]["sampling"]["top_p"] == 0.9
+
+    out = tmp_path / "forecast"
+    evaluate(
+        compose_cfg(
+            "eval",
+            [
+                f"ckpt={ckpt}",
+                "eval.task=forecast",
+                "eval.observed_frames=8",
+                "eval.samples_per_input=2",
+                "eval.repetitions=1",
+                f"out={out}",
+            ],
+            run="forecast",
+        )
+    )
+    stored = json.loads((out / "metrics.json").read_text())
+    assert set(stored["metrics"]) == {"ade", "fde", "apd"} and stored["num_inputs"] == 12
+    assert stored["metrics"]["ade"]["mean"] > 0 and stored["metrics"]["apd"]["mean"] > 0
