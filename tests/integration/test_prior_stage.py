@@ -53,9 +53,15 @@ def prior_fast(vq_ckpt) -> list[str]:
 
 
 def test_prior_stage_trains_on_cached_tokens_logs_renders_and_reloads(
-    compose_cfg, tmp_path, cache_dir, tiny_vq_ckpt
+    compose_cfg, tmp_path, tiny_vq_ckpt
 ):
-    metrics = train(compose_cfg("train", [*prior_fast(tiny_vq_ckpt), "logger=csv"]))
+    tokens_dir = tmp_path / "tokens"  # its own: other tests cache tokens of other settings
+    overrides = [
+        *prior_fast(tiny_vq_ckpt),
+        "logger=csv",
+        f"stage.module.token_cache_dir={tokens_dir}",
+    ]
+    metrics = train(compose_cfg("train", overrides))
     for key in ("train/loss", "val/loss", "val/token_accuracy", "val/perplexity"):
         assert key in metrics, key
     assert 0 <= metrics["val/token_accuracy"] <= 1
@@ -64,7 +70,7 @@ def test_prior_stage_trains_on_cached_tokens_logs_renders_and_reloads(
     with open(run / "metrics.csv") as f:
         assert {"train/loss", "val/loss", "train/lr/decay"} <= set(next(csv.reader(f)))
     assert [p.name for p in (run / "videos").glob("*.gif")] == ["samples_epoch001_walk.gif"]
-    caches = list((cache_dir / "tokens").glob("tokens-*.npz"))
+    caches = list(tokens_dir.glob("tokens-*.npz"))
     assert len(caches) == 1
     with np.load(caches[0]) as cached:
         assert cached["indices"].shape[0] == 2 * len(cached["labels"]) and cached["copies"] == 2
