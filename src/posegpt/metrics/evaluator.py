@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from posegpt.body.transforms import root_to_origin
+from posegpt.data.humanact12 import UPRIGHT
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.models.classifier import ActionClassifier
 from posegpt.stages.classifier import ClassifierStage
@@ -39,8 +40,9 @@ HIDDEN_INITS = ("randn", "zeros")
 # Rotations from our frame (y up, facing +z) into a classifier's input frame.
 FRAMES = {
     "posegpt": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-    # HumanAct12 as Action2Motion publishes it: a half turn about x (y down, facing -z)
-    "a2m": ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)),
+    # HumanAct12 as Action2Motion publishes it: a half turn about x (y down, facing -z),
+    # its own inverse, so the same matrix the dataset turns upright with
+    "a2m": tuple(map(tuple, UPRIGHT.tolist())),
 }
 
 
