@@ -11,7 +11,8 @@ from omegaconf import OmegaConf
 from posegpt.utils.config import build_group, build_module
 from tests.conftest import CONF, ROOT
 
-STAGES = sorted(p.stem for p in (CONF / "stage").glob("*.yaml"))
+# stage=pipeline runs these in sequence (tests/integration/test_pipeline.py)
+STAGES = sorted(p.stem for p in (CONF / "stage").glob("*.yaml") if p.stem != "pipeline")
 MODELS = ["tiny", "paper", "official"]
 GROUPS = [
     "stage",

@@ -63,7 +63,13 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     Writes to ``cfg.paths.output_dir``: ``checkpoints/last.ckpt`` and the best
     checkpoint, ``metrics.csv`` (and wandb), ``config.yaml`` and ``summary.json``.
+    ``stage=pipeline`` runs every stage instead (:mod:`posegpt.cli.pipeline`).
     """
+    if cfg.stage.get("name") == "pipeline":
+        # imported here: the pipeline module imports this one
+        from posegpt.cli.pipeline import run_pipeline
+
+        return run_pipeline(cfg)
     resume = check_resume(cfg)
     L.seed_everything(cfg.seed, workers=True)
     out = Path(cfg.paths.output_dir)

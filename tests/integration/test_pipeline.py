@@ -1,0 +1,136 @@
+"""stage=pipeline: its config composes every stage, and `python train.py
+experiment=quickstart` on even tinier settings runs classifier, VQ, prior, evaluation and
+samples into one folder with report.md, plots, GIFs and metrics.json."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+from omegaconf import OmegaConf
+
+from posegpt.cli.pipeline import stage_config
+from posegpt.cli.train import train
+from posegpt.errors import ConfigError
+from posegpt.stages.classifier import ClassifierStage
+from posegpt.stages.vq import VQStage
+from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.config import build_module
+from tests.conftest import ROOT, TINY_DATA
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("model", ["tiny", "paper"])
+def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
+    cfg = compose_cfg(
+        "train",
+        [
+            "experiment=quickstart",
+            f"model={model}",
+            "pipeline.vq.trainer.max_epochs=7",
+            "pipeline.prior.stage.module.lr=3e-4",
+        ],
+    )
+    assert cfg.stage.name == "pipeline" and cfg.optimized_metric is None
+    configs = {}
+    for name in ("classifier", "vq", "prior"):
+        values = {"vq_ckpt": "vq.ckpt"} if name == "prior" else {}
+        stage = stage_config(cfg, name, tmp_path / name, **values)
+        OmegaConf.resolve(stage)
+        assert "pipeline" not in stage and stage.stage.name == name
+        assert stage.paths.output_dir == str(tmp_path / name)
+        assert stage.callbacks.model_checkpoint.monitor == stage.stage.monitor
+        assert stage.callbacks.model_checkpoint.dirpath == str(tmp_path / name / "checkpoints")
+        configs[name] = stage
+    assert configs["classifier"].trainer.max_epochs == 6 and configs["classifier"].test
+    # the evaluator trains on crops as long as the motions it will score
+    assert configs["classifier"].data.seq_len == configs["prior"].data.seq_len
+    assert configs["vq"].trainer.max_epochs == 7  # the command line over the experiment
+    assert configs["vq"].data.seq_len == configs["vq"].model.vq_optim.seq_len
+    prior = configs["prior"]
+    assert prior.stage.module.vq_ckpt == "vq.ckpt" and prior.stage.module.lr == 3e-4
+    assert prior.data.batch_size == prior.model.prior_optim.batch_size
+    assert "sample_videos" in prior.callbacks and "sample_videos" not in configs["vq"].callbacks
+    assert "reconstruction_videos" not in configs["classifier"].callbacks
+    assert isinstance(build_module(configs["vq"].stage.module), VQStage)
+    assert isinstance(build_module(configs["classifier"].stage.module), ClassifierStage)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert resolved["pipeline"]["evaluator"]["_target_"].endswith("load_classifier_evaluator")
+
+
+def test_pipeline_refuses_to_resume(compose_cfg):
+    cfg = compose_cfg("train", ["stage=pipeline", "ckpt_path=x.ckpt"])
+    with pytest.raises(ConfigError, match="the pipeline does not resume"):
+        train(cfg)
+
+
+def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
+    run = tmp_path / "run"
+    tiny = [
+        *TINY_DATA,
+        "trainer.num_sanity_val_steps=0",
+        "trainer.log_every_n_steps=1",
+        "trainer.limit_train_batches=3",
+        "model.vq_optim.batch_size=16",
+        "model.vq_optim.seq_len=32",
+        "model.prior_optim.batch_size=16",
+        "model.prior_optim.seq_len=32",
+        "model.prior.num_layers=2",
+        "model.prior.width=64",
+        "pipeline.classifier.trainer.max_epochs=2",
+        "pipeline.vq.trainer.max_epochs=1",
+        "pipeline.prior.trainer.max_epochs=2",
+        "+pipeline.prior.trainer.limit_train_batches=2",  # a key prior.yaml does not set
+        "pipeline.prior.data.token_copies=1",
+        "pipeline.prior.stage.module.score_every_n_epochs=1",
+        "pipeline.evaluation.eval.num_samples=16",
+        "pipeline.evaluation.eval.repetitions=2",
+        "pipeline.samples.length=8",
+    ]
+    proc = subprocess.run(
+        [sys.executable, "train.py", "experiment=quickstart", *tiny, f"hydra.run.dir={run}"],
+        cwd=ROOT,
+        env={
+            **os.environ,
+            "WANDB_MODE": "disabled",
+            "POSEGPT_CACHE_DIR": str(cache_dir),
+            "POSEGPT_LOG_DIR": str(tmp_path / "logs"),
+        },
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+
+    report = (run / "report.md").read_text()
+    assert "| Real |" in report and "| PoseGPT |" in report and "FID ↓" in report
+    for key in ("val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/codebook_usage", "val/fid"):
+        assert f"`{key}`" in report, key
+    for name in ("classifier", "vq", "prior"):
+        png = run / "plots" / f"{name}.png"
+        assert png.read_bytes()[:8] == PNG and f"]({png.relative_to(run).as_posix()})" in report
+    gifs = sorted((run / "samples").glob("sample_*.gif"))
+    assert len(gifs) == 12  # one per action
+    for gif in gifs:
+        assert gif.read_bytes()[:6] == b"GIF89a" and f"](samples/{gif.name})" in report
+    actions = re.findall(r"^\| (\w+) \| \[!\[", report, flags=re.M)
+    assert len(actions) == 12 and {"walk", "sit_down", "bow"} <= set(actions)
+
+    results = json.loads((run / "eval" / "metrics.json").read_text())
+    for section in ("metrics", "real"):
+        assert set(results[section]) == {"fid", "accuracy", "diversity", "multimodality"}
+    assert results["num_samples"] == 16 and results["repetitions"] == 2
+    summary = json.loads((run / "summary.json").read_text())
+    ckpts = summary["checkpoints"]
+    # each stage fed the next: the classifier scored, the VQ encoded for the prior
+    assert ckpts["classifier"] in results["evaluator"]
+    prior = checkpoint_config(ckpts["prior"])
+    assert prior["stage"]["module"]["vq_ckpt"] == ckpts["vq"]
+    assert prior["stage"]["module"]["evaluator"]["ckpt"] == ckpts["classifier"]
+    assert summary["metrics"]["eval/fid"] == results["metrics"]["fid"]["mean"]
+    assert set(summary["seconds"]) >= {"classifier", "vq", "prior", "evaluation", "total"}
+    with open(run / "prior" / "metrics.csv") as f:
+        assert {"val/fid", "val/accuracy_generated"} <= set(f.readline().strip().split(","))
