@@ -89,6 +89,7 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
         "pipeline.evaluation.eval.num_samples=16",
         "pipeline.evaluation.eval.repetitions=2",
         "pipeline.samples.length=8",
+        f"pipeline.prior.stage.module.token_cache_dir={tmp_path / 'tokens'}",
     ]
     proc = subprocess.run(
         [sys.executable, "train.py", "experiment=quickstart", *tiny, f"hydra.run.dir={run}"],

@@ -53,7 +53,11 @@ def scored_prior(tmp_path_factory, cache_dir, tiny_vq_ckpt, tiny_classifier_ckpt
     """A tiny prior trained 3 epochs with the classifier scoring it every 2, selecting
     checkpoints by val/fid: its run dir and final metrics."""
     root = tmp_path_factory.mktemp("scored_prior")
-    overrides = [*prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt), "logger=csv"]
+    overrides = [
+        *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),
+        "logger=csv",
+        f"stage.module.token_cache_dir={root / 'tokens'}",  # not the session's cache
+    ]
     metrics = train(compose_config(root, cache_dir, "train", overrides))
     GlobalHydra.instance().clear()
     return root / "run", metrics
