@@ -1,15 +1,17 @@
 """Wall time of the full evaluation protocol on CPU (20 repetitions of 1000 motions).
 
     python benchmarks/eval_protocol.py [--repetitions 20] [--num-samples 1000] [--frames 60]
-                                       [--ckpt PRIOR_CKPT] [--threads 2] [--out FILE]
+                                       [--ckpt PRIOR_CKPT | --paper] [--threads 2] [--out FILE]
 
 Runs ``eval.py`` in a fresh process on the synthetic data cut to ``--frames``-frame crops
 (the HumanAct12 protocol's 60), with an evaluator of the published Action2Motion GRU's
 size (the shared copy when ``../shared/data`` has it, else random weights in its format:
 the time is the same). Without ``--ckpt`` it scores a motions file of real crops
 (``motions=``): everything but generation. With ``--ckpt`` (a checkpoint of a stage that
-generates, e.g. the prior) it runs ``ckpt=<it>``, generation included. Prints and writes
-JSON: the protocol process's wall time, and one repetition's parts measured in-process
+generates, e.g. the prior) it runs ``ckpt=<it>``, generation included. ``--paper`` does
+the same with a ``model=paper`` VQ and prior trained one step each on the synthetic data
+here (untrained weights sample as fast as trained ones: lengths come from the real draws,
+so the work is the same). Prints and writes JSON: the protocol process's wall time, and one repetition's parts measured in-process
 (two real draws, evaluator features of three sets, the metrics).
 """
 
@@ -30,6 +32,16 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_GRU = ROOT.parent / "shared" / "data" / "action2motion" / "humanact12_gru.tar"
+
+
+def _matmul_gflops() -> float:
+    """The machine's 2048 x 2048 fp32 matmul rate now (to tell a quiet run from a shared one)."""
+    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(5):
+        a @ b
+    return round(5 * 2 * 2048**3 / (time.perf_counter() - start) / 1e9, 1)
 
 
 def _evaluator_file(tmp: Path) -> Path:
@@ -83,6 +95,42 @@ def _parts(cache: Path, gru: Path, num: int, frames: int) -> dict[str, float]:
     }
 
 
+def _train_one_step(tmp: Path, env: dict[str, str], stage: str, *extra: str) -> Path:
+    """``train.py stage=<stage> model=paper`` for one step; its last checkpoint."""
+    run_dir = tmp / f"paper_{stage}"
+    overrides = [
+        f"stage={stage}",
+        "data=synthetic",
+        "model=paper",
+        "logger=none",
+        "trainer=cpu",
+        "trainer.max_steps=1",
+        "trainer.limit_val_batches=1",
+        "trainer.num_sanity_val_steps=0",
+        "data.batch_size=8",
+        "optimized_metric=null",  # one step ends before any validation
+        f"hydra.run.dir={run_dir}",
+        *extra,
+    ]
+    subprocess.run(
+        [sys.executable, "train.py", *overrides],
+        cwd=ROOT,
+        env=env,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    return run_dir / "checkpoints" / "last.ckpt"
+
+
+def _paper_prior(tmp: Path, env: dict[str, str]) -> Path:
+    """A ``model=paper`` prior checkpoint (and its VQ) after one training step each."""
+    vq = _train_one_step(tmp, env, "vq", "~callbacks.reconstruction_videos")
+    return _train_one_step(
+        tmp, env, "prior", f"vq_ckpt={vq}", "data.token_copies=1", "~callbacks.sample_videos"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -90,24 +138,28 @@ def main() -> None:
     parser.add_argument("--repetitions", type=int, default=20)
     parser.add_argument("--num-samples", type=int, default=1000)
     parser.add_argument("--frames", type=int, default=60)
-    parser.add_argument("--ckpt", type=Path, default=None)
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--ckpt", type=Path, default=None)
+    source.add_argument("--paper", action="store_true")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument(
         "--out", type=Path, default=ROOT / "benchmarks" / "results" / "eval_protocol.json"
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    gflops_before = _matmul_gflops()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         gru = _evaluator_file(tmp)
         parts = _parts(tmp, gru, args.num_samples, args.frames)
-        source = [f"ckpt={args.ckpt}"] if args.ckpt else [f"motions={tmp / 'motions.npz'}"]
         env = {
             **os.environ,
             "WANDB_MODE": "disabled",
             "POSEGPT_CACHE_DIR": str(tmp),
             "OMP_NUM_THREADS": str(args.threads),
         }
+        ckpt = _paper_prior(tmp, env) if args.paper else args.ckpt
+        source = [f"ckpt={ckpt}"] if ckpt else [f"motions={tmp / 'motions.npz'}"]
         start = time.perf_counter()
         subprocess.run(
             [
@@ -143,10 +195,17 @@ def main() -> None:
             "python": platform.python_version(),
             "torch": torch.__version__,
         },
-        "source": "ckpt" if args.ckpt else "motions file (generation not included)",
+        "source": (
+            "model=paper prior (one training step)"
+            if args.paper
+            else "ckpt"
+            if args.ckpt
+            else "motions file (generation not included)"
+        ),
         "repetitions": args.repetitions,
         "num_samples": args.num_samples,
         "frames": args.frames,
+        "matmul_2048_gflops_per_s": {"before": gflops_before, "after": _matmul_gflops()},
         "protocol_process_s": round(wall_s, 2),
         "per_repetition_s": round(wall_s / args.repetitions, 2),
         "one_repetition_in_process": parts,
