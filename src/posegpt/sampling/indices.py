@@ -7,7 +7,7 @@ import torch
 from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import Picker
-from posegpt.stages.vq import evaluating
+from posegpt.utils.modes import evaluating
 
 
 @torch.inference_mode()

@@ -10,8 +10,6 @@ and :meth:`VQStage.decode`.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import lightning as L
@@ -25,6 +23,7 @@ from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
+from posegpt.utils.modes import evaluating
 from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 LOSS_KEYS = {
@@ -35,17 +34,6 @@ LOSS_KEYS = {
     "joint_frame_fraction",
     "rot_space",
 }
-
-
-@contextmanager
-def evaluating(module: torch.nn.Module) -> Iterator[None]:
-    """Run a block with ``module`` in eval mode, then restore its mode."""
-    was_training = module.training
-    module.eval()
-    try:
-        yield
-    finally:
-        module.train(was_training)
 
 
 def target_joints(batch: MotionBatch) -> torch.Tensor:
