@@ -6,8 +6,8 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from posegpt.metrics.codebook import CodebookUsage
-from posegpt.models.quantizer import ProductQuantizer
+from posegpt.metrics.codebook import CodebookUsage, count_codes
+from posegpt.models.quantizer import ProductQuantizer, codebook_perplexity
 
 
 def make(**kwargs):
@@ -145,6 +145,28 @@ def test_codebook_usage_metric():
     usage, perplexity = metric.compute()
     assert usage == pytest.approx((2 / 4 + 1 / 4) / 2)
     assert perplexity == pytest.approx((2.0 + 1.0) / 2)
+
+
+def test_codebook_perplexity_per_codebook():
+    counts = torch.tensor([[5.0, 5.0, 5.0, 5.0], [7.0, 0.0, 0.0, 0.0], [3.0, 1.0, 0.0, 0.0]])
+    p = torch.tensor([0.75, 0.25])
+    reference = torch.tensor([4.0, 1.0, float(torch.exp(-(p * p.log()).sum()))])
+    torch.testing.assert_close(codebook_perplexity(counts), reference)
+    assert codebook_perplexity(torch.zeros(2, 3)).tolist() == [1.0, 1.0]  # nothing counted
+
+
+def test_count_codes_counts_valid_steps_of_the_first_batches():
+    grids = [torch.tensor([[[0, 1], [1, 1], [3, 2]]]), torch.tensor([[[2, 0], [2, 0], [2, 0]]])]
+    valid = [torch.tensor([[True, True, False]]), torch.ones(1, 3, dtype=torch.bool)]
+    batches = [0, 1]  # the encoder below stands in for VQStage.encode and takes their ids
+
+    def encode(batch):
+        return grids[batch], valid[batch]
+
+    counts = count_codes(encode, batches, num_codebooks=2, codebook_size=4)
+    assert counts.tolist() == [[1, 1, 3, 0], [3, 2, 0, 0]]
+    first = count_codes(encode, batches, num_codebooks=2, codebook_size=4, max_batches=1)
+    assert first.tolist() == [[1, 1, 0, 0], [0, 2, 0, 0]]
 
 
 def _free_port() -> int:

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from itertools import islice
 from typing import Any
 
 import torch
 from torchmetrics import Metric
 
+from posegpt.data.batch import MotionBatch
+from posegpt.data.tokens import Encoder
 from posegpt.models.quantizer import perplexity_and_usage
 
 
@@ -34,3 +38,19 @@ class CodebookUsage(Metric):
     def compute(self) -> tuple[torch.Tensor, torch.Tensor]:
         perplexity, usage = perplexity_and_usage(self.counts)
         return usage, perplexity
+
+
+def count_codes(
+    encode: Encoder,
+    batches: Iterable[MotionBatch],
+    num_codebooks: int,
+    codebook_size: int,
+    max_batches: int | None = None,
+) -> torch.Tensor:
+    """How often each code is picked (K, V) over the valid steps of ``batches`` (the first
+    ``max_batches``; None: all), encoded with ``encode`` (e.g. ``VQStage.encode``)."""
+    usage = CodebookUsage(num_codebooks, codebook_size)
+    for batch in islice(batches, max_batches):
+        indices, valid = encode(batch)
+        usage.update(indices.cpu(), valid.cpu())
+    return usage.counts.clone()

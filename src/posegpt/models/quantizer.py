@@ -49,11 +49,17 @@ class QuantizerOutput:
     usage: torch.Tensor
 
 
-def perplexity_and_usage(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean over codebooks of exp(entropy) of the code distribution and of the used fraction."""
+def codebook_perplexity(counts: torch.Tensor) -> torch.Tensor:
+    """exp(entropy) of each codebook's code distribution: counts (..., V) -> (...); it is V
+    when every code is used equally, 1 when one code takes everything."""
     probs = counts / counts.sum(-1, keepdim=True).clamp(min=1)
     entropy = -(probs * probs.clamp(min=1e-12).log()).sum(-1)
-    return entropy.exp().mean(), (counts > 0).float().mean()
+    return entropy.exp()
+
+
+def perplexity_and_usage(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean over codebooks of exp(entropy) of the code distribution and of the used fraction."""
+    return codebook_perplexity(counts).mean(), (counts > 0).float().mean()
 
 
 class ProductQuantizer(nn.Module):
