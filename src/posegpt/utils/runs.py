@@ -1,0 +1,76 @@
+"""Finding run folders and their checkpoints under a log folder (what the notebooks open).
+
+A training run's folder holds the resolved ``config.yaml`` (with ``stage.name``), a
+``checkpoints/`` folder and, once it finished, ``summary.json`` (with the best checkpoint);
+stage=pipeline runs hold one such folder per stage.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import yaml
+
+from posegpt.errors import CheckpointError, ConfigError
+
+
+def run_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint a finished run chose (``summary.json``'s best), else its ``last.ckpt``,
+    else its newest ``*.ckpt``; None when it has none."""
+    summary = run_dir / "summary.json"
+    if summary.is_file():
+        try:
+            best = json.loads(summary.read_text()).get("best_checkpoint")
+        except (json.JSONDecodeError, AttributeError):
+            best = None
+        if best and Path(best).is_file():
+            return Path(best)
+    folder = run_dir / "checkpoints"
+    if (folder / "last.ckpt").is_file():
+        return folder / "last.ckpt"
+    found = sorted(folder.glob("*.ckpt"), key=lambda p: p.stat().st_mtime)
+    return found[-1] if found else None
+
+
+def _stage_name(config: Path) -> str | None:
+    try:
+        stage = (yaml.safe_load(config.read_text()) or {}).get("stage")
+    except (yaml.YAMLError, OSError, AttributeError):
+        return None
+    return stage.get("name") if isinstance(stage, dict) else None
+
+
+def newest_checkpoint(log_dir: str | Path, stage: str) -> Path | None:
+    """The checkpoint of the most recent stage=``stage`` run under ``log_dir`` (any depth:
+    single runs, multiruns and the stage folders of pipelines), by checkpoint time."""
+    found = []
+    for config in Path(log_dir).rglob("config.yaml"):
+        if ".hydra" in config.parts or _stage_name(config) != stage:
+            continue
+        ckpt = run_checkpoint(config.parent)
+        if ckpt is not None:
+            found.append((ckpt.stat().st_mtime, ckpt))
+    return max(found)[1] if found else None
+
+
+def find_checkpoint(stage: str, env_var: str, log_dir: str | Path) -> Path:
+    """The checkpoint named by the environment variable ``env_var``, else the newest
+    stage=``stage`` run's under ``log_dir``, printing which one it took and why (a
+    notebook shows it)."""
+    named = os.environ.get(env_var)
+    if named:
+        path = Path(named).expanduser()
+        if not path.is_file():
+            raise CheckpointError(f"{env_var}={named}: no such file")
+        return path
+    ckpt = newest_checkpoint(log_dir, stage)
+    if ckpt is None:
+        raise ConfigError(
+            f"{env_var} is unset and {log_dir} holds no stage={stage} run with a checkpoint: "
+            f"set {env_var}=<a stage={stage} checkpoint> or train one (python train.py stage={stage} ...)"
+        )
+    message = f"{env_var} is unset: using the newest stage={stage} run under {log_dir}: {ckpt}"
+    print(message)
+    return ckpt
