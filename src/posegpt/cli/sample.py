@@ -84,6 +84,13 @@ def resolve_actions(
     return hot.expand(num, -1).clone()
 
 
+def label_name(label: torch.Tensor, class_names: list[str]) -> str:
+    """The name of one clip's label: a class id () or a multi-hot (C,) row, whose names
+    are joined with '+'."""
+    ids = label.nonzero().flatten().tolist() if label.ndim else [int(label)]
+    return "+".join(class_names[j] for j in ids)
+
+
 def reference_motions(
     datamodule: MotionDataModule, split: str, num: int, action: int | None, seed: int
 ) -> MotionBatch:
@@ -180,9 +187,7 @@ def write_motions(motions: Motions, cfg: DictConfig) -> Path:
         class_names=m.class_names,
     )
     for i in range(n):
-        label = m.action[i]
-        ids = label.nonzero().flatten().tolist() if label.ndim else [int(label)]
-        name = "+".join(m.class_names[j] for j in ids)
+        name = label_name(m.action[i], m.class_names)
         frames = int(m.length[i])
         stem = out / f"sample_{i:03d}_{name}"
         if cfg.render != "none":
