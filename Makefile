@@ -4,7 +4,7 @@ PYTHON ?= python
 # One stamp per interpreter, so switching PYTHON installs into the new one.
 STAMP := .make/installed-$(shell $(PYTHON) -c "import sys, hashlib; print(hashlib.sha1(sys.executable.encode()).hexdigest()[:12])")
 
-.PHONY: install quickstart test test-all lint format bench clean
+.PHONY: install quickstart test test-all lint format strip-notebooks bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m pip install -e ".[dev]"
@@ -24,10 +24,15 @@ test-all: $(STAMP)
 lint: $(STAMP)
 	$(PYTHON) -m ruff check .
 	$(PYTHON) -m ruff format --check .
+	$(PYTHON) -m posegpt.utils.strip_notebooks --check notebooks/*.ipynb
 
 format: $(STAMP)
 	$(PYTHON) -m ruff check --fix .
 	$(PYTHON) -m ruff format .
+
+# Notebooks are committed without outputs: run this before committing one you ran.
+strip-notebooks: $(STAMP)
+	$(PYTHON) -m posegpt.utils.strip_notebooks notebooks/*.ipynb
 
 bench: $(STAMP)
 	$(PYTHON) benchmarks/classifier_synthetic.py
