@@ -128,3 +128,59 @@ def tiny_classifier_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Pa
     train(compose_config(root, cache_dir, "train", TINY_CLASSIFIER))
     GlobalHydra.instance().clear()
     return root / "run" / "checkpoints" / "last.ckpt"
+
+
+# A tiny prior over the tiny VQ, scored in training by the tiny classifier.
+def prior_overrides(vq_ckpt: Path, classifier_ckpt: Path | None = None) -> list[str]:
+    """Overrides of a tiny prior run over ``vq_ckpt``; with ``classifier_ckpt``, that
+    classifier scores its generated motions every 2 epochs and selects by val/fid."""
+    overrides = [
+        *TINY_DATA,
+        "stage=prior",
+        f"vq_ckpt={vq_ckpt}",
+        "trainer=cpu",
+        "trainer.max_epochs=3",
+        "trainer.limit_train_batches=2",
+        "trainer.num_sanity_val_steps=0",
+        "trainer.log_every_n_steps=1",
+        "data.seq_len=32",
+        "data.token_copies=1",
+        "model.prior.num_layers=2",
+        "model.prior.width=64",
+        "callbacks.sample_videos.every_n_epochs=0",
+    ]
+    if classifier_ckpt is not None:
+        overrides += [
+            "+evaluator@stage.module.evaluator=classifier",
+            f"stage.module.evaluator.ckpt={classifier_ckpt}",
+            "stage.module.evaluator.hidden_init=zeros",
+            "stage.module.score_every_n_epochs=2",
+            "stage.monitor=val/fid",
+            "stage.mode=min",
+        ]
+    return overrides
+
+
+@pytest.fixture(scope="session")
+def scored_prior(
+    tmp_path_factory: pytest.TempPathFactory,
+    cache_dir: Path,
+    tiny_vq_ckpt: Path,
+    tiny_classifier_ckpt: Path,
+) -> tuple[Path, dict[str, float]]:
+    """A tiny prior trained 3 epochs with the classifier scoring it every 2, selecting
+    checkpoints by val/fid, once per session: its run dir and final metrics (the prior
+    evaluation tests check it; the notebooks sample from it)."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train
+
+    root = tmp_path_factory.mktemp("scored_prior")
+    overrides = [
+        *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),
+        "logger=csv",
+        f"stage.module.token_cache_dir={root / 'tokens'}",  # not the session's cache
+    ]
+    metrics = train(compose_config(root, cache_dir, "train", overrides))
+    GlobalHydra.instance().clear()
+    return root / "run", metrics

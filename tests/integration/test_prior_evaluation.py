@@ -6,7 +6,6 @@ import json
 
 import pytest
 import torch
-from hydra.core.global_hydra import GlobalHydra
 
 from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
@@ -17,50 +16,7 @@ from posegpt.stages import prior as prior_module
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
-from tests.conftest import TINY_DATA, compose_config
-
-
-def prior_overrides(vq_ckpt, classifier_ckpt=None) -> list[str]:
-    overrides = [
-        *TINY_DATA,
-        "stage=prior",
-        f"vq_ckpt={vq_ckpt}",
-        "trainer=cpu",
-        "trainer.max_epochs=3",
-        "trainer.limit_train_batches=2",
-        "trainer.num_sanity_val_steps=0",
-        "trainer.log_every_n_steps=1",
-        "data.seq_len=32",
-        "data.token_copies=1",
-        "model.prior.num_layers=2",
-        "model.prior.width=64",
-        "callbacks.sample_videos.every_n_epochs=0",
-    ]
-    if classifier_ckpt is not None:
-        overrides += [
-            "+evaluator@stage.module.evaluator=classifier",
-            f"stage.module.evaluator.ckpt={classifier_ckpt}",
-            "stage.module.evaluator.hidden_init=zeros",
-            "stage.module.score_every_n_epochs=2",
-            "stage.monitor=val/fid",
-            "stage.mode=min",
-        ]
-    return overrides
-
-
-@pytest.fixture(scope="module")
-def scored_prior(tmp_path_factory, cache_dir, tiny_vq_ckpt, tiny_classifier_ckpt):
-    """A tiny prior trained 3 epochs with the classifier scoring it every 2, selecting
-    checkpoints by val/fid: its run dir and final metrics."""
-    root = tmp_path_factory.mktemp("scored_prior")
-    overrides = [
-        *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),
-        "logger=csv",
-        f"stage.module.token_cache_dir={root / 'tokens'}",  # not the session's cache
-    ]
-    metrics = train(compose_config(root, cache_dir, "train", overrides))
-    GlobalHydra.instance().clear()
-    return root / "run", metrics
+from tests.conftest import prior_overrides
 
 
 def test_generated_motions_are_scored_in_training_and_select_checkpoints(scored_prior):
