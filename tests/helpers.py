@@ -1,10 +1,11 @@
 """Callbacks the tests inject into runs through the config (``+callbacks.x._target_=...``),
-and assertion helpers."""
+assertion helpers, and the notebook runner."""
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -50,3 +51,19 @@ def raises_user_error(kind: type, match: str) -> Iterator[None]:
     error = find_user_error(info.value)
     assert isinstance(error, kind), repr(info.value)
     assert re.search(match, str(error)), str(error)
+
+
+def execute_notebook(path: Path, env: dict[str, str], timeout: int = 240):
+    """Run the notebook at ``path`` top to bottom in a fresh kernel, from its own folder
+    (as Jupyter runs it), with the environment variables ``env`` on top of this process's
+    and this checkout's ``src`` first on PYTHONPATH; the executed notebook (a cell that
+    raises fails the test, naming the cell)."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    path_var = os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH")) if p)
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3")
+    client.execute(cwd=str(path.parent), env={**os.environ, "PYTHONPATH": path_var, **env})
+    return nb
