@@ -26,3 +26,7 @@ epoch_seed:
   seed: ${seed}
 stopwatch:
   _target_: posegpt.utils.callbacks.Stopwatch
+# per-codebook usage (every logger) and code-count histograms (wandb) at each validation;
+# best/<monitored metric>, best/epoch, best/step as every logger's last row (wandb: summary)
+dashboard:
+  _target_: posegpt.utils.dashboards.Dashboard

@@ -1,13 +1,20 @@
-# wandb (offline unless logger.wandb.offline=false) beside the CSV log.
-# WANDB_MODE=disabled turns wandb off entirely (the tests do this).
+# wandb beside the CSV log, written to <run dir>/wandb/.
+# mode: offline (default; upload later with `wandb sync <run dir>/wandb/offline-run-*`),
+# online (needs a key: `wandb login`), disabled. $WANDB_MODE, when set, is the default
+# (the tests set it to disabled); logger.wandb.mode=... on the command line wins over it.
+# Under -m, runs are grouped by sweep folder (group: null) and named <name>-<job number>.
 defaults:
   - csv
 wandb:
-  _target_: lightning.pytorch.loggers.WandbLogger
+  _target_: posegpt.utils.dashboards.wandb_logger
+  _convert_: all
+  mode: ${oc.env:WANDB_MODE,offline}
   save_dir: ${paths.output_dir}
   project: posegpt
+  entity: null
   name: ${run_name}
   group: null
+  job_type: ${stage.name}
   tags: []
-  offline: true
+  notes: null
   log_model: false

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -146,14 +145,6 @@ def step_config(
     return merged
 
 
-def _finish_wandb() -> None:
-    """End the wandb run a stage started, so the next stage logs to a run of its own
-    (Lightning's WandbLogger reuses a run in progress)."""
-    wandb = sys.modules.get("wandb")
-    if wandb is not None and getattr(wandb, "run", None) is not None:
-        wandb.finish()
-
-
 def train_stage(cfg: DictConfig, name: str, out: Path, **values: Any) -> StageRun:
     """Train stage ``name`` into ``out / name``; returns what the next steps need."""
     run_dir = out / name
@@ -161,7 +152,6 @@ def train_stage(cfg: DictConfig, name: str, out: Path, **values: Any) -> StageRu
     start = time.perf_counter()
     final = train(stage_config(cfg, name, run_dir, **values))
     seconds = time.perf_counter() - start
-    _finish_wandb()
     summary = json.loads((run_dir / "summary.json").read_text())
     checkpoint = Path(summary["best_checkpoint"] or run_dir / "checkpoints" / "last.ckpt")
     epoch = int(read_checkpoint(checkpoint)["epoch"])

@@ -17,6 +17,7 @@ from posegpt.errors import ConfigError, report_user_errors
 from posegpt.utils.callbacks import ConfigInCheckpoint
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
+from posegpt.utils.dashboards import best_values, finishing_wandb
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +63,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     """Train ``cfg.stage`` on ``cfg.data``; returns the final metrics.
 
     Writes to ``cfg.paths.output_dir``: ``checkpoints/last.ckpt`` and the best
-    checkpoint, ``metrics.csv`` (and wandb), ``config.yaml`` and ``summary.json``.
+    checkpoint, ``metrics.csv`` (and wandb), ``config.yaml`` and ``summary.json`` (with
+    the best values).
     ``stage=pipeline`` runs every stage instead (:mod:`posegpt.cli.pipeline`).
     """
     if cfg.stage.get("name") == "pipeline":
@@ -83,28 +85,29 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if not loggers:  # logger=none: nothing to report learning rates to
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    for logger in trainer.loggers:
-        logger.log_hyperparams(flat_config(cfg))
+    with finishing_wandb(trainer):
+        for logger in trainer.loggers:
+            logger.log_hyperparams(flat_config(cfg))
+        with warnings.catch_warnings():
+            # the run dir always holds Hydra's files before the CSV logger starts
+            warnings.filterwarnings(
+                "ignore", message="Experiment logs directory .* exists and is not empty"
+            )
+            trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
+        metrics = _scalars(trainer.callback_metrics)
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        if cfg.get("test"):
+            test_metrics = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
+            metrics.update(_scalars(test_metrics[0]) if test_metrics else {})
 
-    with warnings.catch_warnings():
-        # the run dir always holds Hydra's files before the CSV logger starts
-        warnings.filterwarnings(
-            "ignore", message="Experiment logs directory .* exists and is not empty"
-        )
-        trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
-    metrics = _scalars(trainer.callback_metrics)
-    best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-    if cfg.get("test"):
-        test_metrics = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
-        metrics.update(_scalars(test_metrics[0]) if test_metrics else {})
-
-    summary = {
-        "run_dir": str(out),
-        "best_checkpoint": best,
-        "resumed_from": str(resume or ""),
-        "metrics": metrics,
-    }
     if trainer.is_global_zero:
+        summary = {
+            "run_dir": str(out),
+            "best_checkpoint": best,
+            "resumed_from": str(resume or ""),
+            "best": best_values(trainer),
+            "metrics": metrics,
+        }
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         log.info("run dir: %s", out)
         log.info("best checkpoint: %s", best or "(none)")

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import lightning as L
 import torch
-from lightning.pytorch.loggers import WandbLogger
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.batch import collate_motion
+from posegpt.utils.dashboards import log_videos
 from posegpt.viz.skeleton import render_animation, render_comparison
 
 log = logging.getLogger(__name__)
@@ -37,16 +37,7 @@ class VideoCallback(L.Callback):
 
     def publish(self, trainer: L.Trainer, paths: list[Path]) -> None:
         """Log the rendered files to wandb (at the global step) and name them in the log."""
-        for logger in trainer.loggers:
-            if isinstance(logger, WandbLogger):
-                import wandb
-
-                logger.experiment.log(
-                    {
-                        self.wandb_key: [wandb.Video(str(p), format="gif") for p in paths],
-                        "trainer/global_step": trainer.global_step,
-                    }
-                )
+        log_videos(trainer, self.wandb_key, paths)
         log.info("%s: %s", self.wandb_key, ", ".join(str(p) for p in paths))
 
 
