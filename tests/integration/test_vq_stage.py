@@ -142,3 +142,4 @@ def test_vq_cli_tiny_run_with_the_wandb_logger(tmp_path, cache_dir):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "val/mpjpe_mm" in json.loads((run / "summary.json").read_text())["metrics"]
     assert (run / "videos" / "recon_epoch000_0.gif").is_file() and (run / "metrics.csv").is_file()
+    assert not list(run.glob("wandb/*run-*"))  # WANDB_MODE=disabled is honoured: no wandb run
