@@ -152,9 +152,14 @@ def test_codebook_histograms_match_the_per_codebook_usage_in_the_csv(runs):
             values = torch.tensor(hist["values"], dtype=torch.float64)
             assert hist["bins"] == list(range(65)) and values.sum() > 0
             assert (values > 0).double().mean() == pytest.approx(row[f"val/codebook_usage/{k}"])
-    for row in rows:  # the stage's mean usage is the mean over codebooks
-        mean = (row["val/codebook_usage/0"] + row["val/codebook_usage/1"]) / 2
-        assert row["val/codebook_usage"] == pytest.approx(mean)
+    per_codebook = {
+        "val/codebook_usage": "val/codebook_usage",
+        "val/perplexity": "val/codebook_perplexity",
+    }
+    for row in rows:  # the stage's usage and perplexity are the means over codebooks
+        for key, prefix in per_codebook.items():
+            mean = (row[f"{prefix}/0"] + row[f"{prefix}/1"]) / 2
+            assert row[key] == pytest.approx(mean, rel=1e-5), key
     assert not histograms(runs["prior"][2], "val/codebook_counts/0")  # the prior's VQ is frozen
 
 

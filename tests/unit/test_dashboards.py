@@ -13,6 +13,7 @@ import torch.multiprocessing as mp
 from lightning.pytorch.loggers import WandbLogger
 
 from posegpt.metrics.codebook import CodebookUsage
+from posegpt.models.quantizer import codebook_perplexity
 from posegpt.utils.dashboards import Dashboard, code_histogram
 from tests.unit.test_metrics_ddp import _free_port
 
@@ -57,9 +58,11 @@ def test_histograms_on_rank_zero_only_and_wide_codebooks_rebinned(rank_zero):
     indices = torch.randint(0, 1000, (4, 50, 2))
     stage.val_usage.update(indices, torch.ones(4, 50, dtype=torch.bool))
     experiment = _validation_end(stage, rank_zero)
-    used = (stage.val_usage.counts > 0).double().mean(1)
+    counts = stage.val_usage.counts
+    used, perplexity = (counts > 0).double().mean(1), codebook_perplexity(counts)
     assert stage.scalars == {
-        f"val/codebook_usage/{k}": pytest.approx(float(used[k])) for k in (0, 1)
+        **{f"val/codebook_usage/{k}": pytest.approx(float(used[k])) for k in (0, 1)},
+        **{f"val/codebook_perplexity/{k}": pytest.approx(float(perplexity[k])) for k in (0, 1)},
     }
     if not rank_zero:
         assert experiment.logged == []
@@ -102,9 +105,13 @@ def test_counts_are_summed_over_ranks_and_only_rank_zero_logs_histograms(tmp_pat
     )
     ranks = [torch.load(tmp_path / f"{r}.pt") for r in (0, 1)]
     expected = [3] * 10 + [2] * 20 + [0] * 34
+    # 30 codes used of 64; the perplexity of 10 codes at 3 / 70 and 20 at 2 / 70
+    probs = torch.tensor([3 / 70] * 10 + [2 / 70] * 20)
+    perplexity = float((-(probs * probs.log()).sum()).exp())
     for rank in ranks:
         assert rank["scalars"] == {
-            f"val/codebook_usage/{k}": pytest.approx(30 / 64) for k in (0, 1)
+            **{f"val/codebook_usage/{k}": pytest.approx(30 / 64) for k in (0, 1)},
+            **{f"val/codebook_perplexity/{k}": pytest.approx(perplexity) for k in (0, 1)},
         }
     (hists,) = ranks[0]["histograms"]
     assert hists == {f"val/codebook_counts/{k}": expected for k in (0, 1)}

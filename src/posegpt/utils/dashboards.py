@@ -3,10 +3,11 @@
 - :func:`wandb_logger` builds Lightning's WandbLogger from ``conf/logger/wandb.yaml``
   (``mode`` offline / online / disabled; under a Hydra multirun the run joins the group
   named after the sweep folder and is named after its job number);
-- :class:`Dashboard` (in ``conf/callbacks/default.yaml``) adds per-codebook usage (a
-  scalar for every logger, a histogram of code counts for wandb) at every validation, and
-  the best values (``best/<monitored metric>``, ``best/epoch``, ``best/step``) at the end of
-  training, as a last row of every logger (wandb: its run summary);
+- :class:`Dashboard` (in ``conf/callbacks/default.yaml``) adds per-codebook usage and
+  perplexity (scalars for every logger, a histogram of code counts for wandb) at every
+  validation, and the best values (``best/<monitored metric>``, ``best/epoch``,
+  ``best/step``) at the end of training, as a last row of every logger (wandb: its run
+  summary);
 - :func:`log_videos` publishes the GIFs of the video callbacks (:mod:`posegpt.viz.callbacks`);
 - :func:`finishing_wandb` ends the wandb run when train.py is done with it.
 
@@ -35,6 +36,7 @@ from lightning.pytorch.loggers import Logger, WandbLogger
 
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
+from posegpt.models.quantizer import codebook_perplexity
 
 log = logging.getLogger(__name__)
 
@@ -174,8 +176,9 @@ class Dashboard(L.Callback):
     Codebooks: for each :class:`~posegpt.metrics.codebook.CodebookUsage` the stage holds
     as an attribute (the VQ stage's ``val_usage``; a frozen VQ inside the prior is not
     looked into), the epoch's counts summed over ranks give ``val/codebook_usage/<k>``
-    (the fraction of codebook k's codes used; every logger) and ``val/codebook_counts/<k>``
-    (a histogram of the counts; wandb, rank 0). Read before the stage resets the metric
+    (the fraction of codebook k's codes used) and ``val/codebook_perplexity/<k>`` (every
+    logger; their means are the stage's ``val/codebook_usage`` and ``val/perplexity``), and
+    ``val/codebook_counts/<k>`` (a histogram of the counts; wandb, rank 0). Read before the stage resets the metric
     (Lightning calls callbacks' ``on_validation_epoch_end`` before the module's).
 
     Best values: :func:`best_values`, logged by :func:`log_final` when training ends.
@@ -192,6 +195,7 @@ class Dashboard(L.Callback):
                 counts = metric.counts.clone()
             for k, codebook in enumerate(counts):
                 pl_module.log(f"val/codebook_usage/{k}", (codebook > 0).float().mean())
+                pl_module.log(f"val/codebook_perplexity/{k}", codebook_perplexity(codebook))
                 if to_wandb:
                     histograms[f"val/codebook_counts/{k}"] = code_histogram(codebook)
         if histograms:
