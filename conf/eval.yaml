@@ -12,6 +12,7 @@ defaults:
   - data: null
   - evaluator: null
   - logger: csv
+  - experiment: null
   - optional local: default
 
 task_name: eval
