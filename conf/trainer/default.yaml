@@ -1,6 +1,8 @@
 _target_: lightning.pytorch.Trainer
 accelerator: auto
 devices: 1
+# Nodes of a multi-node run (launcher=slurm requests as many: hydra.launcher.nodes).
+num_nodes: 1
 max_epochs: 100
 max_steps: -1
 # Wall-clock budget, e.g. 00:00:05:00 (DD:HH:MM:SS); null for none.

@@ -11,9 +11,12 @@ import lightning as L
 import torch
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from posegpt.errors import ConfigError, report_user_errors
+from posegpt.errors import ConfigError, find_user_error, report_user_errors
+from posegpt.sweeps.launch import check_launch
 from posegpt.utils.callbacks import ConfigInCheckpoint
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
@@ -58,6 +61,19 @@ def check_resume(cfg: DictConfig) -> Path | None:
     return path
 
 
+def _never_validated(cfg: DictConfig, trainer: L.Trainer) -> bool:
+    """Whether a fit that ended normally (e.g. on trainer.max_steps within its first
+    epoch) never logged the stage's monitored metric although it has validation batches:
+    its final metrics, and a sweeper's value, then come from one validation at the end."""
+    monitor = cfg.stage.get("monitor")
+    return bool(
+        monitor
+        and monitor not in trainer.callback_metrics
+        and not trainer.interrupted
+        and trainer.limit_val_batches != 0
+    )
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Train ``cfg.stage`` on ``cfg.data``; returns the final metrics.
 
@@ -92,7 +108,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
             "ignore", message="Experiment logs directory .* exists and is not empty"
         )
         trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
-    metrics = _scalars(trainer.callback_metrics)
+        metrics = _scalars(trainer.callback_metrics)
+        if _never_validated(cfg, trainer):
+            log.info("the run stopped before its first validation: validating its final weights")
+            trainer.validate(module, datamodule=datamodule, verbose=False)
+            metrics.update(_scalars(trainer.callback_metrics))
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     if cfg.get("test"):
         test_metrics = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
@@ -100,6 +120,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     summary = {
         "run_dir": str(out),
+        "status": "completed",
         "best_checkpoint": best,
         "resumed_from": str(resume or ""),
         "metrics": metrics,
@@ -113,10 +134,34 @@ def train(cfg: DictConfig) -> dict[str, float]:
     return metrics
 
 
+def record_failure(cfg: DictConfig, err: BaseException) -> None:
+    """Write ``summary.json`` with ``status: failed`` and the error into the run dir, so a
+    sweep's summary lists the job as failed (rank zero only)."""
+    if rank_zero_only.rank != 0:
+        return
+    try:
+        out = Path(cfg.paths.output_dir)
+    except (OmegaConfBaseException, ValueError):  # no run dir to write to
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    shown = find_user_error(err) or err  # the ConfigError, not Hydra's wrapper of it
+    summary = {"run_dir": str(out), "status": "failed", "error": f"{type(shown).__name__}: {shown}"}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+
+
 @report_user_errors
 def train_main(cfg: DictConfig) -> float | None:
-    """Entry for ``train.py``: train, then return ``cfg.optimized_metric`` for sweepers."""
-    metrics = train(cfg)
+    """Entry for ``train.py``: train, then return ``cfg.optimized_metric`` for sweepers.
+
+    A sweep whose jobs would each re-run the sweep is refused first
+    (:func:`posegpt.sweeps.launch.check_launch`); a run that fails leaves a
+    ``summary.json`` saying so."""
+    check_launch(cfg)
+    try:
+        metrics = train(cfg)
+    except Exception as err:
+        record_failure(cfg, err)
+        raise
     name = cfg.get("optimized_metric")
     if not name:
         return None

@@ -16,7 +16,9 @@ RUN_ID = secrets.token_hex(4)
 
 
 def register_resolvers() -> None:
-    """``${run_id:}``: a random id fixed for this process, to keep run dirs unique;
+    """``${run_id:}``: a random id fixed for this process, to keep run dirs unique (cached
+    in the config, so the jobs and ranks a launcher starts in other processes, such as
+    submitit's on SLURM, resolve the sweep dir the launcher made);
     ``${cwd:}``: the directory the command was started in (resolvable before Hydra's
     runtime config exists, as the sweep directory needs); ``${ensure_dir:path}``: the
     path, created if missing (for files that sweepers open before any run dir exists,
@@ -24,7 +26,7 @@ def register_resolvers() -> None:
     class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
     switches BABEL to BABEL-120)."""
     if not OmegaConf.has_resolver("run_id"):
-        OmegaConf.register_new_resolver("run_id", lambda: RUN_ID)
+        OmegaConf.register_new_resolver("run_id", lambda: RUN_ID, use_cache=True)
     if not OmegaConf.has_resolver("cwd"):
         OmegaConf.register_new_resolver("cwd", os.getcwd, use_cache=True)
     if not OmegaConf.has_resolver("ensure_dir"):

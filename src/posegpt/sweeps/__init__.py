@@ -1,0 +1,2 @@
+"""Sweeps: the launch checks of ``train.py -m`` and the jobs of a multirun folder
+(``python -m posegpt.summarize`` writes their summary)."""
