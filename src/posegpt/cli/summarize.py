@@ -1,0 +1,61 @@
+"""The body of ``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME]``:
+summary.md, summary.csv and summary.png of a sweep (see :mod:`posegpt.sweeps`)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+from posegpt.errors import ConfigError, report_user_errors
+from posegpt.sweeps.runs import collect_runs, default_metric, metric_mode
+from posegpt.sweeps.summary import SummaryFiles, write_summary
+
+log = logging.getLogger(__name__)
+
+
+def summarize(
+    multirun_dir: Path | str, out: Path | str | None = None, metric: str | None = None
+) -> SummaryFiles:
+    """Summarize the jobs of ``multirun_dir`` by ``metric`` (default: the stage's monitored
+    metric) into ``out`` (default: the multirun folder)."""
+    multirun_dir = Path(multirun_dir)
+    runs = collect_runs(multirun_dir)
+    logged = sorted({name for run in runs for name in run["metrics"]})
+    if metric is None:
+        metric, mode = default_metric(runs)
+        if metric is None:
+            raise ConfigError(
+                f"{multirun_dir}: its jobs monitor no metric; choose one with --metric "
+                f"(logged: {', '.join(logged) or 'none'})"
+            )
+    else:
+        mode = metric_mode(runs, metric)
+        if logged and metric not in logged:
+            raise ConfigError(f"--metric {metric}: no job logged it; logged: {', '.join(logged)}")
+    return write_summary(multirun_dir, runs, metric, mode, Path(out) if out else None)
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m posegpt.summarize",
+        description="Summarize a Hydra multirun folder: summary.md, summary.csv (one row "
+        "per job: overrides, final metrics, status) and summary.png (the metric against "
+        "the swept parameters).",
+    )
+    parser.add_argument("multirun_dir", type=Path, help="the folder of a -m run")
+    parser.add_argument("--out", type=Path, default=None, help="where to write (default: it)")
+    parser.add_argument(
+        "--metric", default=None, help="metric to judge by (default: the stage's monitored one)"
+    )
+    return parser.parse_args(argv)
+
+
+@report_user_errors
+def main(argv: Sequence[str] | None = None) -> SummaryFiles:
+    """Entry point: parse the arguments, write the files, print where they are."""
+    args = parse_args(argv)
+    files = summarize(args.multirun_dir, args.out, args.metric)
+    print(f"wrote {files.markdown}, {files.csv} and {files.plot}")
+    return files

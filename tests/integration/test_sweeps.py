@@ -1,0 +1,101 @@
+"""Sweeps as a user runs them: the issue's -m command (two VQ jobs, each with its own run
+dir and checkpoint) and its summary; a failed job's summary."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from posegpt.summarize import collect_runs, main
+from posegpt.utils.checkpoints import checkpoint_config
+from tests.conftest import ROOT, TINY_DATA
+
+# kept small for time: the done-means command plus data, crop and validation sizes
+FAST = [
+    *TINY_DATA,
+    "trainer=cpu",
+    "data.seq_len=32",
+    "trainer.limit_val_batches=1",
+    "trainer.num_sanity_val_steps=0",
+]
+
+
+def run_train(args: list[str], log_dir: Path, cache_dir: Path) -> subprocess.CompletedProcess:
+    env = {
+        **os.environ,
+        "WANDB_MODE": "disabled",
+        "POSEGPT_LOG_DIR": str(log_dir),
+        "POSEGPT_CACHE_DIR": str(cache_dir),
+    }
+    return subprocess.run(
+        [sys.executable, "train.py", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="session")
+def vq_multirun(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> Path:
+    """The folder of ``python train.py -m stage=vq data=synthetic model=tiny
+    model.vq.quantizer.num_codebooks=1,2 trainer.max_steps=5`` (on the tiny data)."""
+    logs = tmp_path_factory.mktemp("sweep_logs")
+    args = ["-m", "stage=vq", "data=synthetic", "model=tiny"]
+    args += ["model.vq.quantizer.num_codebooks=1,2", "trainer.max_steps=5", *FAST]
+    args += ["callbacks.reconstruction_videos.every_n_epochs=0"]
+    proc = run_train(args, logs, cache_dir)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (multirun,) = (logs / "train" / "vq").glob("multirun-*")
+    return multirun
+
+
+def test_vq_sweep_runs_both_jobs_and_the_summary_lists_them(vq_multirun, capsys):
+    jobs = sorted(p for p in vq_multirun.iterdir() if p.is_dir())
+    assert [p.name for p in jobs] == ["0", "1"]
+    for job, k in zip(jobs, (1, 2), strict=True):
+        ckpt = job / "checkpoints" / "last.ckpt"
+        assert ckpt.is_file()
+        assert checkpoint_config(ckpt)["model"]["vq"]["quantizer"]["num_codebooks"] == k
+        summary = json.loads((job / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["run_dir"] == str(job)
+        # max_steps=5 ends inside the first epoch: the run validates its final weights
+        assert {"val/mpjpe_mm", "train/loss"} <= summary["metrics"].keys()
+
+    files = main([str(vq_multirun)])
+    runs = collect_runs(vq_multirun)
+    assert [r["status"] for r in runs] == ["completed", "completed"]
+    with open(files.csv, newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [row["model.vq.quantizer.num_codebooks"] for row in table] == ["1", "2"]
+    for row, run in zip(table, runs, strict=True):
+        assert float(row["val/mpjpe_mm"]) == pytest.approx(run["metrics"]["val/mpjpe_mm"], rel=1e-5)
+        assert row["checkpoint"] == str(run["dir"] / "checkpoints" / "last.ckpt")
+    md = files.markdown.read_text()
+    assert "2 jobs (2 completed, 0 failed, 0 without a summary.json)" in md
+    assert "Metric: `val/mpjpe_mm` (lower is better). Best: job" in md
+    assert "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm |" in md
+    assert files.plot.stat().st_size > 5000
+
+
+def test_a_failed_job_says_so_in_its_summary(tmp_path, cache_dir, capsys):
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train_main
+    from tests.conftest import compose_config
+
+    cfg = compose_config(tmp_path, cache_dir, "train", ["data.batch_size=0"], run="sweep/0")
+    with pytest.raises(SystemExit):
+        train_main(cfg)
+    GlobalHydra.instance().clear()
+    assert "error: data.batch_size must be positive" in capsys.readouterr().err
+    (tmp_path / "sweep" / "0" / ".hydra").mkdir()
+    (tmp_path / "sweep" / "0" / ".hydra" / "overrides.yaml").write_text("- data.batch_size=0\n")
+    (run,) = collect_runs(tmp_path / "sweep")
+    assert run["status"] == "failed" and run["overrides"] == {"data.batch_size": 0}
+    assert run["error"] == "ConfigError: data.batch_size must be positive, got 0"
