@@ -1,5 +1,6 @@
 """Sweeps as a user runs them: the issue's -m command (two VQ jobs, each with its own run
-dir and checkpoint) and its summary; a failed job's summary."""
+dir and checkpoint) and its summary, an Optuna search of two trials in an SQLite study,
+and a failed job's summary."""
 
 import csv
 import json
@@ -81,6 +82,44 @@ def test_vq_sweep_runs_both_jobs_and_the_summary_lists_them(vq_multirun, capsys)
     assert "Metric: `val/mpjpe_mm` (lower is better). Best: job" in md
     assert "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm |" in md
     assert files.plot.stat().st_size > 5000
+
+
+def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
+    optuna = pytest.importorskip("optuna", reason='the Optuna test needs pip install -e ".[sweep]"')
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason='pip install -e ".[sweep]"')
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    args = [
+        "-m",
+        "hparams_search=optuna",
+        "stage=classifier",
+        "data=synthetic",
+        "model=tiny",
+        *FAST,
+        "logger=none",
+        "trainer.max_steps=3",
+        "hydra.sweeper.n_trials=2",
+        f"hydra.sweeper.storage={storage}",
+        "hydra.sweeper.study_name=tiny",
+        "stage.module.lr=tag(log, interval(1e-4, 1e-3))",  # replaces the config's range
+        "data.batch_size=16",  # one value: out of the search
+    ]
+    proc = run_train(args, tmp_path / "logs", cache_dir)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    study = optuna.load_study(study_name="tiny", storage=storage)
+    assert study.direction == optuna.study.StudyDirection.MAXIMIZE  # val/accuracy, stage.mode
+    trials = study.get_trials(deepcopy=False)
+    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] * 2
+    assert all(0.0 <= t.value <= 1.0 for t in trials)
+    assert all(
+        set(t.params) == {"stage.module.lr"} and 1e-4 <= t.params["stage.module.lr"] <= 1e-3
+        for t in trials
+    )
+    (multirun,) = (tmp_path / "logs" / "train" / "classifier").glob("multirun-*")
+    assert (multirun / "optimization_results.yaml").is_file()
+    runs = collect_runs(multirun)  # every trial is a job with the value Optuna got
+    assert sorted(r["metrics"]["val/accuracy"] for r in runs) == pytest.approx(
+        sorted(t.value for t in trials)
+    )
 
 
 def test_a_failed_job_says_so_in_its_summary(tmp_path, cache_dir, capsys):
