@@ -1,6 +1,6 @@
 """Sweeps as a user runs them: the issue's -m command (two VQ jobs, each with its own run
-dir and checkpoint) and its summary, an Optuna search of two trials in an SQLite study,
-and a failed job's summary."""
+dir and checkpoint) and its summary, the sweep-analysis notebook on that folder, and an
+Optuna search of two trials in an SQLite study."""
 
 import csv
 import json
@@ -15,6 +15,7 @@ from posegpt.summarize import collect_runs, main
 from posegpt.utils.checkpoints import checkpoint_config
 from tests.conftest import ROOT, TINY_DATA
 
+NOTEBOOK = ROOT / "notebooks" / "sweep_analysis.ipynb"
 # kept small for time: the done-means command plus data, crop and validation sizes
 FAST = [
     *TINY_DATA,
@@ -82,6 +83,31 @@ def test_vq_sweep_runs_both_jobs_and_the_summary_lists_them(vq_multirun, capsys)
     assert "Metric: `val/mpjpe_mm` (lower is better). Best: job" in md
     assert "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm |" in md
     assert files.plot.stat().st_size > 5000
+
+
+def test_sweep_analysis_notebook_runs_on_the_sweep(vq_multirun, monkeypatch):
+    nbformat = pytest.importorskip(
+        "nbformat", reason='the notebook test needs pip install -e ".[dev]"'
+    )
+    nbclient = pytest.importorskip(
+        "nbclient", reason='the notebook test needs pip install -e ".[dev]"'
+    )
+    pytest.importorskip("ipykernel", reason='the notebook test needs pip install -e ".[dev]"')
+    notebook = nbformat.read(NOTEBOOK, as_version=4)
+    code = [c for c in notebook.cells if c.cell_type == "code"]
+    assert all(not c.outputs and c.execution_count is None for c in code)  # stored stripped
+    monkeypatch.setenv("POSEGPT_MULTIRUN_DIR", str(vq_multirun))
+    client = nbclient.NotebookClient(
+        notebook, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}
+    )
+    client.execute()
+    outputs = [o for c in code for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    text = "".join(o.get("text", "") for o in outputs)
+    assert f"{vq_multirun}: 2 jobs; swept: model.vq.quantizer.num_codebooks" in text
+    assert "metric: val/mpjpe_mm (lower is better)" in text and "best: job" in text
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(images) == 2  # the sweep plot and the training curves
 
 
 def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
