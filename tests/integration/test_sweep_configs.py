@@ -212,9 +212,12 @@ def test_slurm_starts_the_ranks_lightning_runs(tmp_path, cache_dir, monkeypatch)
     """In a SLURM task (rank 3 of 2 nodes x 2 tasks), trainer=ddp reads its rank and world
     from SLURM and starts no process of its own."""
     from lightning.fabric.plugins.environments import SLURMEnvironment
+    from lightning.pytorch.utilities import rank_zero_only
 
     for key, value in SLURM_TASK.items():
         monkeypatch.setenv(key, value)
+    # the trainer sets the process-wide rank (3 here): restored for the tests after this one
+    monkeypatch.setattr(rank_zero_only, "rank", rank_zero_only.rank)
     cfg = compose_config(
         tmp_path,
         cache_dir,
