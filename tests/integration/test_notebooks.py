@@ -26,7 +26,9 @@ NOTEBOOKS = ROOT / "notebooks"
 # Notebooks another test file executes (it feeds them its own artifacts), by name: the
 # path of that file from the repository root, which must mention the notebook. The
 # sweep-analysis notebook (POSEGPT_MULTIRUN_DIR) belongs here, with the sweep tests.
-EXECUTED_ELSEWHERE: dict[str, str] = {}
+EXECUTED_ELSEWHERE: dict[str, str] = {
+    "sweep_analysis.ipynb": "tests/integration/test_sweeps.py",
+}
 
 
 def outputs(nb: nbformat.NotebookNode) -> tuple[str, list[dict]]:
