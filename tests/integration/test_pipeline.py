@@ -11,7 +11,7 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
-from posegpt.cli.pipeline import stage_config
+from posegpt.cli.pipeline import eval_step_config, stage_config, step_loggers
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.stages.classifier import ClassifierStage
@@ -59,6 +59,70 @@ def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
     assert isinstance(build_module(configs["classifier"].stage.module), ClassifierStage)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert resolved["pipeline"]["evaluator"]["_target_"].endswith("load_classifier_evaluator")
+
+
+def test_command_line_overrides_reach_every_stage(compose_cfg, tmp_path):
+    cfg = compose_cfg(
+        "train",
+        [
+            "experiment=quickstart",
+            "trainer.max_epochs=1",
+            "data.batch_size=8",
+            "data.seq_len=48",
+            "pipeline.vq.trainer.max_epochs=3",
+        ],
+    )
+    stages = {}
+    for name in ("classifier", "vq", "prior"):
+        stages[name] = stage_config(cfg, name, tmp_path / name, vq_ckpt="vq.ckpt")
+        OmegaConf.resolve(stages[name])
+    # the quickstart's own per-stage epochs (6, 25, 25) and the stage files' batch sizes
+    # and crop lengths give way to the command line; a pipeline.<stage> key wins over it
+    assert [stages[n].trainer.max_epochs for n in stages] == [1, 3, 1]
+    assert {stages[n].data.batch_size for n in stages} == {8}
+    assert {stages[n].data.seq_len for n in stages} == {48}
+    untouched = stage_config(cfg, "classifier", tmp_path / "classifier", keep=[])
+    assert OmegaConf.to_container(untouched, resolve=True)["trainer"]["max_epochs"] == 6
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["trainer=ddp_cpu"], "the pipeline runs in one process on one device"),
+        (
+            ["evaluator@pipeline.evaluator=a2m_humanact12"],
+            "pipeline.evaluator.ckpt: .*load_a2m_evaluator needs its checkpoint",
+        ),
+        (
+            ["+pipeline.evaluation.eval.num_sample=10"],
+            "pipeline.evaluation.eval.num_sample: eval.py has no such key",
+        ),
+        (["+pipeline.evaluation.eval.task=forecast"], "pipeline.evaluation.eval.task"),
+        (["pipeline.samples.render=png"], "render must be gif, mp4 or none"),
+    ],
+)
+def test_pipeline_refuses_bad_settings_before_training(compose_cfg, tmp_path, overrides, message):
+    cfg = compose_cfg("train", ["experiment=quickstart", *overrides])
+    with pytest.raises(ConfigError, match=message):
+        train(cfg)
+    assert not (tmp_path / "run" / "classifier").exists()  # nothing trained
+
+
+def test_pipeline_names_its_wandb_runs_after_its_steps(compose_cfg, tmp_path):
+    cfg = compose_cfg("train", ["stage=pipeline", "logger=wandb", "run_name=demo"])
+    out = tmp_path / "run"
+    vq = stage_config(cfg, "vq", out / "vq", logger=step_loggers(cfg, "vq", out))
+    wandb = OmegaConf.to_container(vq.logger.wandb, resolve=True)
+    assert (wandb["name"], wandb["group"], wandb["job_type"]) == ("demo-vq", "run", "vq")
+    assert wandb["save_dir"] == str(out / "vq")
+    evaluation = eval_step_config(cfg, out / "eval", "prior.ckpt", {"_target_": "x", "ckpt": "c"})
+    wandb = OmegaConf.to_container(evaluation.logger.wandb, resolve=True)
+    assert (wandb["name"], wandb["group"], wandb["save_dir"]) == (
+        "demo-eval",
+        "run",
+        str(out / "eval"),
+    )
+    assert "csv" in evaluation.logger
 
 
 def test_pipeline_refuses_to_resume(compose_cfg):

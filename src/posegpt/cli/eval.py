@@ -335,7 +335,8 @@ def _finish(cfg: DictConfig, results: dict, markdown: str, sections: dict) -> No
     log.info("metrics written to %s and %s", json_path, md_path)
 
 
-def _check_config(cfg: DictConfig) -> None:
+def check_config(cfg: DictConfig) -> None:
+    """The settings' own checks (before any checkpoint or data is read)."""
     if cfg.eval.task not in TASKS:
         raise ConfigError(f"eval.task must be one of {', '.join(TASKS)}; got {cfg.eval.task!r}")
     frame = cfg.get("motions_frame", "posegpt")
@@ -354,7 +355,7 @@ def _check_config(cfg: DictConfig) -> None:
 def evaluate(cfg: DictConfig) -> dict:
     """Evaluate what ``cfg`` names (see the module docstring); returns the results."""
     L.seed_everything(cfg.seed, verbose=False)
-    _check_config(cfg)
+    check_config(cfg)
     device = _device(cfg)
     if cfg.get("ckpt"):
         module, stored = load_stage(cfg.ckpt)

@@ -13,8 +13,9 @@ sequence on one dataset, each feeding the next, into one folder with ``report.md
    ``report.md`` and ``summary.json``.
 
 Each stage's config is this run's config without its ``pipeline`` section, with
-``pipeline.<stage>`` (the stage's own config group file plus overrides) merged over it;
-evaluation and samples compose eval.py's and sample.py's own configs with
+``pipeline.<stage>`` (the stage's own config group file plus overrides) merged over it,
+then the command line's own overrides again (``trainer.max_epochs=1`` reaches every stage;
+``pipeline.<stage>.<key>=...`` sets one stage's); evaluation and samples compose eval.py's and sample.py's own configs with
 ``pipeline.evaluation`` and ``pipeline.samples`` merged over them. Everything runs in this
 process through :func:`posegpt.cli.train.train`, :func:`posegpt.cli.eval.evaluate` and
 :func:`posegpt.cli.sample.sample`.
@@ -35,14 +36,20 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import ConfigKeyError
 
+from posegpt.cli.eval import check_config as check_eval_config
 from posegpt.cli.eval import evaluate
+from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
+from posegpt.metrics.evaluator import load_classifier_evaluator
 from posegpt.metrics.report import GENERATION_COLUMNS, flat_scalars, json_safe, markdown_table
+from posegpt.sweeps.launch import trainer_devices, trainer_nodes
 from posegpt.utils.checkpoints import read_checkpoint
 from posegpt.utils.config import to_primitive
+from posegpt.utils.dashboards import sweep_job
 from posegpt.viz.curves import epoch_values, plot_curves, read_metrics_csv
 
 log = logging.getLogger(__name__)
@@ -99,19 +106,53 @@ class StageRun:
     rows: list[dict[str, float]]
 
 
-def stage_config(cfg: DictConfig, name: str, out: Path, **values: Any) -> DictConfig:
+def command_line_keys() -> list[str]:
+    """The keys this run's command line sets (``trainer.max_epochs``,
+    ``pipeline.vq.trainer.max_epochs``, ...; not config group choices nor deletions), when
+    Hydra runs it."""
+    if not HydraConfig.initialized():
+        return []
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    hydra_cfg = HydraConfig.get()
+    groups = set(hydra_cfg.runtime.choices)
+    keys = []
+    for override in OverridesParser.create().parse_overrides(list(hydra_cfg.overrides.task)):
+        key = override.key_or_group
+        if not (override.is_delete() or key in groups or key.startswith("hydra.")):
+            keys.append(key)
+    return keys
+
+
+def stage_config(
+    cfg: DictConfig,
+    name: str,
+    out: Path,
+    keep: list[str] | None = None,
+    **values: Any,
+) -> DictConfig:
     """The train.py config of stage ``name``: ``cfg`` without its pipeline section, with
-    ``pipeline.<name>`` merged over it, then ``values``, writing to ``out``."""
+    ``pipeline.<name>`` merged over it, then ``values``, writing to ``out``.
+
+    The keys ``keep`` (default: the command line's) are set again afterwards, so they win
+    over the stage file's own values: ``trainer.max_epochs=1`` reaches every stage, and
+    ``pipeline.<name>.trainer.max_epochs=5`` wins over it for that stage.
+    """
     if name not in cfg.pipeline:
         raise ConfigError(f"pipeline.{name}: missing (the stages are {', '.join(STAGES)})")
     base = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "pipeline"])
     OmegaConf.set_struct(base, False)
     paths = OmegaConf.to_container(cfg.paths, resolve=False)
+    merged = OmegaConf.merge(base, cfg.pipeline[name])
+    keys = command_line_keys() if keep is None else keep
+    own = f"pipeline.{name}."
+    for key in [k for k in keys if not k.startswith("pipeline.")] + [
+        k for k in keys if k.startswith(own)
+    ]:
+        value = OmegaConf.select(cfg, key, throw_on_missing=False)
+        OmegaConf.update(merged, key.removeprefix(own), value, merge=False, force_add=True)
     merged = OmegaConf.merge(
-        base,
-        cfg.pipeline[name],
-        values,
-        {"paths": {**paths, "output_dir": str(out)}, "ckpt_path": None},
+        merged, values, {"paths": {**paths, "output_dir": str(out)}, "ckpt_path": None}
     )
     OmegaConf.set_struct(merged, True)
     return merged
@@ -140,7 +181,18 @@ def step_config(
     with _hydra_context():
         composed = compose(config_name=config_name)
     OmegaConf.set_struct(composed, False)
-    merged = OmegaConf.merge(composed, defaults, to_primitive(own), fixed)
+    merged = OmegaConf.merge(composed, defaults)
+    OmegaConf.set_struct(merged, True)
+    section = "evaluation" if config_name == "eval" else "samples"
+    try:  # struct: a misspelt key of pipeline.<section> is an error, not ignored
+        merged = OmegaConf.merge(merged, to_primitive(own))
+    except ConfigKeyError as err:
+        key = f"pipeline.{section}.{err.full_key}" if err.full_key else f"pipeline.{section}"
+        raise ConfigError(
+            f"{key}: {config_name}.py has no such key (its keys are in conf/{config_name}.yaml)"
+        ) from err
+    OmegaConf.set_struct(merged, False)
+    merged = OmegaConf.merge(merged, fixed)
     OmegaConf.set_struct(merged, True)
     return merged
 
@@ -150,7 +202,10 @@ def train_stage(cfg: DictConfig, name: str, out: Path, **values: Any) -> StageRu
     run_dir = out / name
     log.info("pipeline: training the %s -> %s", name, run_dir)
     start = time.perf_counter()
-    final = train(stage_config(cfg, name, run_dir, **values))
+    loggers = step_loggers(cfg, name, out)
+    final = train(
+        stage_config(cfg, name, run_dir, **({"logger": loggers} if loggers else {}), **values)
+    )
     seconds = time.perf_counter() - start
     summary = json.loads((run_dir / "summary.json").read_text())
     checkpoint = Path(summary["best_checkpoint"] or run_dir / "checkpoints" / "last.ckpt")
@@ -169,6 +224,58 @@ def _choices() -> dict[str, str]:
     return {k: str(v) for k, v in HydraConfig.get().runtime.choices.items() if v is not None}
 
 
+def _target(function: Any) -> str:
+    return f"{function.__module__}.{function.__qualname__}"
+
+
+def step_loggers(cfg: DictConfig, step: str, out: Path) -> dict[str, Any]:
+    """The pipeline's logger config for ``step`` (unresolved: paths resolve in the step's
+    own config); a wandb run is named ``<run_name>-<step>`` and, outside a sweep (where the
+    sweep folder groups them), grouped by the pipeline's folder."""
+    if not cfg.get("logger"):
+        return {}
+    loggers = OmegaConf.to_container(cfg.logger, resolve=False)
+    if "wandb" in loggers:
+        group = cfg.logger.wandb.get("group") or (None if sweep_job() else out.name)
+        loggers["wandb"].update(name=f"{cfg.run_name}-{step}", group=group, job_type=step)
+    return loggers
+
+
+def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> DictConfig:
+    """eval.py's config for the protocol on the prior (``pipeline.evaluation`` merged in)."""
+    if cfg.pipeline.evaluation.get("eval", {}).get("task", "generation") != "generation":
+        raise ConfigError(
+            "pipeline.evaluation.eval.task: the pipeline reports the generation protocol; "
+            "score forecasting on the prior's checkpoint afterwards (python eval.py "
+            "ckpt=<pipeline dir>/prior/checkpoints/... eval.task=forecast)"
+        )
+    paths = OmegaConf.to_container(cfg.paths, resolve=False)
+    return step_config(
+        "eval",
+        {"seed": cfg.seed, "name": "PoseGPT"},
+        cfg.pipeline.evaluation,
+        {
+            "ckpt": ckpt,
+            "evaluator": evaluator,
+            "out": str(out),
+            "paths": {**paths, "output_dir": str(out)},
+            "logger": step_loggers(cfg, "eval", out.parent),
+        },
+    )
+
+
+def sample_step_config(cfg: DictConfig, out: Path, ckpt: str) -> DictConfig:
+    """sample.py's config for ``pipeline.samples_per_action`` samples of every action."""
+    paths = OmegaConf.to_container(cfg.paths, resolve=False)
+    count = int(cfg.pipeline.samples_per_action) * int(cfg.data.num_classes)
+    return step_config(
+        "sample",
+        {"seed": cfg.seed, "num_samples": max(count, 1), "action": None},
+        cfg.pipeline.samples,
+        {"ckpt": ckpt, "out": str(out), "paths": {**paths, "output_dir": str(out)}},
+    )
+
+
 def run_pipeline(cfg: DictConfig) -> dict[str, float]:
     """Run every stage, the evaluation and the samples into ``cfg.paths.output_dir``;
     writes report.md and summary.json there and returns the scalars (``eval/fid``, ...,
@@ -178,6 +285,13 @@ def run_pipeline(cfg: DictConfig) -> dict[str, float]:
             "ckpt_path: the pipeline does not resume; resume the stage that stopped alone "
             "(python train.py stage=<stage> <its overrides> ckpt_path=...) and feed it on by hand"
         )
+    processes = trainer_devices(cfg.trainer) * trainer_nodes(cfg.trainer)
+    if processes > 1:
+        raise ConfigError(
+            f"trainer.devices x trainer.num_nodes = {processes}: the pipeline runs in one "
+            "process on one device (trainer=cpu or trainer=gpu); for multi-device training "
+            "run the stages one by one (python train.py stage=<stage> trainer=ddp ...)"
+        )
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, out / "config.yaml", resolve=True)
@@ -186,10 +300,19 @@ def run_pipeline(cfg: DictConfig) -> dict[str, float]:
         raise ConfigError(
             f"pipeline.samples_per_action must be 0 or more, got {p.samples_per_action}"
         )
+    evaluator = to_primitive(p.evaluator)
+    own_classifier = evaluator.get("_target_") == _target(load_classifier_evaluator)
+    if not evaluator.get("ckpt") and not own_classifier:
+        raise ConfigError(
+            f"pipeline.evaluator.ckpt: {evaluator.get('_target_')} needs its checkpoint (only "
+            "the classifier evaluator defaults to the classifier stage's)"
+        )
+    # eval.py's and sample.py's settings, checked before any training
+    check_eval_config(eval_step_config(cfg, out / "eval", ckpt="<prior>", evaluator=evaluator))
+    check_sample_config(sample_step_config(cfg, out / "samples", ckpt="<prior>"))
     started = time.perf_counter()
 
     classifier = train_stage(cfg, "classifier", out)
-    evaluator = to_primitive(p.evaluator)
     if not evaluator.get("ckpt"):
         evaluator["ckpt"] = str(classifier.checkpoint)
     vq = train_stage(cfg, "vq", out)
@@ -203,38 +326,13 @@ def run_pipeline(cfg: DictConfig) -> dict[str, float]:
     log.info("pipeline: evaluating %s", prior.checkpoint)
     start = time.perf_counter()
     eval_dir = out / "eval"
-    paths = OmegaConf.to_container(cfg.paths, resolve=False)
-    results = evaluate(
-        step_config(
-            "eval",
-            {"seed": cfg.seed, "name": "PoseGPT"},
-            p.evaluation,
-            {
-                "ckpt": str(prior.checkpoint),
-                "evaluator": evaluator,
-                "out": str(eval_dir),
-                "paths": {**paths, "output_dir": str(eval_dir)},
-            },
-        )
-    )
+    results = evaluate(eval_step_config(cfg, eval_dir, str(prior.checkpoint), evaluator))
     eval_seconds = time.perf_counter() - start
 
     start = time.perf_counter()
     samples_dir = out / "samples"
-    count = int(p.samples_per_action) * int(cfg.data.num_classes)
-    if count:
-        sample(
-            step_config(
-                "sample",
-                {"seed": cfg.seed, "num_samples": count, "action": None},
-                p.samples,
-                {
-                    "ckpt": str(prior.checkpoint),
-                    "out": str(samples_dir),
-                    "paths": {**paths, "output_dir": str(samples_dir)},
-                },
-            )
-        )
+    if int(p.samples_per_action):
+        sample(sample_step_config(cfg, samples_dir, str(prior.checkpoint)))
     sample_seconds = time.perf_counter() - start
 
     plots = {}

@@ -200,16 +200,21 @@ def write_motions(motions: Motions, cfg: DictConfig) -> Path:
     return path
 
 
-@report_user_errors
-def sample(cfg: DictConfig) -> Path:
-    """Write ``cfg.num_samples`` motions to ``cfg.out``; returns the samples.npz path."""
-    L.seed_everything(cfg.seed)
+def check_config(cfg: DictConfig) -> None:
+    """The settings' own checks (before any checkpoint or data is read)."""
     if cfg.num_samples < 1:
         raise ConfigError(f"num_samples must be at least 1, got {cfg.num_samples}")
     if cfg.render not in ("gif", "mp4", "none"):
         raise ConfigError(f"render must be gif, mp4 or none; got {cfg.render!r}")
     if cfg.format not in ("npz", "bvh"):
         raise ConfigError(f"format must be npz or bvh; got {cfg.format!r}")
+
+
+@report_user_errors
+def sample(cfg: DictConfig) -> Path:
+    """Write ``cfg.num_samples`` motions to ``cfg.out``; returns the samples.npz path."""
+    L.seed_everything(cfg.seed)
+    check_config(cfg)
     if cfg.get("ckpt"):
         module, stored = load_stage(cfg.ckpt)
         if not isinstance(module, PriorStage):
