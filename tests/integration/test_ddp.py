@@ -1,10 +1,13 @@
 """Two CPU processes (gloo): a stage trains under DDP with the self-sharding sampler."""
 
+import json
+
 import pytest
 import torch
 
 from posegpt.cli.train import train
 from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA
 
 
@@ -22,9 +25,20 @@ def test_classifier_trains_under_ddp_cpu(compose_cfg, tmp_path):
         ],
     )
     train(cfg)
-    ckpt = read_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    run = tmp_path / "run"
+    ckpt = read_checkpoint(run / "checkpoints" / "last.ckpt")
     assert ckpt["global_step"] == 2
     assert all(torch.isfinite(v).all() for v in ckpt["state_dict"].values())
+    # the main process of ddp_spawn gets no best score back from rank 0: summary.json's
+    # best values come from the best checkpoint, and match the CSV's best row (rank 0's)
+    best = json.loads((run / "summary.json").read_text())["best"]
+    last_row = read_metrics_csv(run / "metrics.csv")[-1]
+    assert best == {
+        "best/val/accuracy": pytest.approx(last_row["best/val/accuracy"]),
+        "best/epoch": last_row["best/epoch"],
+        "best/step": last_row["best/step"],
+    }
+    assert (best["best/epoch"], best["best/step"]) == (0, 2)
 
 
 def test_vq_trains_under_ddp_cpu_with_rank_zero_videos(compose_cfg, tmp_path):

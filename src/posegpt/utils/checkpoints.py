@@ -13,16 +13,17 @@ from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError
 
 
-def read_checkpoint(path: str | Path, key: str = "ckpt") -> dict[str, Any]:
+def read_checkpoint(path: str | Path, key: str = "ckpt", mmap: bool = False) -> dict[str, Any]:
     """The checkpoint dict, loaded with ``weights_only=True`` (a checkpoint never runs code).
 
-    ``key`` is the config key the path came from, named in error messages.
+    ``key`` is the config key the path came from, named in error messages; ``mmap`` maps
+    the tensors from the file instead of reading them (for a look at a few entries).
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{key}={path}: no such file")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
     except Exception as err:
         raise CheckpointError(
             f"{key}={path}: cannot be read as a torch checkpoint ({err})"

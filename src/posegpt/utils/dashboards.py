@@ -37,6 +37,7 @@ from lightning.pytorch.loggers import Logger, WandbLogger
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.quantizer import codebook_perplexity
+from posegpt.utils.checkpoints import read_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -144,20 +145,47 @@ def code_histogram(counts: torch.Tensor) -> Any:
     return wandb.Histogram(np_histogram=(values, edges))
 
 
+def _saved_score(saved: dict[str, Any], callback: ModelCheckpoint) -> float | None:
+    """The best score ``callback`` held when it wrote the checkpoint ``saved``: its state
+    among the file's callback states (by its state key, else the one state with its
+    monitor, as a resumed run's earlier file may have other checkpoint settings)."""
+    states = saved.get("callbacks") or {}
+    state = states.get(callback.state_key)
+    if state is None:
+        same = [
+            s
+            for s in states.values()
+            if isinstance(s, dict) and s.get("monitor") == callback.monitor
+        ]
+        state = same[0] if len(same) == 1 else None
+    score = state.get("best_model_score") if isinstance(state, dict) else None
+    return None if score is None else float(score)
+
+
 def best_values(trainer: L.Trainer) -> dict[str, float]:
     """``best/<metric>`` of every checkpoint callback that monitors one, and ``best/epoch``
     and ``best/step`` of the first one's best checkpoint (read from the file, which may be
-    an earlier run's when this one resumed)."""
+    an earlier run's when this one resumed).
+
+    A callback without its best score reads it from its best checkpoint: the main process
+    of ``strategy=ddp_spawn`` (``trainer=ddp_cpu``) gets back only the first checkpoint
+    callback's best path from rank 0, not its score (a callback with neither is left out).
+    """
     values: dict[str, float] = {}
     for callback in trainer.checkpoint_callbacks:
         if not isinstance(callback, ModelCheckpoint) or not callback.monitor:
             continue
-        if callback.best_model_score is None:
+        path = Path(callback.best_model_path) if callback.best_model_path else None
+        saved = None
+        if path is not None and path.is_file():
+            saved = read_checkpoint(path, key="best_model_path", mmap=True)
+        score = callback.best_model_score
+        if score is None and saved is not None:
+            score = _saved_score(saved, callback)
+        if score is None:
             continue
-        values[f"best/{callback.monitor}"] = float(callback.best_model_score)
-        path = Path(callback.best_model_path)
-        if "best/epoch" not in values and path.is_file():
-            saved = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+        values[f"best/{callback.monitor}"] = float(score)
+        if "best/epoch" not in values and saved is not None:
             values["best/epoch"] = int(saved["epoch"])
             values["best/step"] = int(saved["global_step"])
     return values
