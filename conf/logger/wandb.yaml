@@ -14,7 +14,8 @@ wandb:
   entity: null
   name: ${run_name}
   group: null
-  job_type: ${stage.name}
+  # the stage (train.py), else the task (eval.py, which has no stage)
+  job_type: ${oc.select:stage.name,${task_name}}
   tags: []
   notes: null
   log_model: false

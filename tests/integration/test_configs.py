@@ -79,6 +79,16 @@ def test_every_logger_instantiates(compose_cfg, logger):
     assert len(loggers) == expected
 
 
+def test_eval_with_wandb_composes_and_builds_its_loggers(compose_cfg):
+    # eval.yaml has no stage: the wandb run's job type is the task, train's is the stage
+    cfg = compose_cfg("eval", ["ckpt=x.ckpt", "logger=wandb"])
+    OmegaConf.resolve(cfg)
+    assert cfg.logger.wandb.job_type == "eval"
+    loggers = build_group(cfg.logger)
+    assert sorted(type(logger).__name__ for logger in loggers) == ["CSVLogger", "WandbLogger"]
+    assert compose_cfg("train", ["stage=vq"]).logger.wandb.job_type == "vq"
+
+
 def test_eval_and_sample_configs_compose(compose_cfg):
     cfg = compose_cfg("eval", ["ckpt=x.ckpt", "data=synthetic"])
     assert cfg.split == "test" and cfg.data._target_.endswith("SyntheticDataModule")

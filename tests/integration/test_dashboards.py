@@ -14,6 +14,7 @@ from hydra.core.global_hydra import GlobalHydra
 from lightning.pytorch.loggers import WandbLogger
 from omegaconf import OmegaConf
 
+from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.utils.config import RUN_ID, build_group, flatten
@@ -45,6 +46,14 @@ VQ = [
 ]
 
 
+def offline_wandb(env: pytest.MonkeyPatch, home: Path) -> None:
+    """Offline wandb, silent, with its own files under ``home``."""
+    env.setenv("WANDB_MODE", "offline")
+    env.setenv("WANDB_SILENT", "true")
+    for var in ("WANDB_DIR", "WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):
+        env.setenv(var, str(home))
+
+
 def prior(vq_ckpt: Path, tokens: Path) -> list[str]:
     return [
         *prior_fast(vq_ckpt),
@@ -62,10 +71,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> dict:
     root = tmp_path_factory.mktemp("dashboards")
     out = {}
     with pytest.MonkeyPatch.context() as env:
-        env.setenv("WANDB_MODE", "offline")
-        env.setenv("WANDB_SILENT", "true")
-        for var in ("WANDB_DIR", "WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):
-            env.setenv(var, str(root / "wandb_home"))
+        offline_wandb(env, root / "wandb_home")
         vq_ckpt = root / "vq" / "checkpoints" / "last.ckpt"
         for name, overrides in (("vq", VQ), ("prior", prior(vq_ckpt, root / "tokens"))):
             metrics = train(compose_config(root, cache_dir, "train", overrides, run=name))
@@ -188,3 +194,22 @@ def test_bad_wandb_settings_name_the_key():
         wandb_logger(mode="sometimes")
     with pytest.raises(ConfigError, match="logger.wandb.log_model.*mode=online"):
         wandb_logger(mode="offline", log_model=True)
+
+
+def test_eval_logs_to_a_wandb_run_of_its_own_and_finishes_it(
+    tmp_path, cache_dir, tiny_classifier_ckpt, monkeypatch
+):
+    import wandb
+
+    offline_wandb(monkeypatch, tmp_path / "wandb_home")
+    cfg = compose_config(
+        tmp_path, cache_dir, "eval", [f"ckpt={tiny_classifier_ckpt}", "logger=wandb"], run="eval"
+    )
+    results = evaluate(cfg)
+    GlobalHydra.instance().clear()
+    assert wandb.run is None  # finished: the next run in this process gets its own
+    (folder,) = (tmp_path / "eval" / "wandb").glob("offline-run-*")
+    run = read_offline_run(folder)
+    assert run.run.job_type == "eval" and run.run.display_name == "test"
+    assert run.summary["eval/accuracy"] == pytest.approx(results["accuracy"])
+    assert run.config["ckpt"] == str(tiny_classifier_ckpt)

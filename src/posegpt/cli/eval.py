@@ -54,6 +54,7 @@ from posegpt.metrics.report import (
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import flat_config, to_primitive
+from posegpt.utils.dashboards import finishing_wandb
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +110,14 @@ def _loggers(cfg: DictConfig, out: Path) -> list[Logger]:
     ]
 
 
+def _log(cfg: DictConfig, out: Path, scalars: dict[str, float]) -> None:
+    """Send the config and ``scalars`` to the ``logger`` group's loggers, then end their
+    wandb run (an evaluation inside a pipeline or notebook must not reuse it)."""
+    loggers = _loggers(cfg, out)
+    with finishing_wandb(loggers):
+        log_results(loggers, scalars, flat_config(cfg))
+
+
 def _device(cfg: DictConfig) -> torch.device:
     name = cfg.get("device", "auto")
     if name == "auto":
@@ -139,7 +148,7 @@ def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str,
     scalars = {"eval/accuracy": results["accuracy"]}
     if "map" in results:
         scalars["eval/map"] = results["map"]
-    log_results(_loggers(cfg, out), scalars, flat_config(cfg))
+    _log(cfg, out, scalars)
     log.info(
         "%s accuracy on %s (%d clips): %.4f",
         type(module).__name__,
@@ -330,7 +339,7 @@ def run_forecast(
 def _finish(cfg: DictConfig, results: dict, markdown: str, sections: dict) -> None:
     out = Path(cfg.out)
     json_path, md_path = write_results(out, results, markdown)
-    log_results(_loggers(cfg, out), flat_scalars(sections), flat_config(cfg))
+    _log(cfg, out, flat_scalars(sections))
     log.info("\n%s", markdown)
     log.info("metrics written to %s and %s", json_path, md_path)
 

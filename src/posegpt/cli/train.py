@@ -101,7 +101,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     if not loggers:  # logger=none: nothing to report learning rates to
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    with finishing_wandb(trainer):
+    with finishing_wandb(trainer.loggers, trainer.is_global_zero):
         for logger in trainer.loggers:
             logger.log_hyperparams(flat_config(cfg))
         with warnings.catch_warnings():

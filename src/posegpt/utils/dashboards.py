@@ -9,7 +9,7 @@
   ``best/step``) at the end of training, as a last row of every logger (wandb: its run
   summary);
 - :func:`log_videos` publishes the GIFs of the video callbacks (:mod:`posegpt.viz.callbacks`);
-- :func:`finishing_wandb` ends the wandb run when train.py is done with it.
+- :func:`finishing_wandb` ends the wandb run when train.py or eval.py is done with it.
 
 Every scalar goes through Lightning's loggers, so ``metrics.csv`` holds what wandb holds;
 only media (videos, histograms) are wandb's alone. Media are logged by rank 0.
@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -251,11 +251,12 @@ def _finish_wandb(exit_code: int) -> None:
 
 
 @contextmanager
-def finishing_wandb(trainer: L.Trainer) -> Iterator[None]:
-    """Finish the wandb run of ``trainer``'s loggers when the block ends (exit code 1 when
-    it raised), so the next run of this process (a sweep's next job, the pipeline's next
-    stage) gets a run of its own: Lightning's WandbLogger reuses a run in progress."""
-    if not wandb_loggers(trainer) or not trainer.is_global_zero:
+def finishing_wandb(loggers: Iterable[Logger], rank_zero: bool = True) -> Iterator[None]:
+    """Finish the wandb run of ``loggers`` when the block ends (exit code 1 when it
+    raised), so the next run of this process (a sweep's next job, the pipeline's next
+    stage or evaluation) gets a run of its own: Lightning's WandbLogger reuses a run in
+    progress. Only ``rank_zero`` holds a run (train.py passes ``trainer.is_global_zero``)."""
+    if not rank_zero or not any(isinstance(logger, WandbLogger) for logger in loggers):
         yield
         return
     try:
