@@ -32,6 +32,7 @@ from posegpt.sampling.logits import check_settings
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import to_primitive
+from posegpt.utils.filenames import slug
 from posegpt.viz.skeleton import render_animation
 
 log = logging.getLogger(__name__)
@@ -89,6 +90,12 @@ def label_name(label: torch.Tensor, class_names: list[str]) -> str:
     are joined with '+'."""
     ids = label.nonzero().flatten().tolist() if label.ndim else [int(label)]
     return "+".join(class_names[j] for j in ids)
+
+
+def sample_stem(index: int, name: str) -> str:
+    """The file name, without suffix, of sample ``index`` with label ``name``:
+    ``sample_<index>_<slug of name>`` (:func:`posegpt.utils.filenames.slug`)."""
+    return f"sample_{index:03d}_{slug(name)}"
 
 
 def reference_motions(
@@ -171,7 +178,8 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
 
 
 def write_motions(motions: Motions, cfg: DictConfig) -> Path:
-    """samples.npz, plus a rendering (``render``) and a BVH file (``format=bvh``) per motion."""
+    """samples.npz, plus a rendering (``render``) and a BVH file (``format=bvh``) per motion,
+    named :func:`sample_stem` (the label names themselves are in samples.npz and titles)."""
     m = motions
     n, t = m.rotmat.shape[:2]
     joints = forward_kinematics_matrix(m.rotmat, m.trans)
@@ -189,13 +197,13 @@ def write_motions(motions: Motions, cfg: DictConfig) -> Path:
     for i in range(n):
         name = label_name(m.action[i], m.class_names)
         frames = int(m.length[i])
-        stem = out / f"sample_{i:03d}_{name}"
+        stem = sample_stem(i, name)
         if cfg.render != "none":
             render_animation(
-                joints[i, :frames].numpy(), stem.with_suffix(f".{cfg.render}"), m.fps, title=name
+                joints[i, :frames].numpy(), out / f"{stem}.{cfg.render}", m.fps, title=name
             )
         if cfg.format == "bvh":
-            write_bvh(stem.with_suffix(".bvh"), m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
+            write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
     log.info("wrote %d motions to %s", n, path)
     return path
 

@@ -11,6 +11,7 @@ import torch
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.batch import collate_motion
 from posegpt.utils.dashboards import log_videos
+from posegpt.utils.filenames import unique_slugs
 from posegpt.viz.skeleton import render_animation, render_comparison
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,8 @@ class ReconstructionVideos(VideoCallback):
 
 class SampleVideos(VideoCallback):
     """One generated motion per action (the first ``max_actions``), from the prior stage's
-    ``sample_motions``; writes ``videos/samples_epochXXX_<action>.gif``.
+    ``sample_motions``; writes ``videos/samples_epochXXX_<action>.gif`` (the action's name
+    as :func:`~posegpt.utils.filenames.slug` makes it; the real name is the title).
 
     Args:
         length: frames per sample (None: the data's crop length ``data.seq_len``).
@@ -116,8 +118,10 @@ class SampleVideos(VideoCallback):
         motion = pl_module.sample_motions(action, length, generator=generator, **self.settings)
         joints = forward_kinematics_matrix(motion.rotmat, motion.trans).cpu().numpy()
         paths = []
-        for i, name in enumerate(names):
-            path = self.out_dir(trainer) / f"samples_epoch{trainer.current_epoch:03d}_{name}.gif"
+        for i, (name, file_name) in enumerate(zip(names, unique_slugs(names), strict=True)):
+            path = (
+                self.out_dir(trainer) / f"samples_epoch{trainer.current_epoch:03d}_{file_name}.gif"
+            )
             render_animation(joints[i], path, pl_module.fps, title=name)
             paths.append(path)
         self.publish(trainer, paths)
