@@ -9,8 +9,12 @@ from posegpt.errors import CheckpointError, ConfigError
 from posegpt.utils.runs import find_checkpoint, newest_checkpoint, run_checkpoint
 
 
-def make_run(folder, stage, mtime, best=None):
-    """A run folder as train.py leaves it: config.yaml, checkpoints/, maybe summary.json."""
+def make_run(folder, stage, mtime, best=None, best_mtime=None):
+    """A run folder as train.py leaves it: config.yaml, checkpoints/, maybe summary.json.
+
+    ``last.ckpt`` and ``summary.json`` are written at ``mtime``, the best checkpoint
+    earlier, at ``best_mtime`` (default ``mtime - 50``), as a best that came before the end.
+    """
     (folder / "checkpoints").mkdir(parents=True)
     (folder / "config.yaml").write_text(f"stage:\n  name: {stage}\nseed: 0\n")
     last = folder / "checkpoints" / "last.ckpt"
@@ -19,8 +23,11 @@ def make_run(folder, stage, mtime, best=None):
     if best is not None:
         path = folder / "checkpoints" / best
         path.write_bytes(b"")
-        os.utime(path, (mtime, mtime))
-        (folder / "summary.json").write_text(json.dumps({"best_checkpoint": str(path)}))
+        best_mtime = mtime - 50 if best_mtime is None else best_mtime
+        os.utime(path, (best_mtime, best_mtime))
+        summary = folder / "summary.json"
+        summary.write_text(json.dumps({"best_checkpoint": str(path)}))
+        os.utime(summary, (mtime, mtime))
     return folder
 
 
@@ -46,6 +53,16 @@ def test_newest_checkpoint_of_a_stage_at_any_depth(tmp_path):
     (tmp_path / "broken" / "config.yaml").write_text(": [unbalanced")
     assert newest_checkpoint(tmp_path, "vq") == newest / "checkpoints" / "last.ckpt"
     assert newest_checkpoint(tmp_path, "classifier") is None
+
+
+def test_newest_checkpoint_orders_runs_by_their_last_activity_not_their_best(tmp_path):
+    # the older run's best came late, the newer run's early: the newer run still wins
+    make_run(tmp_path / "older", "prior", 200, best="best-epoch009.ckpt", best_mtime=190)
+    newer = make_run(tmp_path / "newer", "prior", 300, best="best-epoch000.ckpt", best_mtime=110)
+    assert newest_checkpoint(tmp_path, "prior") == newer / "checkpoints" / "best-epoch000.ckpt"
+    # a run still training (no summary.json yet) counts by its newest checkpoint
+    running = make_run(tmp_path / "running", "prior", 400)
+    assert newest_checkpoint(tmp_path, "prior") == running / "checkpoints" / "last.ckpt"
 
 
 def test_find_checkpoint_env_then_newest_run(tmp_path, monkeypatch, capsys):

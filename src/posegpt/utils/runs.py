@@ -42,16 +42,24 @@ def _stage_name(config: Path) -> str | None:
     return stage.get("name") if isinstance(stage, dict) else None
 
 
+def last_activity(run_dir: Path) -> float:
+    """When a run last wrote a checkpoint or its ``summary.json`` (the newest mtime; 0 with
+    neither). Not the chosen checkpoint's own time: a run's best may come early."""
+    files = [*(run_dir / "checkpoints").glob("*"), run_dir / "summary.json"]
+    return max((p.stat().st_mtime for p in files if p.is_file()), default=0.0)
+
+
 def newest_checkpoint(log_dir: str | Path, stage: str) -> Path | None:
-    """The checkpoint of the most recent stage=``stage`` run under ``log_dir`` (any depth:
-    single runs, multiruns and the stage folders of pipelines), by checkpoint time."""
+    """The checkpoint (:func:`run_checkpoint`) of the most recent stage=``stage`` run under
+    ``log_dir`` (any depth: single runs, multiruns and the stage folders of pipelines), by
+    the run's :func:`last_activity`."""
     found = []
     for config in Path(log_dir).rglob("config.yaml"):
         if ".hydra" in config.parts or _stage_name(config) != stage:
             continue
         ckpt = run_checkpoint(config.parent)
         if ckpt is not None:
-            found.append((ckpt.stat().st_mtime, ckpt))
+            found.append((last_activity(config.parent), ckpt))
     return max(found)[1] if found else None
 
 
