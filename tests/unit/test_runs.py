@@ -4,6 +4,7 @@ import json
 import os
 
 import pytest
+import torch
 
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.utils.runs import find_checkpoint, newest_checkpoint, run_checkpoint
@@ -29,6 +30,12 @@ def make_run(folder, stage, mtime, best=None, best_mtime=None):
         summary.write_text(json.dumps({"best_checkpoint": str(path)}))
         os.utime(summary, (mtime, mtime))
     return folder
+
+
+def stage_checkpoint(path, stage):
+    """A file holding what find_checkpoint reads of a checkpoint: its stored run config."""
+    torch.save({"posegpt_config": {"stage": {"name": stage}, "seed": 0}}, path)
+    return path
 
 
 def test_run_checkpoint_prefers_the_summarys_best(tmp_path):
@@ -74,8 +81,7 @@ def test_find_checkpoint_env_then_newest_run(tmp_path, monkeypatch, capsys):
     assert (
         "POSEGPT_PRIOR_CKPT is unset: using the newest stage=prior run" in capsys.readouterr().out
     )
-    chosen = tmp_path / "mine.ckpt"
-    chosen.write_bytes(b"")
+    chosen = stage_checkpoint(tmp_path / "mine.ckpt", "prior")
     monkeypatch.setenv("POSEGPT_PRIOR_CKPT", str(chosen))
     assert find_checkpoint("prior", "POSEGPT_PRIOR_CKPT", tmp_path / "logs") == chosen
     monkeypatch.setenv("POSEGPT_PRIOR_CKPT", str(tmp_path / "missing.ckpt"))
@@ -84,3 +90,21 @@ def test_find_checkpoint_env_then_newest_run(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("POSEGPT_PRIOR_CKPT")
     with pytest.raises(ConfigError, match="POSEGPT_VQ_CKPT is unset and .* holds no stage=vq run"):
         find_checkpoint("vq", "POSEGPT_VQ_CKPT", tmp_path / "logs")
+
+
+def test_find_checkpoint_refuses_a_named_checkpoint_of_another_stage(tmp_path, monkeypatch):
+    vq = stage_checkpoint(tmp_path / "vq.ckpt", "vq")
+    monkeypatch.setenv("POSEGPT_PRIOR_CKPT", str(vq))
+    with pytest.raises(
+        CheckpointError,
+        match=r"POSEGPT_PRIOR_CKPT=.*vq\.ckpt: a stage=vq checkpoint; this needs a stage=prior one",
+    ):
+        find_checkpoint("prior", "POSEGPT_PRIOR_CKPT", tmp_path / "logs")
+    torch.save({"state_dict": {}}, tmp_path / "foreign.ckpt")
+    monkeypatch.setenv("POSEGPT_PRIOR_CKPT", str(tmp_path / "foreign.ckpt"))
+    with pytest.raises(CheckpointError, match=r"POSEGPT_PRIOR_CKPT=.*foreign\.ckpt: not a posegpt"):
+        find_checkpoint("prior", "POSEGPT_PRIOR_CKPT", tmp_path / "logs")
+    (tmp_path / "empty.ckpt").write_bytes(b"")
+    monkeypatch.setenv("POSEGPT_PRIOR_CKPT", str(tmp_path / "empty.ckpt"))
+    with pytest.raises(CheckpointError, match=r"POSEGPT_PRIOR_CKPT=.*empty\.ckpt: cannot be read"):
+        find_checkpoint("prior", "POSEGPT_PRIOR_CKPT", tmp_path / "logs")

@@ -14,6 +14,7 @@ from pathlib import Path
 import yaml
 
 from posegpt.errors import CheckpointError, ConfigError
+from posegpt.utils.checkpoints import checkpoint_config
 
 
 def run_checkpoint(run_dir: Path) -> Path | None:
@@ -66,12 +67,19 @@ def newest_checkpoint(log_dir: str | Path, stage: str) -> Path | None:
 def find_checkpoint(stage: str, env_var: str, log_dir: str | Path) -> Path:
     """The checkpoint named by the environment variable ``env_var``, else the newest
     stage=``stage`` run's under ``log_dir``, printing which one it took and why (a
-    notebook shows it)."""
+    notebook shows it). A named checkpoint of another stage is refused, naming the stage
+    it holds."""
     named = os.environ.get(env_var)
     if named:
         path = Path(named).expanduser()
         if not path.is_file():
             raise CheckpointError(f"{env_var}={named}: no such file")
+        stored = checkpoint_config(path, key=env_var)["stage"]
+        held = stored.get("name") if isinstance(stored, dict) else None
+        if held != stage:
+            raise CheckpointError(
+                f"{env_var}={named}: a stage={held} checkpoint; this needs a stage={stage} one"
+            )
         return path
     ckpt = newest_checkpoint(log_dir, stage)
     if ckpt is None:
