@@ -14,6 +14,7 @@ from pathlib import Path
 import yaml
 
 from posegpt.errors import CheckpointError, ConfigError
+from posegpt.utils.checkpoints import checkpoint_config
 
 
 def run_checkpoint(run_dir: Path) -> Path | None:
@@ -42,28 +43,43 @@ def _stage_name(config: Path) -> str | None:
     return stage.get("name") if isinstance(stage, dict) else None
 
 
+def last_activity(run_dir: Path) -> float:
+    """When a run last wrote a checkpoint or its ``summary.json`` (the newest mtime; 0 with
+    neither). Not the chosen checkpoint's own time: a run's best may come early."""
+    files = [*(run_dir / "checkpoints").glob("*"), run_dir / "summary.json"]
+    return max((p.stat().st_mtime for p in files if p.is_file()), default=0.0)
+
+
 def newest_checkpoint(log_dir: str | Path, stage: str) -> Path | None:
-    """The checkpoint of the most recent stage=``stage`` run under ``log_dir`` (any depth:
-    single runs, multiruns and the stage folders of pipelines), by checkpoint time."""
+    """The checkpoint (:func:`run_checkpoint`) of the most recent stage=``stage`` run under
+    ``log_dir`` (any depth: single runs, multiruns and the stage folders of pipelines), by
+    the run's :func:`last_activity`."""
     found = []
     for config in Path(log_dir).rglob("config.yaml"):
         if ".hydra" in config.parts or _stage_name(config) != stage:
             continue
         ckpt = run_checkpoint(config.parent)
         if ckpt is not None:
-            found.append((ckpt.stat().st_mtime, ckpt))
+            found.append((last_activity(config.parent), ckpt))
     return max(found)[1] if found else None
 
 
 def find_checkpoint(stage: str, env_var: str, log_dir: str | Path) -> Path:
     """The checkpoint named by the environment variable ``env_var``, else the newest
     stage=``stage`` run's under ``log_dir``, printing which one it took and why (a
-    notebook shows it)."""
+    notebook shows it). A named checkpoint of another stage is refused, naming the stage
+    it holds."""
     named = os.environ.get(env_var)
     if named:
         path = Path(named).expanduser()
         if not path.is_file():
             raise CheckpointError(f"{env_var}={named}: no such file")
+        stored = checkpoint_config(path, key=env_var)["stage"]
+        held = stored.get("name") if isinstance(stored, dict) else None
+        if held != stage:
+            raise CheckpointError(
+                f"{env_var}={named}: a stage={held} checkpoint; this needs a stage={stage} one"
+            )
         return path
     ckpt = newest_checkpoint(log_dir, stage)
     if ckpt is None:
