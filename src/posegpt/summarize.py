@@ -1,4 +1,4 @@
-"""``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME]``: a sweep's
+"""``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME] [--mode min|max]``: a sweep's
 summary.md, summary.csv and summary.png. :func:`collect_runs` reads the jobs of a
 multirun folder (notebooks/sweep_analysis.ipynb uses it)."""
 

@@ -80,7 +80,7 @@ def test_vq_sweep_runs_both_jobs_and_the_summary_lists_them(vq_multirun, capsys)
         assert float(row["val/mpjpe_mm"]) == pytest.approx(run["metrics"]["val/mpjpe_mm"], rel=1e-5)
         assert row["checkpoint"] == str(run["dir"] / "checkpoints" / "last.ckpt")
     md = files.markdown.read_text()
-    assert "2 jobs (2 completed, 0 failed, 0 without a summary.json)" in md
+    assert "2 jobs (2 completed, 0 failed, 0 without results)" in md
     assert "Metric: `val/mpjpe_mm` (lower is better). Best: job" in md
     assert "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm |" in md
     assert files.plot.stat().st_size > 5000

@@ -3,6 +3,7 @@ train.py / eval.py write them: completed, failed and unfinished jobs, eval resul
 
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -66,7 +67,7 @@ def test_collect_runs_lists_every_job_with_its_status(multirun):
     assert [r["overrides"]["model.vq.quantizer.num_codebooks"] for r in runs] == [1, 2, 4, 8]
     assert runs[0]["overrides"]["trainer.max_steps"] == 5 and runs[0]["overrides"]["stage"] == "vq"
     assert runs[1]["metrics"]["val/mpjpe_mm"] == 90.5
-    assert "val/nan_metric" not in runs[1]["metrics"]  # undefined values are left out
+    assert math.isnan(runs[1]["metrics"]["val/nan_metric"])  # a diverged value is kept
     assert runs[2]["error"].startswith("ConfigError: bad value") and runs[2]["metrics"] == {}
     assert "no summary.json" in runs[3]["error"]
     assert all(
@@ -101,22 +102,27 @@ def test_summarize_writes_markdown_csv_and_plot(multirun, tmp_path, capsys):
     files = main([str(multirun), "--out", str(out)])
     assert files.markdown == out / "summary.md" and "summary.md" in capsys.readouterr().out
     md = files.markdown.read_text()
-    assert "4 jobs (2 completed, 1 failed, 1 without a summary.json)" in md
+    assert (
+        "4 jobs (2 completed, 1 of them diverged (NaN or inf in val/nan_metric), 1 failed, "
+        "1 without results)" in md
+    )
     assert "Best: job 1 (model.vq.quantizer.num_codebooks=2), val/mpjpe_mm = 90.5" in md
     assert "Common overrides: `stage=vq data=synthetic trainer.max_steps=5`" in md
     rows = [line for line in md.splitlines() if line.startswith("| ")]
-    assert (
-        rows[0]
-        == "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm | val/perplexity | status |"
+    assert rows[0] == (
+        "| job | model.vq.quantizer.num_codebooks | val/mpjpe_mm | val/nan_metric | "
+        "val/perplexity | status |"
     )
-    assert rows[1] == "| 0 | 1 | 120 | 30 | completed |"
-    assert rows[3] == "| 2 | 4 |  |  | failed: ConfigError: bad value |"
-    assert rows[4].startswith("| 3 | 8 |  |  | no summary: no summary.json")
+    assert rows[1] == "| 0 | 1 | 120 |  | 30 | completed |"
+    assert rows[2] == "| 1 | 2 | 90.5 | nan | 30 | completed |"  # NaN shown, not dropped
+    assert rows[3] == "| 2 | 4 |  |  |  | failed: ConfigError: bad value |"
+    assert rows[4].startswith("| 3 | 8 |  |  |  | no summary: no summary.json")
     with open(files.csv, newline="") as f:
         table = list(csv.DictReader(f))
     assert [r["status"] for r in table] == ["completed", "completed", "failed", "no summary"]
     assert [r["model.vq.quantizer.num_codebooks"] for r in table] == ["1", "2", "4", "8"]
     assert table[1]["val/mpjpe_mm"] == "90.5" and table[0]["train/loss"] == "1"
+    assert table[1]["val/nan_metric"] == "nan"
     assert table[2]["error"].startswith("ConfigError") and table[0]["dir"].endswith("/0")
     assert files.plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (multirun / "summary.md").exists()  # --out was given
@@ -127,14 +133,83 @@ def test_metric_choice_and_bad_input(multirun, tmp_path, capsys):
     files = main([str(multirun), "--metric", "val/perplexity"])
     assert files.markdown.parent == multirun
     assert "Metric: `val/perplexity`." in files.markdown.read_text()  # direction unknown
+    md = main([str(multirun), "--metric", "train/loss", "--mode", "min"]).markdown.read_text()
+    assert "Metric: `train/loss` (lower is better). Best: job 0" in md
     for argv, message in (
         ([str(multirun), "--metric", "val/nope"], "--metric val/nope: no job logged it"),
         ([str(tmp_path / "missing")], "missing: no such folder"),
         ([str(tmp_path / "empty")], "no job folders"),
+        ([str(multirun / "0")], "0: this is one job; give its parent multirun folder"),
     ):
         with pytest.raises(SystemExit) as stop:
             main(argv)
         assert stop.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_jobs_are_ranked_by_their_best_checkpoint_value(tmp_path):
+    """The last validation of job 0 is the better one, its best checkpoint the worse one:
+    the sweep's Best job (and the plot) follow best/<monitor>, as the checkpoint column
+    and Optuna's objective do."""
+    root = tmp_path / "multirun"
+    for i, (last, best) in enumerate(((50.0, 45.0), (60.0, 30.0))):
+        summary = completed(last)
+        summary["best"] = {"best/val/mpjpe_mm": best, "best/epoch": 3, "best/step": 40}
+        summary["best_checkpoint"] = f"/ckpt/{i}/best.ckpt"
+        write_job(root / str(i), [f"seed={i}"], summary)
+    runs = collect_runs(root)
+    assert runs[1]["metrics"]["best/val/mpjpe_mm"] == 30.0 and runs[1]["metrics"]["best/epoch"] == 3
+    files = main([str(root)])
+    md = files.markdown.read_text()
+    assert "Metric: `best/val/mpjpe_mm` (lower is better). Ranked by the best checkpoint's" in md
+    assert "Best: job 1 (seed=1), best/val/mpjpe_mm = 30." in md
+    assert "| job | seed | best/val/mpjpe_mm | val/mpjpe_mm |" in md
+    with open(files.csv, newline="") as f:
+        table = list(csv.DictReader(f))
+    assert table[1]["checkpoint"] == "/ckpt/1/best.ckpt" and table[1]["best/val/mpjpe_mm"] == "30"
+
+
+def test_diverged_jobs_are_counted_and_never_best(tmp_path):
+    root = tmp_path / "multirun"
+    for i, value in enumerate((float("nan"), 80.0, float("inf"))):
+        write_job(root / str(i), [f"seed={i}"], completed(value))
+    md = main([str(root)]).markdown.read_text()
+    assert "3 jobs (3 completed, 2 of them diverged (NaN or inf in val/mpjpe_mm)" in md
+    assert "Best: job 1 (seed=1)" in md
+    assert "| 0 | 0 | nan |" in md and "| 2 | 2 | inf |" in md
+
+
+def test_planned_jobs_that_never_started_are_listed(tmp_path):
+    """A sweep stopped after its first job: multirun.yaml (as Hydra's basic sweeper writes
+    it: its params and the command line) plans three."""
+    root = tmp_path / "multirun"
+    write_job(root / "0", ["stage=vq", "model.vq.downsample=2"], completed(70.0))
+    multirun = {
+        "hydra": {
+            "sweeper": {
+                "_target_": "hydra._internal.core_plugins.basic_sweeper.BasicSweeper",
+                "params": {"model.vq.downsample": "2,4,8"},
+            },
+            "overrides": {"task": ["stage=vq"]},
+        }
+    }
+    (root / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    runs = collect_runs(root)
+    assert [(r["job"], r["status"]) for r in runs] == [
+        ("0", "completed"),
+        ("1", "not started"),
+        ("2", "not started"),
+    ]
+    assert [r["overrides"]["model.vq.downsample"] for r in runs] == [2, 4, 8]
+    md = main([str(root)]).markdown.read_text()
+    assert "3 jobs (1 completed, 0 failed, 0 without results, 2 planned but not started)" in md
+    multirun["hydra"]["sweeper"] = {
+        "_target_": "hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper",
+        "n_trials": 4,
+    }
+    (root / "multirun.yaml").write_text(yaml.safe_dump(multirun))
+    runs = collect_runs(root)
+    assert [r["status"] for r in runs] == ["completed"] + ["not started"] * 3
+    assert runs[3]["overrides"] == {}  # Optuna draws a trial's values when it starts
 
 
 def test_eval_jobs_read_their_metrics_json(tmp_path):
@@ -146,6 +221,7 @@ def test_eval_jobs_read_their_metrics_json(tmp_path):
                 "apd": {"mean": None, "ci95": None},
             },
             "num_inputs": 3,
+            "skipped": 1,
         }
         write_job(
             root / str(i),
@@ -156,9 +232,17 @@ def test_eval_jobs_read_their_metrics_json(tmp_path):
         )
     runs = collect_runs(root)
     assert [r["status"] for r in runs] == ["completed", "completed"]
-    assert runs[1]["metrics"] == {"eval/ade": 1.0, "eval/ade_ci95": 0.01}
+    assert runs[1]["metrics"] == {
+        "eval/ade": 1.0,
+        "eval/ade_ci95": 0.01,
+        "eval/num_inputs": 3,
+        "eval/skipped": 1,
+    }
     assert default_metric(runs) == ("eval/ade", "min")
-    assert "| 1 | 10 | 1 | 0.01 | completed |" in main([str(root)]).markdown.read_text()
+    assert "| 1 | 10 | 1 | 0.01 | 3 | 1 | completed |" in main([str(root)]).markdown.read_text()
+    failed = write_job(root / "2", ["eval.observed_frames=20", "ckpt=p.ckpt"], monitor=None)
+    (failed / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"task_name": "eval"}))
+    assert collect_runs(root)[2]["error"].startswith("no metrics.json: failed before")
 
 
 def test_unreadable_files_are_named(tmp_path):

@@ -1,4 +1,5 @@
-"""The body of ``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME]``:
+"""The body of ``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME]
+[--mode min|max]``:
 summary.md, summary.csv and summary.png of a sweep (see :mod:`posegpt.sweeps`)."""
 
 from __future__ import annotations
@@ -16,28 +17,38 @@ log = logging.getLogger(__name__)
 
 
 def summarize(
-    multirun_dir: Path | str, out: Path | str | None = None, metric: str | None = None
+    multirun_dir: Path | str,
+    out: Path | str | None = None,
+    metric: str | None = None,
+    mode: str | None = None,
 ) -> SummaryFiles:
     """Summarize the jobs of ``multirun_dir`` by ``metric`` (default: the stage's monitored
-    metric) into ``out`` (default: the multirun folder)."""
+    metric), better when lower (``mode="min"``) or higher (``"max"``; default: the
+    stage's ``stage.mode``, or a known metric's) into ``out`` (default: the multirun
+    folder). The ranking uses the jobs' best value (``best/<metric>``) when they have it."""
+    if mode not in (None, "min", "max"):
+        raise ConfigError(f"--mode must be min or max, got {mode!r}")
     multirun_dir = Path(multirun_dir)
     runs = collect_runs(multirun_dir)
     logged = sorted({name for run in runs for name in run["metrics"]})
     if metric is None:
-        metric, mode = default_metric(runs)
+        metric, default_mode = default_metric(runs)
         if metric is None:
             raise ConfigError(
                 f"{multirun_dir}: its jobs monitor no metric; choose one with --metric "
                 f"(logged: {', '.join(logged) or 'none'})"
             )
     else:
-        mode = metric_mode(runs, metric)
+        default_mode = metric_mode(runs, metric)
         if logged and metric not in logged:
             raise ConfigError(f"--metric {metric}: no job logged it; logged: {', '.join(logged)}")
+    mode = mode or default_mode
     return write_summary(multirun_dir, runs, metric, mode, Path(out) if out else None)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line of ``python -m posegpt.summarize``: the multirun folder, and
+    ``--out``, ``--metric`` and ``--mode`` (see :func:`summarize`)."""
     parser = argparse.ArgumentParser(
         prog="python -m posegpt.summarize",
         description="Summarize a Hydra multirun folder: summary.md, summary.csv (one row "
@@ -49,6 +60,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--metric", default=None, help="metric to judge by (default: the stage's monitored one)"
     )
+    parser.add_argument(
+        "--mode",
+        choices=("min", "max"),
+        default=None,
+        help="whether lower (min) or higher (max) --metric is better, for the Best line "
+        "(default: the stage's stage.mode, or known for eval/fid, eval/ade, eval/accuracy)",
+    )
     return parser.parse_args(argv)
 
 
@@ -56,6 +74,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> SummaryFiles:
     """Entry point: parse the arguments, write the files, print where they are."""
     args = parse_args(argv)
-    files = summarize(args.multirun_dir, args.out, args.metric)
+    files = summarize(args.multirun_dir, args.out, args.metric, args.mode)
     print(f"wrote {files.markdown}, {files.csv} and {files.plot}")
     return files

@@ -68,12 +68,13 @@ def write_results(out: Path, results: Mapping[str, Any], markdown: str) -> tuple
 
 def flat_scalars(sections: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[str, float]:
     """``{"eval/fid": mean, "eval/fid_ci95": ci95, "eval/real/fid": ...}`` from
-    ``{"metrics": {...}, "real": {...}}`` (undefined values left out)."""
+    ``{"metrics": {...}, "real": {...}}`` (undefined values, NaN or, read back from
+    metrics.json, None, left out)."""
     scalars = {}
     for section, metrics in sections.items():
         prefix = "eval/" if section == "metrics" else f"eval/{section}/"
         for key, summary in metrics.items():
-            if math.isfinite(summary["mean"]):
+            if summary["mean"] is not None and math.isfinite(summary["mean"]):
                 scalars[f"{prefix}{key}"] = summary["mean"]
                 scalars[f"{prefix}{key}_ci95"] = summary["ci95"]
     return scalars

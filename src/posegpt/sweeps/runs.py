@@ -1,16 +1,16 @@
 """The jobs of a Hydra multirun folder: their overrides, final metrics and status.
 
 A job is a folder holding ``.hydra/overrides.yaml`` (Hydra writes it when the job starts).
-Its metrics come from ``summary.json`` (``train.py``: ``{"status", "metrics", ...}``) or
-``metrics.json`` (``eval.py``: protocol results, or a classifier's accuracy). A job with
-neither failed before writing one, was killed, or is still running: it is listed as such,
-never dropped.
+Its metrics come from ``summary.json`` (``train.py``: ``{"status", "metrics", "best",
+...}``) or ``metrics.json`` (``eval.py``: protocol results, or a classifier's accuracy). A
+job with neither failed before writing one, was killed, or is still running: it is listed
+as such, never dropped; so are the jobs the sweep planned (its ``multirun.yaml``) that
+never started. NaN and inf values are kept (a diverged run), not dropped.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 from collections.abc import Sequence
@@ -20,11 +20,15 @@ from typing import Any
 import yaml
 
 from posegpt.errors import BadInputError
+from posegpt.metrics.report import flat_scalars
 
 COMPLETED = "completed"
 FAILED = "failed"
 NO_SUMMARY = "no summary"
-STATUSES = (COMPLETED, FAILED, NO_SUMMARY)
+NOT_STARTED = "not started"
+STATUSES = (COMPLETED, FAILED, NO_SUMMARY, NOT_STARTED)
+BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+OPTUNA_SWEEPER = "hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper"
 
 # The metric a sweep is judged by when its jobs monitor none (eval.py, stage=pipeline),
 # with the direction that is better: the first one the completed jobs logged.
@@ -72,29 +76,25 @@ def parse_overrides(lines: Sequence[str], where: Path | str = "overrides") -> di
     return out
 
 
-def _finite(value: Any) -> float | None:
+def _number(value: Any) -> float | None:
+    """``value`` as a float when it is a number (NaN and inf included), else None."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return None
-    return float(value) if math.isfinite(value) else None
+    return float(value)
+
+
+def _numbers(values: dict[str, Any]) -> dict[str, float]:
+    return {k: v for k, v in ((k, _number(v)) for k, v in values.items()) if v is not None}
 
 
 def _eval_metrics(results: dict[str, Any]) -> dict[str, float]:
-    """eval.py's metrics.json as the scalars it logs: ``eval/<name>`` (and ``_ci95``) of
-    the protocol's ``{"mean", "ci95"}`` entries, ``eval/real/<name>`` of the real row, or a
-    classifier's ``eval/accuracy`` and ``eval/map``. Undefined values are left out."""
-    scalars: dict[str, float] = {}
-    for section, prefix in (("metrics", "eval/"), ("real", "eval/real/")):
-        for name, summary in (results.get(section) or {}).items():
-            if isinstance(summary, dict):
-                mean, ci95 = _finite(summary.get("mean")), _finite(summary.get("ci95"))
-                if mean is not None:
-                    scalars[f"{prefix}{name}"] = mean
-                if ci95 is not None:
-                    scalars[f"{prefix}{name}_ci95"] = ci95
-    for name in ("accuracy", "map"):
-        value = _finite(results.get(name))
-        if value is not None:
-            scalars[f"eval/{name}"] = value
+    """eval.py's metrics.json as the scalars it logs (:func:`flat_scalars`: ``eval/<name>``,
+    ``_ci95``, ``eval/real/<name>``), or a classifier's ``eval/accuracy`` and ``eval/map``;
+    with forecasting's ``eval/num_inputs`` and ``eval/skipped`` (clips scored, too short)."""
+    sections = {k: results[k] for k in ("metrics", "real") if isinstance(results.get(k), dict)}
+    scalars = _numbers(flat_scalars(sections))
+    scalars.update(_numbers({f"eval/{k}": results.get(k) for k in ("accuracy", "map")}))
+    scalars.update(_numbers({f"eval/{k}": results.get(k) for k in ("num_inputs", "skipped")}))
     return scalars
 
 
@@ -110,8 +110,9 @@ def _read_json(path: Path) -> tuple[dict[str, Any] | None, str | None]:
 
 def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
     """One job: ``dir``, ``job`` (its folder relative to the multirun), ``overrides``,
-    ``metrics``, ``status`` (one of :data:`STATUSES`), ``error`` and ``checkpoint`` (the
-    best checkpoint, else ``checkpoints/last.ckpt``, else None)."""
+    ``metrics`` (the final ones, and summary.json's ``best/<monitor>``: the best
+    checkpoint's value), ``status`` (one of :data:`STATUSES`), ``error`` and
+    ``checkpoint`` (the best checkpoint, else ``checkpoints/last.ckpt``, else None)."""
     overrides_file = job_dir / ".hydra" / "overrides.yaml"
     try:
         lines = yaml.safe_load(overrides_file.read_text()) or []
@@ -136,14 +137,17 @@ def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
             data, problem = _read_json(job_dir / name)
             break
     else:
-        run["error"] = "no summary.json: failed before writing it, killed, or still running"
+        run["error"] = (
+            f"no {_results_file(job_dir)}: failed before writing it, killed, or still running"
+        )
         return run
     if data is None:
         run["error"] = problem
         return run
     if name == "summary.json":
-        metrics = {k: v for k, v in (data.get("metrics") or {}).items() if _finite(v) is not None}
-        run["metrics"] = {k: float(v) for k, v in metrics.items()}
+        run["metrics"] = _numbers(data.get("metrics") or {})
+        best = data.get("best") if isinstance(data.get("best"), dict) else {}
+        run["metrics"].update(_numbers({k: v for k, v in best.items() if k.startswith("best/")}))
         run["checkpoint"] = data.get("best_checkpoint") or run["checkpoint"]
         run["status"] = FAILED if data.get("status") == FAILED else COMPLETED
         run["error"] = data.get("error")
@@ -153,20 +157,79 @@ def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
     return run
 
 
+def _results_file(job_dir: Path) -> str:
+    """The file a job writes its results to: eval.py's metrics.json, else summary.json."""
+    return "metrics.json" if _job_config(job_dir).get("task_name") == "eval" else "summary.json"
+
+
+def planned_jobs(multirun_dir: Path) -> tuple[int | None, list[list[str]] | None]:
+    """How many jobs the sweep of ``multirun_dir`` planned, and their overrides, from the
+    ``multirun.yaml`` the sweeper wrote before launching: Hydra's basic sweeper (local and
+    SLURM launchers) expands its params and the command line as it does; Optuna plans
+    ``n_trials`` jobs whose overrides it draws as it goes (None). (None, None) when unknown."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        config = yaml.safe_load((multirun_dir / "multirun.yaml").read_text()) or {}
+        hydra = config["hydra"]
+        sweeper, task = hydra["sweeper"], hydra["overrides"]["task"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None, None
+    target = sweeper.get("_target_") if isinstance(sweeper, dict) else None
+    if target == OPTUNA_SWEEPER:
+        n_trials = sweeper.get("n_trials")
+        return (n_trials, None) if isinstance(n_trials, int) else (None, None)
+    if target != BASIC_SWEEPER:
+        return None, None
+    params = [f"{k}={v}" for k, v in (sweeper.get("params") or {}).items()]
+    try:
+        parsed = OverridesParser.create().parse_overrides([*params, *map(str, task)])
+        jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    except HydraException:
+        return None, None
+    return len(jobs), jobs
+
+
 def collect_runs(multirun_dir: Path) -> list[dict[str, Any]]:
-    """Every job of a multirun folder, in job order (see :func:`read_job` for the keys).
+    """Every job of a multirun folder, in job order (see :func:`read_job` for the keys),
+    and, as ``not started``, the planned jobs (:func:`planned_jobs`) without a folder.
 
     Raises BadInputError when the folder is missing or holds no job."""
     multirun_dir = Path(multirun_dir)
     if not multirun_dir.is_dir():
         raise BadInputError(f"{multirun_dir}: no such folder")
     jobs = job_dirs(multirun_dir)
+    if not jobs and (multirun_dir / ".hydra" / "overrides.yaml").is_file():
+        raise BadInputError(
+            f"{multirun_dir}: this is one job; give its parent multirun folder "
+            f"({multirun_dir.parent})"
+        )
     if not jobs:
         raise BadInputError(
             f"{multirun_dir}: no job folders (none holds .hydra/overrides.yaml); give the "
             "folder of a -m run, e.g. logs/train/<run name>/multirun-<date>_<time>-<id>"
         )
-    return [read_job(job, multirun_dir) for job in jobs]
+    runs = [read_job(job, multirun_dir) for job in jobs]
+    count, planned = planned_jobs(multirun_dir)
+    started = {r["job"] for r in runs}
+    for num in range(count or 0):
+        if str(num) in started:
+            continue
+        overrides = parse_overrides(planned[num]) if planned else {}
+        runs.append(
+            {
+                "dir": multirun_dir / str(num),
+                "job": str(num),
+                "overrides": overrides,
+                "metrics": {},
+                "status": NOT_STARTED,
+                "error": "planned, never started (the sweep stopped or is still running)",
+                "checkpoint": None,
+            }
+        )
+    return sorted(runs, key=lambda r: _natural_key(Path(r["job"])))
 
 
 def swept_keys(runs: Sequence[dict[str, Any]]) -> list[str]:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from posegpt.sweeps.runs import COMPLETED, FAILED, NO_SUMMARY, swept_keys
+from posegpt.sweeps.runs import COMPLETED, FAILED, NO_SUMMARY, NOT_STARTED, STATUSES, swept_keys
 from posegpt.viz.sweep import plot_sweep
 
 # Metric families shown in summary.md (summary.csv has every metric).
@@ -35,11 +36,36 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+def ranking_metric(runs: Sequence[dict[str, Any]], metric: str) -> str:
+    """What a sweep is ranked and plotted by: ``best/<metric>`` (the best checkpoint's value,
+    the one the checkpoint column points at and Optuna optimizes) when every completed job
+    that logged ``metric`` has it, else ``metric`` (the last validation's)."""
+    logged = [r for r in runs if r["status"] == COMPLETED and metric in r["metrics"]]
+    best = f"best/{metric}"
+    if not metric.startswith("best/") and logged and all(best in r["metrics"] for r in logged):
+        return best
+    return metric
+
+
+def diverged(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The completed jobs with a NaN or infinite metric."""
+    return [
+        r
+        for r in runs
+        if r["status"] == COMPLETED and not all(map(math.isfinite, r["metrics"].values()))
+    ]
+
+
 def best_run(
     runs: Sequence[dict[str, Any]], metric: str, mode: str | None
 ) -> dict[str, Any] | None:
-    """The completed job with the best ``metric`` (None without a direction or a value)."""
-    scored = [r for r in runs if r["status"] == COMPLETED and metric in r["metrics"]]
+    """The completed job with the best finite ``metric`` (None without a direction or a
+    value)."""
+    scored = [
+        r
+        for r in runs
+        if r["status"] == COMPLETED and math.isfinite(r["metrics"].get(metric, math.nan))
+    ]
     if mode not in ("min", "max") or not scored:
         return None
     pick = min if mode == "min" else max
@@ -81,21 +107,35 @@ def markdown(
     mode: str | None,
     plot_name: str,
 ) -> str:
-    """summary.md: counts, the chosen metric and the best job, the common overrides, a
-    table of the swept values and the validation / test / evaluation metrics per job
-    (failed jobs and jobs without a summary included), and the plot."""
+    """summary.md: counts (diverged jobs included), the chosen metric and the best job,
+    the common overrides, a table of the swept values and the validation / test /
+    evaluation metrics per job (failed, unfinished and unstarted jobs included), and the
+    plot. ``metric`` is the ranking one (:func:`ranking_metric`)."""
     swept = swept_keys(runs)
-    counts = {s: sum(r["status"] == s for r in runs) for s in (COMPLETED, FAILED, NO_SUMMARY)}
+    counts = {s: sum(r["status"] == s for r in runs) for s in STATUSES}
     shown = [m for m in _metric_names(runs, metric)[1:] if m.startswith(SHOWN_PREFIXES)]
     better = {"min": "lower is better", "max": "higher is better"}.get(mode or "", "")
+    bad = diverged(runs)
+    names = sorted({k for r in bad for k, v in r["metrics"].items() if not math.isfinite(v)})
+    header = (
+        f"`{multirun_dir}`: {len(runs)} jobs ({counts[COMPLETED]} completed"
+        + (f", {len(bad)} of them diverged (NaN or inf in {', '.join(names)})" if bad else "")
+        + f", {counts[FAILED]} failed, {counts[NO_SUMMARY]} without results"
+        + (f", {counts[NOT_STARTED]} planned but not started" if counts[NOT_STARTED] else "")
+        + ")."
+    )
     lines = [
         f"# Sweep summary: {multirun_dir.name}",
         "",
-        f"`{multirun_dir}`: {len(runs)} jobs ({counts[COMPLETED]} completed, "
-        f"{counts[FAILED]} failed, {counts[NO_SUMMARY]} without a summary.json).",
+        header,
         "",
         f"Metric: `{metric}`" + (f" ({better})." if better else "."),
     ]
+    if metric.startswith("best/"):
+        lines[-1] += (
+            f" Ranked by the best checkpoint's value; `{metric.removeprefix('best/')}` is the "
+            "last validation's."
+        )
     best = best_run(runs, metric, mode)
     if best is not None:
         values = ", ".join(f"{k}={_cell(best['overrides'].get(k))}" for k in swept)
@@ -137,10 +177,11 @@ def write_summary(
     out: Path | None = None,
 ) -> SummaryFiles:
     """Write summary.md, summary.csv and summary.png for ``runs`` into ``out`` (default:
-    the multirun folder)."""
+    the multirun folder), ranked and plotted by :func:`ranking_metric` of ``metric``."""
     out = Path(out or multirun_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = SummaryFiles(out / "summary.md", out / "summary.csv", out / "summary.png")
+    metric = ranking_metric(runs, metric)
     write_csv(files.csv, runs, metric)
     fig = plot_sweep(runs, metric, swept_keys(runs), mode, title=multirun_dir.name)
     fig.savefig(files.plot, dpi=110)

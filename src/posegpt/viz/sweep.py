@@ -6,6 +6,7 @@ is saved by ``python -m posegpt.summarize`` and shown inline in a notebook.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -53,8 +54,12 @@ def plot_sweep(
     parameters on a grid, each panel draws a series per combination of the others (up to
     ``MAX_GROUPS``; the values of a random search are not grouped). With no swept
     parameter, one point per job. ``mode`` (min | max) says which way is better, in the
-    axis label."""
-    points = [r for r in runs if r["status"] == "completed" and metric in r["metrics"]]
+    axis label. NaN and inf values (diverged jobs) are not drawn."""
+    points = [
+        r
+        for r in runs
+        if r["status"] == "completed" and math.isfinite(r["metrics"].get(metric, math.nan))
+    ]
     params = list(params) or ["job"]
     fig = Figure(figsize=(4.2 * len(params), 3.4), layout="constrained")
     axes = fig.subplots(1, len(params), squeeze=False)[0]
