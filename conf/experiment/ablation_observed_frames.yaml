@@ -7,9 +7,8 @@
 #   python eval.py -m experiment=ablation_observed_frames ckpt=<prior run>/checkpoints/last.ckpt
 #   python eval.py -m experiment=ablation_observed_frames eval.observed_frames=10,40 ckpt=...
 #   python -m posegpt.summarize logs/eval/forecast_observed_frames/multirun-<date>_<time>-<id>
-# This is an eval.py experiment: train.py has no evaluator group, so it refuses it.
-defaults:
-  - override /evaluator: null
+# This is an eval.py experiment (eval.py has no evaluator by default: forecasting needs
+# none); train.py refuses it, naming the eval.py command.
 run_name: forecast_observed_frames
 eval:
   task: forecast

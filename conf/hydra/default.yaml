@@ -11,3 +11,7 @@ job_logging:
   handlers:
     file:
       filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
+# Checks of a -m sweep before any job starts (posegpt.sweeps.launch.check_sweep).
+callbacks:
+  sweep_checks:
+    _target_: posegpt.sweeps.launch.SweepChecks

@@ -8,15 +8,16 @@
 #   python train.py launcher=slurm ...     (no -m needed: one config is a one-job sweep)
 # The keys a cluster user sets (sbatch flag -> key), all under hydra.launcher:
 #   --partition: partition          --account: account          --qos: qos
-#   --time: timeout_min (minutes)   --gpus-per-node: gpus_per_node (= trainer.devices)
+#   --time: timeout_min (minutes)   --gpus-per-node: gpus_per_node (= trainer.devices; none
+#                                     with trainer.accelerator=cpu)
 #   --nodes: nodes (= trainer.num_nodes)   --ntasks-per-node: tasks_per_node (= trainer.devices)
 #   --cpus-per-task: cpus_per_task  --mem: mem_gb (per node)    --constraint: constraint
 #   --exclude: exclude              anything else: additional_parameters={mail-type: END}
 #   commands before srun (module load ..., source venv): setup=[...]
 # Sizes follow the trainer of the command line: set trainer.devices / trainer.num_nodes,
 # not tasks_per_node, and do not sweep them (a job whose SLURM tasks differ from its
-# trainer is refused). Preempted or timed-out jobs resume with
-# ckpt_path=<run dir>/checkpoints/last.ckpt.
+# trainer is refused); both must be integers (devices=auto is refused before submitting).
+# Preempted or timed-out jobs resume with ckpt_path=<run dir>/checkpoints/last.ckpt.
 defaults:
   - override /hydra/launcher: submitit_slurm
 hydra:
@@ -27,7 +28,7 @@ hydra:
     qos: null
     timeout_min: 1440
     nodes: ${trainer.num_nodes}
-    gpus_per_node: ${trainer.devices}
+    gpus_per_node: ${slurm_gpus:${trainer.accelerator},${trainer.devices}}
     tasks_per_node: ${trainer.devices}
     cpus_per_task: 8
     mem_gb: 64

@@ -1,6 +1,7 @@
 """Sweeps as a user runs them: the issue's -m command (two VQ jobs, each with its own run
-dir and checkpoint) and its summary, the sweep-analysis notebook on that folder, and an
-Optuna search of two trials in an SQLite study."""
+dir and checkpoint) and its summary, the sweep-analysis notebook on that folder, an
+ablation experiment whose failing jobs do not stop the sweep, an Optuna search of two
+trials in its own SQLite study, and the value a sweeper gets."""
 
 import csv
 import json
@@ -10,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from posegpt.summarize import collect_runs, main
 from posegpt.utils.checkpoints import checkpoint_config
@@ -103,7 +105,6 @@ def test_sweep_analysis_notebook_runs_on_the_sweep(vq_multirun):
 def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
     optuna = pytest.importorskip("optuna", reason='the Optuna test needs pip install -e ".[sweep]"')
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper", reason='pip install -e ".[sweep]"')
-    storage = f"sqlite:///{tmp_path / 'study.db'}"
     args = [
         "-m",
         "hparams_search=optuna",
@@ -114,14 +115,15 @@ def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
         "logger=none",
         "trainer.max_steps=3",
         "hydra.sweeper.n_trials=2",
-        f"hydra.sweeper.storage={storage}",
-        "hydra.sweeper.study_name=tiny",
         "stage.module.lr=tag(log, interval(1e-4, 1e-3))",  # replaces the config's range
         "data.batch_size=16",  # one value: out of the search
     ]
     proc = run_train(args, tmp_path / "logs", cache_dir)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    study = optuna.load_study(study_name="tiny", storage=storage)
+    (multirun,) = (tmp_path / "logs" / "train" / "classifier").glob("multirun-*")
+    # the search's own study, in its sweep folder (a second search would not mix into it)
+    storage = f"sqlite:///{multirun / 'optuna.db'}"
+    study = optuna.load_study(study_name="classifier", storage=storage)
     assert study.direction == optuna.study.StudyDirection.MAXIMIZE  # val/accuracy, stage.mode
     trials = study.get_trials(deepcopy=False)
     assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] * 2
@@ -130,9 +132,10 @@ def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
         set(t.params) == {"stage.module.lr"} and 1e-4 <= t.params["stage.module.lr"] <= 1e-3
         for t in trials
     )
-    (multirun,) = (tmp_path / "logs" / "train" / "classifier").glob("multirun-*")
     assert (multirun / "optimization_results.yaml").is_file()
     runs = collect_runs(multirun)  # every trial is a job with the value Optuna got
+    # max_steps=3 ends before any checkpoint was selected: the value is the last one
+    assert not any("best/val/accuracy" in r["metrics"] for r in runs)
     assert sorted(r["metrics"]["val/accuracy"] for r in runs) == pytest.approx(
         sorted(t.value for t in trials)
     )
@@ -154,3 +157,60 @@ def test_a_failed_job_says_so_in_its_summary(tmp_path, cache_dir, capsys):
     (run,) = collect_runs(tmp_path / "sweep")
     assert run["status"] == "failed" and run["overrides"] == {"data.batch_size": 0}
     assert run["error"] == "ConfigError: data.batch_size must be positive, got 0"
+
+
+def test_an_ablation_sweep_goes_on_past_a_failed_job(tmp_path, cache_dir):
+    """``-m experiment=ablation_codebooks data.batch_size=0,16``: the jobs with a bad batch
+    size fail alone (status failed, the error logged), the others train with K = 1, 2, 4
+    codebooks, and the summary lists all six; the sweep then exits 1 naming the error."""
+    args = ["-m", "experiment=ablation_codebooks", "model=tiny", *FAST, "logger=none"]
+    args += ["trainer.max_steps=3", "data.batch_size=0,16"]
+    args += ["callbacks.reconstruction_videos.every_n_epochs=0"]
+    proc = run_train(args, tmp_path / "logs", cache_dir)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "error: data.batch_size must be positive, got 0" in proc.stderr
+    (multirun,) = (tmp_path / "logs" / "train" / "ablation_codebooks").glob("multirun-*")
+    runs = collect_runs(multirun)
+    assert [r["status"] for r in runs] == ["failed", "completed"] * 3
+    assert [r["overrides"]["model.vq.quantizer.num_codebooks"] for r in runs] == [1, 1, 2, 2, 4, 4]
+    assert runs[0]["error"] == "ConfigError: data.batch_size must be positive, got 0"
+    for run, k in zip(runs[1::2], (1, 2, 4), strict=True):
+        saved = torch.load(run["checkpoint"], map_location="cpu", weights_only=True)
+        assert saved["hyper_parameters"]["net"]["quantizer"]["num_codebooks"] == k
+        assert saved["state_dict"]["net.quantizer.codebook"].shape[0] == k  # the built VQ's K
+        assert "val/mpjpe_mm" in run["metrics"]
+    md = main([str(multirun)]).markdown.read_text()
+    assert "6 jobs (3 completed, 3 failed, 0 without results)" in md
+
+
+def test_the_sweeper_gets_the_best_value_and_an_unlogged_metric_fails_the_job(
+    tmp_path, cache_dir, capsys
+):
+    """train_main returns optimized_metric's best value (the best checkpoint's, as
+    summary.json records it), not the last one: with mode=max on val/loss, which falls as
+    the classifier trains, the two differ. A metric never logged fails the job."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train_main
+    from tests.conftest import compose_config
+
+    steps = [*FAST, "logger=none", "trainer.max_epochs=3", "trainer.limit_train_batches=2"]
+    cfg = compose_config(
+        tmp_path, cache_dir, "train", [*steps, "stage.monitor=val/loss", "stage.mode=max"]
+    )
+    value = train_main(cfg)
+    GlobalHydra.instance().clear()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert value == pytest.approx(summary["best"]["best/val/loss"])
+    assert value > summary["metrics"]["val/loss"]  # the last validation's, lower
+
+    cfg = compose_config(
+        tmp_path, cache_dir, "train", [*steps, "optimized_metric=val/perplexity"], run="bad"
+    )
+    with pytest.raises(SystemExit):
+        train_main(cfg)
+    GlobalHydra.instance().clear()
+    assert "error: optimized_metric 'val/perplexity' was not logged" in capsys.readouterr().err
+    summary = json.loads((tmp_path / "bad" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "val/accuracy" in summary["metrics"]
+    assert summary["error"].startswith("ConfigError: optimized_metric 'val/perplexity'")

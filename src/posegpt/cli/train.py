@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from posegpt.errors import ConfigError, find_user_error, report_user_errors
-from posegpt.sweeps.launch import check_launch
+from posegpt.sweeps.launch import check_launch, check_train_config
 from posegpt.utils.callbacks import ConfigInCheckpoint
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
@@ -140,8 +140,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
 
 def record_failure(cfg: DictConfig, err: BaseException) -> None:
-    """Write ``summary.json`` with ``status: failed`` and the error into the run dir, so a
-    sweep's summary lists the job as failed (rank zero only)."""
+    """Write ``summary.json`` with ``status: failed`` and the error into the run dir (over
+    the one a run that trained wrote), so a sweep's summary lists the job as failed (rank
+    zero only)."""
     if rank_zero_only.rank != 0:
         return
     try:
@@ -150,28 +151,48 @@ def record_failure(cfg: DictConfig, err: BaseException) -> None:
         return
     out.mkdir(parents=True, exist_ok=True)
     shown = find_user_error(err) or err  # the ConfigError, not Hydra's wrapper of it
-    summary = {"run_dir": str(out), "status": "failed", "error": f"{type(shown).__name__}: {shown}"}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    path = out / "summary.json"
+    try:  # a run that trained keeps its metrics and checkpoints in the summary
+        summary = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        summary = {}
+    summary = summary if isinstance(summary, dict) else {}
+    summary.update(run_dir=str(out), status="failed", error=f"{type(shown).__name__}: {shown}")
+    path.write_text(json.dumps(summary, indent=2))
 
 
-@report_user_errors
-def train_main(cfg: DictConfig) -> float | None:
-    """Entry for ``train.py``: train, then return ``cfg.optimized_metric`` for sweepers.
-
-    A sweep whose jobs would each re-run the sweep is refused first
-    (:func:`posegpt.sweeps.launch.check_launch`); a run that fails leaves a
-    ``summary.json`` saying so."""
-    check_launch(cfg)
-    try:
-        metrics = train(cfg)
-    except Exception as err:
-        record_failure(cfg, err)
-        raise
+def sweep_value(cfg: DictConfig, metrics: dict[str, float]) -> float | None:
+    """``cfg.optimized_metric`` as a sweeper (Optuna) gets it: its best value over the run
+    (``best/<metric>`` of ``summary.json``: the best checkpoint's score) when a checkpoint
+    callback monitors it, else its final value."""
     name = cfg.get("optimized_metric")
     if not name:
         return None
+    summary = Path(cfg.paths.output_dir) / "summary.json"
+    best = {}
+    if summary.is_file():  # rank zero's (other ranks take the final value)
+        best = json.loads(summary.read_text()).get("best") or {}
+    if f"best/{name}" in best:
+        return float(best[f"best/{name}"])
     if name not in metrics:
         raise ConfigError(
             f"optimized_metric {name!r} was not logged; logged: {', '.join(sorted(metrics))}"
         )
     return metrics[name]
+
+
+@report_user_errors
+def train_main(cfg: DictConfig) -> float | None:
+    """Entry for ``train.py``: train, then return ``cfg.optimized_metric`` for sweepers
+    (:func:`sweep_value`).
+
+    A sweep whose jobs would each re-run the sweep, and a metric this run cannot log, are
+    refused first (:mod:`posegpt.sweeps.launch`); a run that fails, an optimized metric
+    never logged included, leaves a ``summary.json`` saying so."""
+    check_launch(cfg)
+    try:
+        check_train_config(cfg)
+        return sweep_value(cfg, train(cfg))
+    except Exception as err:
+        record_failure(cfg, err)
+        raise

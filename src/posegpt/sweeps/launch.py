@@ -6,6 +6,10 @@ starts its ranks by re-running the command (Lightning's DDP with the subprocess 
 would run the whole sweep. Such sweeps go through ``launcher=slurm``, where SLURM starts
 the ranks of each job (Lightning's SLURMEnvironment reads them), or run one job at a
 time without ``-m``.
+
+:class:`SweepChecks` (a Hydra callback, ``conf/hydra/default.yaml``) checks a sweep's
+config before its sweeper and launcher start, so a sweep that cannot work is refused
+once, before any job runs, SLURM job is submitted or Optuna study is opened.
 """
 
 from __future__ import annotations
@@ -14,12 +18,19 @@ import os
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
 from hydra.types import RunMode
-from omegaconf import DictConfig, ListConfig
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from posegpt.errors import ConfigError
+from posegpt.errors import ConfigError, PosegptError, exit_on
 
 SLURM_LAUNCHER = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+OPTUNA_SWEEPER = "hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper"
+# What stage=pipeline returns (posegpt.cli.pipeline.run_pipeline): the protocol's
+# eval/<metric> and each stage's <stage>/<metric>.
+PIPELINE_PREFIXES = ("eval/", "classifier/", "vq/", "prior/")
+# What a prior logs only with an evaluator (stage.module.evaluator).
+GENERATED_SCORES = ("val/fid", "val/accuracy_generated")
 # Strategies whose ranks are started from inside the job's process (no command re-run).
 IN_PROCESS_STARTS = ("spawn", "fork", "notebook")
 
@@ -56,17 +67,46 @@ def trainer_nodes(trainer: DictConfig) -> int:
 
 
 def _strategy_name(trainer: DictConfig) -> str:
+    """A registered strategy's name (``ddp_spawn``), or a strategy object's class with its
+    start method (``DDPStrategy(start_method=spawn)``, ``FSDPStrategy``)."""
     strategy = trainer.get("strategy", "auto")
-    if isinstance(strategy, DictConfig):  # a strategy object: DDPStrategy(start_method=...)
-        return f"ddp_{strategy.get('start_method', 'popen')}"
+    if isinstance(strategy, DictConfig):
+        name = str(strategy.get("_target_", "strategy")).rsplit(".", 1)[-1]
+        start = strategy.get("start_method")
+        return f"{name}(start_method={start})" if start else name
     return str(strategy)
 
 
 def relaunches_command(trainer: DictConfig) -> bool:
-    """Whether Lightning would start this trainer's ranks by re-running the command."""
+    """Whether Lightning would start this trainer's ranks by re-running the command (a
+    strategy object without an in-process ``start_method`` does: Lightning's default)."""
     processes = trainer_devices(trainer) * trainer_nodes(trainer)
-    strategy = _strategy_name(trainer)
-    return processes > 1 and not any(strategy.endswith(s) for s in IN_PROCESS_STARTS)
+    strategy = trainer.get("strategy", "auto")
+    if isinstance(strategy, DictConfig):
+        start = str(strategy.get("start_method") or "popen")
+    else:
+        start = str(strategy)
+    return processes > 1 and not any(start.endswith(s) for s in IN_PROCESS_STARTS)
+
+
+def slurm_gpus(accelerator: str, devices: Any) -> int | None:
+    """``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``: the GPUs per node
+    launcher=slurm requests: none for a CPU trainer (no ``--gpus-per-node`` flag), else
+    ``trainer.devices`` (which :func:`check_slurm_devices` requires to be an integer)."""
+    return None if str(accelerator) == "cpu" else devices
+
+
+def check_slurm_devices(trainer: DictConfig) -> None:
+    """Under launcher=slurm, tasks (and GPUs) per node and nodes are sbatch numbers given
+    before the job runs: ``trainer.devices`` and ``trainer.num_nodes`` must be integers."""
+    for key in ("devices", "num_nodes"):
+        value = trainer.get(key, 1)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(
+                f"trainer.{key}={value!r} under launcher=slurm: SLURM is asked for tasks "
+                f"(and GPUs) per node and nodes before the job starts, so trainer.{key} must "
+                "be a positive integer (auto, -1 and device lists cannot be sized up front)"
+            )
 
 
 def check_slurm_tasks(trainer: DictConfig, environ: dict[str, str] | None = None) -> None:
@@ -102,6 +142,10 @@ def check_launch(cfg: DictConfig, hydra_cfg: DictConfig | None = None) -> None:
     if launcher == SLURM_LAUNCHER:
         check_slurm_tasks(cfg.trainer)
         return
+    _refuse_local_relaunch(cfg, launcher)
+
+
+def _refuse_local_relaunch(cfg: DictConfig, launcher: str) -> None:
     if relaunches_command(cfg.trainer):
         trainer = cfg.trainer
         raise ConfigError(
@@ -115,3 +159,87 @@ def check_launch(cfg: DictConfig, hydra_cfg: DictConfig | None = None) -> None:
             "overrides>), or sweep with one device per job (trainer.devices=1) or "
             "trainer.strategy=ddp_spawn"
         )
+
+
+def check_train_config(cfg: DictConfig) -> None:
+    """train.py's checks before any data is built: an eval.py experiment (its ``eval``
+    settings) given to train.py, and an ``optimized_metric`` the run can never log."""
+    if "eval" in cfg:
+        choice = _choice(cfg, "experiment") or "<it>"
+        raise ConfigError(
+            f"experiment={choice} is an eval.py experiment (it sets eval.*, which train.py "
+            f"does not read): run python eval.py -m experiment={choice} ckpt=<checkpoint>"
+        )
+    name = cfg.get("optimized_metric")
+    if not name:
+        return
+    stage = cfg.stage.get("name")
+    if stage == "pipeline":
+        logged = str(name).startswith(PIPELINE_PREFIXES)
+        forms = "eval/<metric> (eval/fid, ...) or <stage>/<metric> (vq/val/mpjpe_mm, ...)"
+    else:
+        prefixes = ("train/", "val/", "test/") if cfg.get("test") else ("train/", "val/")
+        logged = str(name).startswith(prefixes)
+        forms = "train/<metric>, val/<metric>, or with test=true test/<metric>"
+    if not logged:
+        raise ConfigError(f"optimized_metric={name}: stage={stage} never logs it; it gives {forms}")
+    if stage == "prior" and name in GENERATED_SCORES and not cfg.stage.module.get("evaluator"):
+        raise ConfigError(
+            f"optimized_metric={name} needs an evaluator to score generated motions: "
+            "stage.module.evaluator (e.g. +evaluator@stage.module.evaluator=classifier "
+            "stage.module.evaluator.ckpt=<classifier ckpt>)"
+        )
+
+
+def _choice(cfg: DictConfig, group: str) -> str | None:
+    """The option of config group ``group`` this run composed (None when unknown)."""
+    if "hydra" in cfg:  # a sweep's config, before Hydra's own is set
+        return OmegaConf.select(cfg, f"hydra.runtime.choices.{group}")
+    if not HydraConfig.initialized():
+        return None
+    return HydraConfig.get().runtime.choices.get(group)
+
+
+def check_optuna(cfg: DictConfig) -> None:
+    """hparams_search=optuna needs a metric the run returns and a direction to optimize it
+    (stage=pipeline monitors none: both are the user's to set)."""
+    direction = OmegaConf.select(cfg, "hydra.sweeper.direction")
+    directions = list(direction) if isinstance(direction, ListConfig) else [direction]
+    if cfg.get("optimized_metric") and all(d in ("minimize", "maximize") for d in directions):
+        return
+    stage = cfg.stage
+    raise ConfigError(
+        f"hparams_search=optuna with stage={stage.get('name')}: the search needs a metric and "
+        f"its direction, and this stage monitors {stage.get('monitor') or 'none'} "
+        f"(stage.mode={stage.get('mode') or 'null'}); set optimized_metric=<a metric the run returns, "
+        "e.g. eval/fid for stage=pipeline> and hydra.sweeper.direction=minimize|maximize"
+    )
+
+
+def check_sweep(cfg: DictConfig) -> None:
+    """A train.py sweep's checks on its composed config (``cfg.hydra`` included), before
+    any job: :func:`check_train_config`, the launcher's (:func:`check_slurm_devices`
+    under launcher=slurm; no rank re-running the sweep under a local launcher) and,
+    under Optuna, :func:`check_optuna`. Each job checks its own config again."""
+    if cfg.get("task_name") != "train":
+        return
+    hydra_cfg = cfg.hydra
+    check_train_config(cfg)
+    launcher = str(hydra_cfg.launcher.get("_target_", ""))
+    if launcher == SLURM_LAUNCHER:
+        check_slurm_devices(cfg.trainer)
+    else:
+        _refuse_local_relaunch(cfg, launcher)
+    if str(hydra_cfg.sweeper.get("_target_", "")) == OPTUNA_SWEEPER:
+        check_optuna(cfg)
+
+
+class SweepChecks(Callback):
+    """Hydra callback: :func:`check_sweep` when a ``-m`` sweep starts; a sweep that fails
+    it prints ``error: ...`` and exits 2 before its sweeper or launcher starts."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        try:
+            check_sweep(config)
+        except PosegptError as err:
+            exit_on(err)

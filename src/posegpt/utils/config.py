@@ -24,7 +24,10 @@ def register_resolvers() -> None:
     path, created if missing (for files that sweepers open before any run dir exists,
     such as Optuna's SQLite storage); ``${class_names:babel,${data.num_classes}}``: the
     class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
-    switches BABEL to BABEL-120)."""
+    switches BABEL to BABEL-120); ``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``:
+    the GPUs per node launcher=slurm requests (:func:`posegpt.sweeps.launch.slurm_gpus`)."""
+    from posegpt.sweeps.launch import slurm_gpus
+
     if not OmegaConf.has_resolver("run_id"):
         OmegaConf.register_new_resolver("run_id", lambda: RUN_ID, use_cache=True)
     if not OmegaConf.has_resolver("cwd"):
@@ -33,6 +36,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ensure_dir", _ensure_dir)
     if not OmegaConf.has_resolver("class_names"):
         OmegaConf.register_new_resolver("class_names", dataset_class_names)
+    if not OmegaConf.has_resolver("slurm_gpus"):
+        OmegaConf.register_new_resolver("slurm_gpus", slurm_gpus)
 
 
 def _ensure_dir(path: str) -> str:
