@@ -17,7 +17,11 @@
 # Sizes follow the trainer of the command line: set trainer.devices / trainer.num_nodes,
 # not tasks_per_node, and do not sweep them (a job whose SLURM tasks differ from its
 # trainer is refused); both must be integers (devices=auto is refused before submitting).
-# Preempted or timed-out jobs resume with ckpt_path=<run dir>/checkpoints/last.ckpt.
+# Not checked on a cluster here: a preempted or timed-out job does not resume from its
+# checkpoint by itself (submitit may requeue it with the same arguments, which starts it
+# over); resume it by hand: python train.py <its overrides> ckpt_path=<run dir>/checkpoints/last.ckpt.
+# Every rank of a job runs Hydra's job set-up, so each writes the job's .hydra/ files and
+# log (same content; the run's own files are written by rank 0).
 defaults:
   - override /hydra/launcher: submitit_slurm
 hydra:
