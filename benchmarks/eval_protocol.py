@@ -29,19 +29,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from common import matmul_gflops
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_GRU = ROOT.parent / "shared" / "data" / "action2motion" / "humanact12_gru.tar"
-
-
-def _matmul_gflops() -> float:
-    """The machine's 2048 x 2048 fp32 matmul rate now (to tell a quiet run from a shared one)."""
-    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
-    a @ b
-    start = time.perf_counter()
-    for _ in range(5):
-        a @ b
-    return round(5 * 2 * 2048**3 / (time.perf_counter() - start) / 1e9, 1)
 
 
 def _evaluator_file(tmp: Path) -> Path:
@@ -147,7 +138,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    gflops_before = _matmul_gflops()
+    gflops_before = matmul_gflops()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         gru = _evaluator_file(tmp)
@@ -205,7 +196,7 @@ def main() -> None:
         "repetitions": args.repetitions,
         "num_samples": args.num_samples,
         "frames": args.frames,
-        "matmul_2048_gflops_per_s": {"before": gflops_before, "after": _matmul_gflops()},
+        "matmul_2048_gflops_per_s": {"before": gflops_before, "after": matmul_gflops()},
         "protocol_process_s": round(wall_s, 2),
         "per_repetition_s": round(wall_s / args.repetitions, 2),
         "one_repetition_in_process": parts,

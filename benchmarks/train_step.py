@@ -28,12 +28,10 @@ import argparse
 import json
 import os
 import platform
-import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from common import machine, matmul_gflops, timed
 from omegaconf import OmegaConf
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -46,27 +44,6 @@ from posegpt.utils.optim import adam_with_schedule, parameter_groups
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-
-
-def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
-    """Median wall-clock seconds of fn() over repeats, after warm-up calls."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
-def machine() -> dict:
-    return {"cpus": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__}
-
-
-def matmul_gflops() -> float:
-    a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
-    return round(2 * 2048**3 / timed(lambda: a @ m, 10) / 1e9, 1)
 
 
 def prior_step(args: argparse.Namespace, conf: dict) -> dict:
