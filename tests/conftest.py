@@ -77,6 +77,18 @@ def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
     GlobalHydra.instance().clear()
 
 
+def train_in(root: Path, cache_dir: Path, overrides: list[str]) -> dict[str, float]:
+    """``python train.py <overrides>`` with every path under ``root`` (the run in
+    ``root / "run"``); its final metrics."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from posegpt.cli.train import train
+
+    metrics = train(compose_config(root, cache_dir, "train", overrides))
+    GlobalHydra.instance().clear()
+    return metrics
+
+
 # A tiny causal VQ, trained for a few steps: enough to encode and decode for the prior.
 TINY_VQ = [
     *TINY_DATA,
@@ -95,13 +107,8 @@ TINY_VQ = [
 @pytest.fixture(scope="session")
 def tiny_vq_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> Path:
     """A stage=vq checkpoint of the tiny causal VQ, trained once per session."""
-    from hydra.core.global_hydra import GlobalHydra
-
-    from posegpt.cli.train import train
-
     root = tmp_path_factory.mktemp("tiny_vq")
-    train(compose_config(root, cache_dir, "train", TINY_VQ))
-    GlobalHydra.instance().clear()
+    train_in(root, cache_dir, TINY_VQ)
     return root / "run" / "checkpoints" / "last.ckpt"
 
 
@@ -120,13 +127,8 @@ TINY_CLASSIFIER = [
 @pytest.fixture(scope="session")
 def tiny_classifier_ckpt(tmp_path_factory: pytest.TempPathFactory, cache_dir: Path) -> Path:
     """A stage=classifier checkpoint on the tiny synthetic data, trained once per session."""
-    from hydra.core.global_hydra import GlobalHydra
-
-    from posegpt.cli.train import train
-
     root = tmp_path_factory.mktemp("tiny_classifier")
-    train(compose_config(root, cache_dir, "train", TINY_CLASSIFIER))
-    GlobalHydra.instance().clear()
+    train_in(root, cache_dir, TINY_CLASSIFIER)
     return root / "run" / "checkpoints" / "last.ckpt"
 
 
@@ -171,16 +173,10 @@ def scored_prior(
     """A tiny prior trained 3 epochs with the classifier scoring it every 2, selecting
     checkpoints by val/fid, once per session: its run dir and final metrics (the prior
     evaluation tests check it; the notebooks sample from it)."""
-    from hydra.core.global_hydra import GlobalHydra
-
-    from posegpt.cli.train import train
-
     root = tmp_path_factory.mktemp("scored_prior")
     overrides = [
         *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),
         "logger=csv",
         f"stage.module.token_cache_dir={root / 'tokens'}",  # not the session's cache
     ]
-    metrics = train(compose_config(root, cache_dir, "train", overrides))
-    GlobalHydra.instance().clear()
-    return root / "run", metrics
+    return root / "run", train_in(root, cache_dir, overrides)

@@ -35,6 +35,7 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError
 
@@ -113,8 +114,6 @@ def command_line_keys() -> list[str]:
     Hydra runs it."""
     if not HydraConfig.initialized():
         return []
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     hydra_cfg = HydraConfig.get()
     groups = set(hydra_cfg.runtime.choices)
     keys = []
@@ -147,9 +146,8 @@ def stage_config(
     merged = OmegaConf.merge(base, cfg.pipeline[name])
     keys = command_line_keys() if keep is None else keep
     own = f"pipeline.{name}."
-    for key in [k for k in keys if not k.startswith("pipeline.")] + [
-        k for k in keys if k.startswith(own)
-    ]:
+    shared = [k for k in keys if not k.startswith("pipeline.")]
+    for key in shared + [k for k in keys if k.startswith(own)]:  # this stage's keys last
         value = OmegaConf.select(cfg, key, throw_on_missing=False)
         OmegaConf.update(merged, key.removeprefix(own), value, merge=False, force_add=True)
     merged = OmegaConf.merge(
@@ -175,18 +173,21 @@ def _hydra_context() -> Iterator[None]:
 
 
 def step_config(
-    config_name: str, defaults: dict[str, Any], own: DictConfig | None, fixed: dict[str, Any]
+    config_name: str,
+    section: str,
+    cfg: DictConfig,
+    defaults: dict[str, Any],
+    fixed: dict[str, Any],
 ) -> DictConfig:
     """eval.py's or sample.py's config (``config_name``), with ``defaults``, then the
-    pipeline's overrides ``own`` (resolved in the pipeline's config), then ``fixed``."""
+    pipeline's overrides ``pipeline.<section>`` (resolved in ``cfg``), then ``fixed``."""
     with _hydra_context():
         composed = compose(config_name=config_name)
     OmegaConf.set_struct(composed, False)
     merged = OmegaConf.merge(composed, defaults)
     OmegaConf.set_struct(merged, True)
-    section = "evaluation" if config_name == "eval" else "samples"
     try:  # struct: a misspelt key of pipeline.<section> is an error, not ignored
-        merged = OmegaConf.merge(merged, to_primitive(own))
+        merged = OmegaConf.merge(merged, to_primitive(cfg.pipeline[section]))
     except ConfigKeyError as err:
         key = f"pipeline.{section}.{err.full_key}" if err.full_key else f"pipeline.{section}"
         raise ConfigError(
@@ -253,8 +254,9 @@ def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> 
     paths = OmegaConf.to_container(cfg.paths, resolve=False)
     return step_config(
         "eval",
+        "evaluation",
+        cfg,
         {"seed": cfg.seed, "name": "PoseGPT"},
-        cfg.pipeline.evaluation,
         {
             "ckpt": ckpt,
             "evaluator": evaluator,
@@ -271,8 +273,9 @@ def sample_step_config(cfg: DictConfig, out: Path, ckpt: str) -> DictConfig:
     count = int(cfg.pipeline.samples_per_action) * int(cfg.data.num_classes)
     return step_config(
         "sample",
+        "samples",
+        cfg,
         {"seed": cfg.seed, "num_samples": max(count, 1), "action": None},
-        cfg.pipeline.samples,
         {"ckpt": ckpt, "out": str(out), "paths": {**paths, "output_dir": str(out)}},
     )
 
