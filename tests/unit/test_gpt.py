@@ -1,5 +1,7 @@
 """The GPT prior: KV cache against full recompute, heads, conditioning, training, init."""
 
+from functools import partial
+
 import pytest
 import torch
 from torch import nn
@@ -90,32 +92,14 @@ def test_cached_decoding_matches_full_recompute_and_the_training_pass(head, cond
 def test_same_samples_with_and_without_the_cache_for_a_seed(head):
     gpt = tiny_gpt(head)
     action, length = torch.tensor([1, 2]), torch.tensor([20, 40])
+    draw = partial(sample_indices, gpt, 12, action, length, temperature=1.3, top_k=10, top_p=0.95)
     runs = [
-        sample_indices(
-            gpt,
-            12,
-            action,
-            length,
-            temperature=1.3,
-            top_k=10,
-            top_p=0.95,
-            generator=torch.Generator().manual_seed(7),
-            use_cache=use_cache,
-        )
+        draw(generator=torch.Generator().manual_seed(7), use_cache=use_cache)
         for use_cache in (True, False)
     ]
     assert runs[0].shape == (2, 12, K) and runs[0].max() < V
     assert torch.equal(runs[0], runs[1])
-    again = sample_indices(
-        gpt,
-        12,
-        action,
-        length,
-        temperature=1.3,
-        top_k=10,
-        top_p=0.95,
-        generator=torch.Generator().manual_seed(7),
-    )
+    again = draw(generator=torch.Generator().manual_seed(7))
     assert torch.equal(again, runs[0])
     other = sample_indices(gpt, 12, action, length, generator=torch.Generator().manual_seed(8))
     assert not torch.equal(other, runs[0])
