@@ -17,9 +17,8 @@ replaces the action by it, which classifier-free guidance needs at sampling.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
-
-from posegpt.models.transformer import DecodingLinear
 
 STRATEGIES = ("token", "sum", "concat")
 
@@ -60,9 +59,7 @@ class Conditioning(nn.Module):
         # the (B, 0, width) conditions of an unconditional prior, on the module's device
         self.register_buffer("nothing", torch.zeros(1, 0, width), persistent=False)
         self.proj = (
-            DecodingLinear((2 + self.num_conditions) * width, width)
-            if strategy == "concat"
-            else None
+            nn.Linear((2 + self.num_conditions) * width, width) if strategy == "concat" else None
         )
 
     def forward(
@@ -105,12 +102,8 @@ class Conditioning(nn.Module):
         tokens (B, n, width) token embeddings, positions (n, width) their position
         embeddings, cond (B, num_conditions, width) from :meth:`forward`.
         """
-        b, n, w = tokens.shape
         if self.strategy == "concat":
-            parts = [tokens, positions.expand(b, n, w)]
-            if cond.shape[1]:
-                parts.append(cond.flatten(1)[:, None].expand(b, n, cond.shape[1] * w))
-            return self.proj(torch.cat(parts, -1))
+            return self._project_concat(tokens, positions, cond)
         x = tokens + positions
         if not cond.shape[1]:
             return x
@@ -120,3 +113,19 @@ class Conditioning(nn.Module):
         if first > 0:  # token: only the start token carries the condition
             return x
         return torch.cat([x[:, :1] + total, x[:, 1:]], 1)
+
+    def _project_concat(
+        self, tokens: torch.Tensor, positions: torch.Tensor, cond: torch.Tensor
+    ) -> torch.Tensor:
+        """``proj(cat[tokens, positions, conditions])``, one column block of the weight at
+        a time: the positions are the same for every clip and the conditions the same at
+        every position, so each is projected once (n rows, B rows) instead of B x n times,
+        which takes three quarters of the FLOPs out of the concat layer."""
+        w = tokens.shape[-1]
+        weight = self.proj.weight
+        out = F.linear(tokens, weight[:, :w]) + F.linear(
+            positions, weight[:, w : 2 * w], self.proj.bias
+        )
+        if cond.shape[1]:
+            out = out + F.linear(cond.flatten(1), weight[:, 2 * w :])[:, None]
+        return out

@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from posegpt.models.conditioning import Conditioning
+from posegpt.models.dropout import Dropout
 from posegpt.models.heads import AutoregressiveHead, FlattenedHead, IndependentHeads
 from posegpt.models.transformer import DecodingLinear, KVCache, TransformerBlock
 
@@ -96,7 +97,7 @@ class MotionGPT(nn.Module):
         self.cond = Conditioning(
             width, num_actions, max_frames, conditioning, action_cond, length_cond
         )
-        self.drop = nn.Dropout(dropout)
+        self.drop = Dropout(dropout)
         self.blocks = TransformerBlock(
             num_layers, width, heads, head_dim, ff_dim, dropout, causal=True, linear=DecodingLinear
         )

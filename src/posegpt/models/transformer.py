@@ -9,8 +9,9 @@ positions, whose keys and values are written into buffers allocated once.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+
+from posegpt.models.dropout import Dropout, attention
 
 
 def attention_mask(
@@ -153,7 +154,7 @@ class SelfAttention(nn.Module):
         self.qkv = linear(width, 3 * heads * head_dim)
         self.proj = linear(heads * head_dim, width)
         self.dropout = dropout
-        self.resid_drop = nn.Dropout(dropout)
+        self.resid_drop = Dropout(dropout)
 
     def forward(
         self,
@@ -170,14 +171,7 @@ class SelfAttention(nn.Module):
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
         if cache is not None:
             k, v = cache.update(k, v)
-        out = F.scaled_dot_product_attention(
-            q,
-            k,
-            v,
-            attn_mask=mask,
-            dropout_p=self.dropout if self.training else 0.0,
-            is_causal=is_causal,
-        )
+        out = attention(q, k, v, mask, is_causal, self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
 
 
@@ -198,7 +192,7 @@ class TransformerLayer(nn.Module):
         self.attn = SelfAttention(width, heads, head_dim, dropout, linear)
         self.ln2 = nn.LayerNorm(width)
         self.ff = nn.Sequential(
-            linear(width, ff_dim), nn.GELU(), linear(ff_dim, width), nn.Dropout(dropout)
+            linear(width, ff_dim), nn.GELU(), linear(ff_dim, width), Dropout(dropout)
         )
 
     def forward(

@@ -1,0 +1,66 @@
+"""The cheap CPU dropout and the attention that uses it, against torch's own."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from posegpt.models.dropout import LEVELS, Dropout, attention, dropout, keep_mask
+
+
+@pytest.mark.parametrize("p", [0.1, 0.2, 0.5])
+def test_keep_mask_rate_and_scale(p: float) -> None:
+    torch.manual_seed(0)
+    keep, scale = keep_mask((400, 1000), p)
+    dropped = round(p * LEVELS)
+    assert scale == pytest.approx(LEVELS / (LEVELS - dropped))
+    # 400k Bernoulli draws: the kept fraction within 5 standard errors of 1 - p
+    rate = keep.float().mean().item()
+    assert abs(rate - (1 - p)) < 5 * (p * (1 - p) / keep.numel()) ** 0.5
+    # rows and columns are not correlated (every 16-bit lane of a draw is used)
+    assert keep.float().mean(0).std() < 0.05 and keep.float().mean(1).std() < 0.05
+
+
+def test_dropout_keeps_the_expectation_and_zeroes_the_rest() -> None:
+    torch.manual_seed(0)
+    x = torch.rand(64, 513) + 1.0  # odd size: the last 64-bit draw is partly used
+    y = dropout(x, 0.2)
+    kept = y != 0
+    torch.testing.assert_close(y[kept], x[kept] * LEVELS / (LEVELS - round(0.2 * LEVELS)))
+    assert abs(y.mean().item() / x.mean().item() - 1) < 0.02
+    assert dropout(x, 0.2, training=False) is x and dropout(x, 0.0) is x
+    assert torch.equal(dropout(x, 1.0), torch.zeros_like(x))
+
+
+def test_dropout_gradient_is_the_mask() -> None:
+    torch.manual_seed(0)
+    x = torch.randn(32, 100, requires_grad=True)
+    y = dropout(x, 0.3)
+    y.sum().backward()
+    torch.testing.assert_close(x.grad, (y / x).detach())
+
+
+def test_dropout_is_seeded_and_module_matches_nn_dropout() -> None:
+    x = torch.randn(10, 10)
+    torch.manual_seed(3)
+    a = dropout(x, 0.5)
+    torch.manual_seed(3)
+    assert torch.equal(a, dropout(x, 0.5))
+    module = Dropout(0.5)
+    assert module.state_dict() == {} and module.p == 0.5
+    assert torch.equal(module.eval()(x), x)
+
+
+@pytest.mark.parametrize("causal", [False, True])
+def test_attention_matches_sdpa(causal: bool) -> None:
+    torch.manual_seed(0)
+    q, k, v = (torch.randn(2, 3, 7, 16) for _ in range(3))
+    mask = None if causal else torch.rand(2, 1, 7, 7) > 0.3
+    if mask is not None:
+        mask |= torch.eye(7, dtype=torch.bool)
+    ref = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal)
+    # dropout 1e-9 takes the unfused path and drops nothing (below 1 / 65536)
+    torch.testing.assert_close(attention(q, k, v, mask, causal, 1e-9), ref)
+    out = attention(q, k, v, mask, causal, 0.5)
+    assert out.shape == ref.shape and not torch.allclose(out, ref)
