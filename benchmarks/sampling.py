@@ -8,8 +8,9 @@
    ``speedup_kv_cache``, and the autoregressive head's cost relative to independent heads
    (same model, cached).
 2. The reference README recipe (``model=official``: K = 2 codebooks of 256, independent
-   heads), 32 latent steps at batch 32 and batch 1, with the cache (and batch 32 without,
-   the cost of a sampler that recomputes everything, for scale on this machine).
+   heads), 32 latent steps at batch 32 and batch 1, with the cache, its steps' products in
+   float32 and in bfloat16 (sampling's ``precision=bf16``), and batch 32 without the
+   cache (the cost of a sampler that recomputes everything, for scale on this machine).
 
 Weights are random (the cost does not depend on them); every timing is the best of
 ``--repeats`` runs, the runs of the variants interleaved so a noisy machine slows them
@@ -46,7 +47,7 @@ def build(model: str, **overrides) -> MotionGPT:
     return MotionGPT(q["num_codebooks"], q["codebook_size"], 12, **net).eval()
 
 
-def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True):
+def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True, precision: str = "32"):
     """A closure that samples (batch, steps) grids and returns its wall-clock seconds."""
     action = torch.arange(batch) % 12
     length = torch.full((batch,), 2 * steps)
@@ -60,6 +61,7 @@ def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True):
             length,
             generator=torch.Generator().manual_seed(0),
             use_cache=use_cache,
+            precision=precision,
         )
         return time.perf_counter() - start
 
@@ -104,7 +106,13 @@ def main() -> None:
     )["uncached"]
     official = build("official")
     off = best_of(
-        {"batch32": runner(official, 32, 32), "batch1": runner(official, 1, 32)}, args.repeats
+        {
+            "batch32": runner(official, 32, 32),
+            "batch1": runner(official, 1, 32),
+            "batch32_bf16": runner(official, 32, 32, precision="bf16"),
+            "batch1_bf16": runner(official, 1, 32, precision="bf16"),
+        },
+        args.repeats,
     )
     off["batch32_uncached"] = best_of(
         {"u": runner(official, 32, 32, False)}, max(args.uncached_repeats, 2)
@@ -142,6 +150,8 @@ def main() -> None:
             "head": "independent",
             "batch32_s": round(off["batch32"], 4),
             "batch1_s": round(off["batch1"], 4),
+            "batch32_bf16_s": round(off["batch32_bf16"], 4),
+            "batch1_bf16_s": round(off["batch1_bf16"], 4),
             "batch32_uncached_s": round(off["batch32_uncached"], 4),
             "targets_s": {"batch32": 0.14, "batch1": 0.05},
             "reference_full_recompute_s": {"batch32": 1.43, "batch1": 0.17},

@@ -66,3 +66,4 @@ eval:
     top_k: null
     top_p: null
     guidance: 1.0
+    precision: "32"  # or bf16: see conf/sample.yaml

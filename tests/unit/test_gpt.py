@@ -6,6 +6,7 @@ import pytest
 import torch
 from torch import nn
 
+from posegpt.errors import ConfigError
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import HEADS, MotionGPT
 from posegpt.models.transformer import DecodingLinear, TransformerBlock
@@ -134,49 +135,88 @@ def test_chunks_fed_to_a_cached_block_equal_one_full_pass():
         TransformerBlock(1, 16, 2, 8, 32, 0.0, causal=False).new_cache(4)
 
 
+def linear_reference(layer: nn.Linear, x, gelu=False, residual=None):
+    out = nn.functional.linear(x, layer.weight, layer.bias)
+    out = nn.functional.gelu(out) if gelu else out
+    return out if residual is None else out + residual
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["onednn", "plain"])
 @pytest.mark.parametrize("bias", [True, False])
-def test_decoding_linear_equals_linear_and_follows_weight_updates(bias):
+def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused, monkeypatch):
+    if not fused:  # a build without oneDNN: the plain product, activation and sum
+        monkeypatch.setattr(torch.backends.mkldnn, "is_available", lambda: False)
     torch.manual_seed(0)
-    fast, ref = DecodingLinear(8, 5, bias=bias), nn.Linear(8, 5, bias=bias)
-    ref.load_state_dict(fast.state_dict())
+    fast = DecodingLinear(8, 5, bias=bias)
     with torch.no_grad():
-        for shape in ((1, 8), (1, 1, 8), (3, 4, 8), (70, 8)):  # one row, a few, many
-            x = torch.randn(shape)
-            torch.testing.assert_close(fast(x), ref(x), atol=1e-6, rtol=1e-5)
-        fast.weight.add_(1.0)
-        ref.weight.add_(1.0)
-        x = torch.randn(5, 8)
-        torch.testing.assert_close(fast(x), ref(x), atol=1e-6, rtol=1e-5)
-        torch.testing.assert_close(fast(x[:1]), ref(x[:1]), atol=1e-6, rtol=1e-5)
-    assert fast(x).requires_grad  # with autograd on it is nn.Linear
-    assert set(fast.state_dict()) == set(ref.state_dict())
+        for rows in (1, 3, 70):  # one row, a few, many (each packed for its row count)
+            x, res = torch.randn(rows, 8), torch.randn(rows, 5)
+            for gelu, residual in ((False, None), (True, None), (False, res), (True, res)):
+                torch.testing.assert_close(
+                    fast.step(x, gelu, residual),
+                    linear_reference(fast, x, gelu, residual),
+                    atol=1e-6,
+                    rtol=1e-5,
+                )
+        fast.weight.add_(1.0)  # an in-place change: a new version, a new copy
+        torch.testing.assert_close(fast.step(x), linear_reference(fast, x), atol=1e-6, rtol=1e-5)
+        # bfloat16 rows: bfloat16 products, within bfloat16's resolution
+        out = fast.step(x.bfloat16(), residual=res.bfloat16())
+        assert out.dtype == torch.bfloat16
+        torch.testing.assert_close(
+            out.float(), linear_reference(fast, x, residual=res), atol=0.1, rtol=0.02
+        )
+    assert fast(x).requires_grad  # forward is nn.Linear's
+    assert set(fast.state_dict()) == set(nn.Linear(8, 5, bias=bias).state_dict())
 
 
 @pytest.mark.parametrize("fused", [True, False])
 def test_decoding_linear_follows_optimizer_steps(fused):
-    """The fused Adam kernel changes weights without bumping their version: evaluation
+    """The fused Adam kernel changes weights without bumping their version: decoding
     after a training step must still use the new weights (it used the old ones)."""
     torch.manual_seed(0)
     fast = DecodingLinear(8, 5)
     opt = torch.optim.AdamW(fast.parameters(), lr=0.1, fused=fused)
     x = torch.randn(6, 8)
     for _ in range(3):
-        with torch.no_grad():  # evaluation between steps, without a mode switch
-            torch.testing.assert_close(fast(x), nn.functional.linear(x, fast.weight, fast.bias))
+        torch.testing.assert_close(fast.step(x), linear_reference(fast, x).detach())
         opt.zero_grad()
         fast(x).square().sum().backward()
         opt.step()
     fast.eval()
-    with torch.no_grad():
-        torch.testing.assert_close(fast(x), nn.functional.linear(x, fast.weight, fast.bias))
-    with torch.no_grad():  # a step under no_grad between two no-grad calls: the mode switch
+    torch.testing.assert_close(fast.step(x), linear_reference(fast, x).detach())
+    with torch.no_grad():  # a step under no_grad between two decoding calls: the mode switch
         fast.weight.grad = torch.ones_like(fast.weight)
-        before = fast(x)
+        before = fast.step(x)
         opt.step()
         fast.train().eval()
-        after = fast(x)
+        after = fast.step(x)
     assert not torch.equal(before, after)
-    torch.testing.assert_close(after, nn.functional.linear(x, fast.weight, fast.bias))
+    torch.testing.assert_close(after, linear_reference(fast, x).detach())
+
+
+def test_bfloat16_decoding_stays_close_to_float32():
+    gpt = tiny_gpt("independent").eval()
+    target = grid()
+    action, length = torch.tensor([0, 3, 4]), torch.tensor([14, 9, 13])
+    with torch.inference_mode():
+        cond = gpt.condition(action, length, 3)
+        full = gpt.head.base(gpt.hidden(target[:, :-1], cond))
+        cache = gpt.new_cache(7, torch.bfloat16)
+        steps = [
+            gpt.head.base(gpt.hidden(target[:, :t], cond, cache.length, cache)[:, -1])
+            for t in range(7)
+        ]
+    cached = torch.stack(steps, 1)
+    assert cached.dtype == torch.float32  # the logits are float32 whatever the products
+    torch.testing.assert_close(cached, full, atol=0.05, rtol=0)
+    assert not torch.allclose(cached, full, atol=1e-6, rtol=0)  # bfloat16 did the products
+    out = sample_indices(
+        gpt, 7, action, length, generator=torch.Generator().manual_seed(0), precision="bf16"
+    )
+    assert out.shape == (3, 7, K)
+    with pytest.raises(ConfigError, match="precision"):
+        sample_indices(gpt, 7, action, length, precision="16")
 
 
 @pytest.mark.parametrize(

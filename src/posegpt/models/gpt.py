@@ -198,9 +198,11 @@ class MotionGPT(nn.Module):
         h = self.hidden(indices[:, :-1], cond)
         return self.head(h, self.tok_emb(indices + self.offsets))
 
-    def new_cache(self, steps: int) -> KVCache:
-        """A KV cache for decoding ``steps`` latent steps."""
-        return self.blocks.new_cache(steps * self.tokens_per_step)
+    def new_cache(self, steps: int, dtype: torch.dtype = torch.float32) -> KVCache:
+        """A KV cache for decoding ``steps`` latent steps, the transformer's products of
+        each step in ``dtype`` (float32, or bfloat16: faster on the CPU, logits within a
+        few hundredths)."""
+        return self.blocks.new_cache(steps * self.tokens_per_step, dtype)
 
     def next_indices(
         self, grid: torch.Tensor, cond: torch.Tensor, cache: KVCache | None, pick: Picker

@@ -9,6 +9,7 @@ positions, whose keys and values are written into buffers allocated once.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from posegpt.models.dropout import Dropout, attention
@@ -39,38 +40,29 @@ def attention_mask(
 class DecodingLinear(nn.Linear):
     """nn.Linear (same parameters, same state dict) that is faster at incremental decoding.
 
-    With autograd off, on the CPU in float32, it multiplies by copies of its weight made
-    once (and again whenever the weight changes): packed by oneDNN for several input rows
-    (one decoding step of a batch), which saves re-packing the weight at every call, about
-    1.3x faster than MKL at 32 rows; transposed to (in, out) for a single row (batch 1),
-    where MKL's product is about 1.4x faster than with the (out, in) layout. Anywhere else
-    (training, GPU, other dtypes) it is nn.Linear.
+    :meth:`step` multiplies, with autograd off, by a copy of the weight made once (and
+    again whenever the weight changes) in the dtype of its input, packed by oneDNN for the
+    number of input rows (one decoding step of a batch): re-packing the weight at every
+    call is saved, the GELU of a feed-forward layer and the residual sum that follow the
+    product are fused into it, and a bfloat16 input is multiplied by bfloat16 weights
+    (half the memory traffic, twice the arithmetic rate of CPUs with AVX512-BF16).
+    ``forward`` is nn.Linear's, everywhere (training, and the full forward of evaluation).
 
-    The copies are dropped by a new version of the weight (an in-place change or a load),
-    by a change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the
-    fused Adam kernel changes the weight without bumping its version, so the version alone
-    would keep serving the weight of before the first training step.
+    The copy is dropped by a new version of the weight (an in-place change or a load), by a
+    change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the fused
+    Adam kernel changes the weight without bumping its version, so the version alone would
+    keep serving the weight of before the first training step. Off the CPU, or in a build
+    without these oneDNN operators, :meth:`step` is the plain product, activation and sum.
     """
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self._key: tuple[int, int] | None = None
-        self._kn: torch.Tensor | None = None
+        self._key: tuple | None = None
         self._packed: torch.Tensor | None = None
-
-    def _prepare(self, key: tuple[int, int]) -> None:
-        w = self.weight.detach()
-        self._kn = w.t().contiguous()
-        self._packed = None
-        if torch.backends.mkldnn.is_available():
-            try:
-                self._packed = torch.ops.mkldnn._reorder_linear_weight(w, 32)
-            except (RuntimeError, AttributeError):  # a build without these oneDNN ops
-                self._packed = None
-        self._key = key
+        self._bias: torch.Tensor | None = None
 
     def _drop_copies(self) -> None:
-        self._key = self._kn = self._packed = None
+        self._key = self._packed = self._bias = None
 
     def train(self, mode: bool = True) -> DecodingLinear:
         if mode != self.training:
@@ -78,23 +70,45 @@ class DecodingLinear(nn.Linear):
         return super().train(mode)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        w = self.weight
         if torch.is_grad_enabled():  # training: an optimizer step may follow
             self._drop_copies()
-            return super().forward(x)
-        if w.device.type != "cpu" or x.dtype != torch.float32 or w.dtype != torch.float32:
-            return super().forward(x)
-        key = (w.data_ptr(), w._version)
+        return super().forward(x)
+
+    def _packed_weight(self, dtype: torch.dtype, rows: int) -> torch.Tensor | None:
+        """The weight in ``dtype`` packed by oneDNN for ``rows`` input rows, or None."""
+        w = self.weight
+        key = (w.data_ptr(), w._version, dtype, rows)
         if self._key != key:
-            self._prepare(key)
-        rows = x.reshape(-1, x.shape[-1])
-        if rows.shape[0] > 1 and self._packed is not None:
-            out = torch.ops.mkldnn._linear_pointwise(rows, self._packed, self.bias, "none", [], "")
-        elif self.bias is None:
-            out = torch.mm(rows, self._kn)
-        else:
-            out = torch.addmm(self.bias, rows, self._kn)
-        return out.view(*x.shape[:-1], out.shape[-1])
+            self._drop_copies()
+            try:
+                weight = w.detach().to(dtype)
+                self._packed = torch.ops.mkldnn._reorder_linear_weight(weight, rows)
+                self._bias = None if self.bias is None else self.bias.detach().to(dtype)
+            except (RuntimeError, AttributeError):  # a build without these oneDNN ops
+                self._packed = None
+            self._key = key
+        return self._packed
+
+    @torch.no_grad()
+    def step(
+        self, x: torch.Tensor, gelu: bool = False, residual: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``residual + act(x @ W.T + b)`` for rows x (N, in); act is the exact GELU when
+        ``gelu``, else the identity. The result has x's dtype (float32 or bfloat16)."""
+        fused = x.device.type == "cpu" and torch.backends.mkldnn.is_available()
+        packed = self._packed_weight(x.dtype, x.shape[0]) if fused else None
+        if packed is None:
+            out = F.linear(
+                x, self.weight.to(x.dtype), None if self.bias is None else self.bias.to(x.dtype)
+            )
+            out = F.gelu(out) if gelu else out
+            return out if residual is None else out + residual
+        if residual is not None and not gelu:
+            return torch.ops.mkldnn._linear_pointwise.binary(x, residual, packed, self._bias, "add")
+        out = torch.ops.mkldnn._linear_pointwise(
+            x, packed, self._bias, "gelu" if gelu else "none", [], "none" if gelu else ""
+        )
+        return out if residual is None else out + residual
 
 
 class LayerCache:
@@ -126,11 +140,17 @@ class LayerCache:
 
 
 class KVCache:
-    """The :class:`LayerCache` of every layer of a causal :class:`TransformerBlock`."""
+    """The :class:`LayerCache` of every layer of a causal :class:`TransformerBlock`.
 
-    def __init__(self, num_layers: int, max_len: int) -> None:
+    ``dtype``: the precision of the products of single-position steps (float32, or
+    bfloat16 for speed; see :meth:`TransformerLayer.step`); keys, values and the rest stay
+    in the model's precision.
+    """
+
+    def __init__(self, num_layers: int, max_len: int, dtype: torch.dtype = torch.float32) -> None:
         self.layers = [LayerCache(max_len) for _ in range(num_layers)]
         self.max_len = max_len
+        self.dtype = dtype
 
     @property
     def length(self) -> int:
@@ -174,6 +194,17 @@ class SelfAttention(nn.Module):
         out = attention(q, k, v, mask, is_causal, self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
 
+    def step(self, h: torch.Tensor, cache: LayerCache, residual: torch.Tensor) -> torch.Tensor:
+        """``residual`` plus the attention output of one new position, in eval mode with
+        :class:`DecodingLinear` maps: h (B, width) normalised input, in the step's dtype;
+        keys, values and the attention itself stay in the model's dtype."""
+        b = h.shape[0]
+        qkv = self.qkv.step(h).to(self.qkv.weight.dtype)
+        q, k, v = qkv.view(b, 3, self.heads, 1, self.head_dim).unbind(1)
+        keys, values = cache.update(k, v)
+        out = F.scaled_dot_product_attention(q, keys, values).view(b, -1)
+        return self.proj.step(out.to(h.dtype), residual=residual)
+
 
 class TransformerLayer(nn.Module):
     """Pre-LN residual layer: attention then a GELU feed-forward network."""
@@ -206,6 +237,12 @@ class TransformerLayer(nn.Module):
         x = x + self.attn(self.ln1(x), mask, is_causal, cache)
         return x + self.ff(self.ln2(x))
 
+    def step(self, x: torch.Tensor, cache: LayerCache) -> torch.Tensor:
+        """The update of one new position x (B, width), as :meth:`forward` computes it in
+        eval mode, with fewer and fused operations (the products in x's dtype)."""
+        x = self.attn.step(self.ln1(x), cache, residual=x)
+        return self.ff[2].step(self.ff[0].step(self.ln2(x), gelu=True), residual=x)
+
 
 class TransformerBlock(nn.Module):
     """A stack of layers that share one attention mask.
@@ -231,11 +268,12 @@ class TransformerBlock(nn.Module):
             for _ in range(num_layers)
         )
 
-    def new_cache(self, max_len: int) -> KVCache:
-        """An empty KV cache for incremental decoding of up to ``max_len`` positions."""
+    def new_cache(self, max_len: int, dtype: torch.dtype = torch.float32) -> KVCache:
+        """An empty KV cache for incremental decoding of up to ``max_len`` positions, whose
+        single-position steps compute their products in ``dtype``."""
         if not self.causal:
             raise ValueError("TransformerBlock: only a causal block decodes incrementally")
-        return KVCache(len(self.layers), max_len)
+        return KVCache(len(self.layers), max_len, dtype)
 
     def forward(
         self, x: torch.Tensor, valid: torch.Tensor | None, cache: KVCache | None = None
@@ -262,6 +300,11 @@ class TransformerBlock(nn.Module):
 
     def _forward_cached(self, x: torch.Tensor, cache: KVCache) -> torch.Tensor:
         start, t = cache.length, x.shape[1]
+        if t == 1 and not self.training and isinstance(self.layers[0].ff[0], DecodingLinear):
+            h = x[:, 0].to(cache.dtype)
+            for layer, layer_cache in zip(self.layers, cache.layers, strict=True):
+                h = layer.step(h, layer_cache)
+            return h.to(x.dtype)[:, None]
         # one new position attends everything before it; a first chunk is plainly causal
         mask, is_causal = None, t > 1 and start == 0
         if t > 1 and start > 0:

@@ -6,7 +6,7 @@ import torch
 
 from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling.logits import Picker
+from posegpt.sampling.logits import PRECISIONS, Picker, check_settings
 from posegpt.utils.modes import evaluating
 
 
@@ -25,6 +25,7 @@ def sample_indices(
     guidance: float = 1.0,
     generator: torch.Generator | None = None,
     use_cache: bool = True,
+    precision: str = "32",
 ) -> torch.Tensor:
     """Index grids (B, steps, K) drawn step by step (in eval mode, whatever gpt's mode).
 
@@ -33,7 +34,10 @@ def sample_indices(
     nothing else gives it. temperature, top_k, top_p shape each draw; guidance != 1 mixes
     the conditioned and null-action logits (needs a prior trained with cond_dropout > 0);
     generator makes the draws reproducible. use_cache=False recomputes every position at
-    every step (the reference cost the KV cache removes; same results).
+    every step (the reference cost the KV cache removes; same results). precision: '32',
+    or 'bf16' for the cached steps' matrix products in bfloat16 (about 2x faster on CPUs
+    with AVX512-BF16, whose memory then holds the weights of a step in its caches; the
+    logits move by a few hundredths, so the draws of a seed differ from float32's).
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
@@ -48,6 +52,7 @@ def sample_indices(
             "guidance needs a prior trained with model.prior.cond_dropout > 0 (its null "
             "action is untrained otherwise)"
         )
+    check_settings(temperature, top_k, top_p, guidance, precision)
     pick = Picker(temperature, top_k, top_p, guidance, generator)
     device = gpt.start.device
     with evaluating(gpt):
@@ -63,7 +68,7 @@ def sample_indices(
             if known > steps:
                 raise ConfigError(f"sample_indices: a prefix of {known} steps exceeds {steps}")
             grid[:, :known] = prefix.repeat(rows // b, 1, 1)
-        cache = gpt.new_cache(steps) if use_cache else None
+        cache = gpt.new_cache(steps, PRECISIONS[precision]) if use_cache else None
         for t in range(known, steps):
             grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
     return grid[:b]

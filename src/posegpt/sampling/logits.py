@@ -6,9 +6,16 @@ import torch
 
 from posegpt.errors import ConfigError
 
+# sampling's ``precision`` setting -> the dtype of the KV-cached steps' matrix products
+PRECISIONS = {"32": torch.float32, "bf16": torch.bfloat16}
+
 
 def check_settings(
-    temperature: float, top_k: int | None, top_p: float | None, guidance: float
+    temperature: float,
+    top_k: int | None,
+    top_p: float | None,
+    guidance: float,
+    precision: str = "32",
 ) -> None:
     """Refuse settings that cannot sample, naming the key."""
     if not temperature > 0:
@@ -19,6 +26,8 @@ def check_settings(
         raise ConfigError(f"top_p must be in (0, 1] (or null), got {top_p}")
     if not guidance >= 0:
         raise ConfigError(f"guidance must be non-negative, got {guidance}")
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
 
 
 def filter_logits(

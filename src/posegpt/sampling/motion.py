@@ -78,6 +78,7 @@ def generate(
     guidance: float = 1.0,
     generator: torch.Generator | None = None,
     use_cache: bool = True,
+    precision: str = "32",
 ) -> Generated:
     """Sample motions of the given actions (B,) or (B, C) and lengths (B,) in frames.
 
@@ -122,6 +123,7 @@ def generate(
         guidance=guidance,
         generator=generator,
         use_cache=use_cache,
+        precision=precision,
     )
     valid = torch.arange(steps, device=device)[None] < -(-length[:, None] // factor)
     rotmat, trans_out = vq.decode(indices, valid, frames)

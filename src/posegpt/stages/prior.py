@@ -53,7 +53,13 @@ log = logging.getLogger(__name__)
 # Motions the forecaster generates per call of the sampler.
 FORECAST_CHUNK = 256
 # The sampling settings the seams take (eval.sampling.*), with their defaults.
-SAMPLING_DEFAULTS = {"temperature": 1.0, "top_k": None, "top_p": None, "guidance": 1.0}
+SAMPLING_DEFAULTS = {
+    "temperature": 1.0,
+    "top_k": None,
+    "top_p": None,
+    "guidance": 1.0,
+    "precision": "32",
+}
 
 
 def sampling_settings(sampling: Mapping[str, Any]) -> dict[str, Any]:
@@ -324,7 +330,7 @@ class PriorStage(FusedClipping, L.LightningModule):
     ) -> Generated:
         """Motions of actions (B,) or (B, C) and lengths (B,) frames; keyword arguments as
         :func:`posegpt.sampling.generate` (observed frames, temperature, top_k, top_p,
-        guidance, generator)."""
+        guidance, generator, precision)."""
         return generate(
             self.gpt,
             self.vq,
@@ -339,7 +345,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed) ->
         joints (N, max(length), 24, 3) in metres (forward kinematics of
         :meth:`sample_motions`), on this stage's device. ``sampling``: temperature,
-        top_k, top_p, guidance (``eval.sampling``)."""
+        top_k, top_p, guidance, precision (``eval.sampling``)."""
         settings = sampling_settings(sampling)
 
         def generate_joints(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
