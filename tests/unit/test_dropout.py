@@ -62,5 +62,16 @@ def test_attention_matches_sdpa(causal: bool) -> None:
     ref = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal)
     # dropout 1e-9 takes the unfused path and drops nothing (below 1 / 65536)
     torch.testing.assert_close(attention(q, k, v, mask, causal, 1e-9), ref)
+    grads = []
+    for fn in (F.scaled_dot_product_attention, None):
+        inputs = [t.clone().requires_grad_() for t in (q, k, v)]
+        if fn is None:
+            out = attention(*inputs, mask, causal, 1e-9)
+        else:
+            out = fn(*inputs, attn_mask=mask, is_causal=causal)
+        out.square().sum().backward()
+        grads.append([t.grad for t in inputs])
+    for sdpa_grad, our_grad in zip(*grads, strict=True):
+        torch.testing.assert_close(our_grad, sdpa_grad)
     out = attention(q, k, v, mask, causal, 0.5)
     assert out.shape == ref.shape and not torch.allclose(out, ref)

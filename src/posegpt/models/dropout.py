@@ -46,7 +46,7 @@ def dropout(x: torch.Tensor, p: float, training: bool = True) -> torch.Tensor:
     if p == 1.0:
         return torch.zeros_like(x)
     keep, scale = keep_mask(x.shape, p, x.device)
-    return x * (keep * scale).to(x.dtype)
+    return torch.where(keep, x, 0.0).mul_(scale)
 
 
 class Dropout(nn.Dropout):
@@ -74,7 +74,7 @@ def attention(
         return F.scaled_dot_product_attention(
             q, k, v, attn_mask=mask, dropout_p=dropout_p, is_causal=is_causal
         )
-    scores = (q * q.shape[-1] ** -0.5) @ k.transpose(-2, -1)
+    scores = (q @ k.transpose(-2, -1)).mul_(q.shape[-1] ** -0.5)
     if is_causal:
         mask = torch.ones(q.shape[-2], k.shape[-2], dtype=torch.bool, device=q.device).tril()
     if mask is not None:
