@@ -60,7 +60,8 @@ eval:
   samples_per_input: 10
   distance: joint
   # Passed to the generating stage's motion_generator / forecaster (as sample.py's keys:
-  # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off)).
+  # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off),
+  # precision of the cached decoding steps).
   sampling:
     temperature: 1.0
     top_k: null

@@ -31,6 +31,13 @@ def test_dropout_keeps_the_expectation_and_zeroes_the_rest() -> None:
     assert abs(y.mean().item() / x.mean().item() - 1) < 0.02
     assert dropout(x, 0.2, training=False) is x and dropout(x, 0.0) is x
     assert torch.equal(dropout(x, 1.0), torch.zeros_like(x))
+    assert dropout(x, 1 - 1e-7).count_nonzero() < 10  # no division by zero near 1
+
+
+def test_dropout_gradient_is_zero_at_p_one() -> None:
+    x = torch.randn(4, 4, requires_grad=True)
+    dropout(x, 1.0).sum().backward()
+    assert torch.equal(x.grad, torch.zeros_like(x))
 
 
 def test_dropout_gradient_is_the_mask() -> None:
@@ -41,7 +48,7 @@ def test_dropout_gradient_is_the_mask() -> None:
     torch.testing.assert_close(x.grad, (y / x).detach())
 
 
-def test_dropout_is_seeded_and_module_matches_nn_dropout() -> None:
+def test_dropout_is_seeded_and_the_module_has_no_state() -> None:
     x = torch.randn(10, 10)
     torch.manual_seed(3)
     a = dropout(x, 0.5)

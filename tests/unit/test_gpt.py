@@ -149,6 +149,8 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
     torch.manual_seed(0)
     fast = DecodingLinear(8, 5, bias=bias)
     with torch.no_grad():
+        fast.step(torch.randn(2, 8))
+        assert (fast._packed is not None) == (fused and torch.backends.mkldnn.is_available())
         for rows in (1, 3, 70):  # one row, a few, many (each packed for its row count)
             x, res = torch.randn(rows, 8), torch.randn(rows, 5)
             for gelu, residual in ((False, None), (True, None), (False, res), (True, res)):
@@ -160,6 +162,11 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
                 )
         fast.weight.add_(1.0)  # an in-place change: a new version, a new copy
         torch.testing.assert_close(fast.step(x), linear_reference(fast, x), atol=1e-6, rtol=1e-5)
+        if bias:  # the bias too
+            fast.bias.add_(5.0)
+            torch.testing.assert_close(
+                fast.step(x), linear_reference(fast, x), atol=1e-6, rtol=1e-5
+            )
         # bfloat16 rows: bfloat16 products, within bfloat16's resolution
         out = fast.step(x.bfloat16(), residual=res.bfloat16())
         assert out.dtype == torch.bfloat16
@@ -217,6 +224,9 @@ def test_bfloat16_decoding_stays_close_to_float32():
     assert out.shape == (3, 7, K)
     with pytest.raises(ConfigError, match="precision"):
         sample_indices(gpt, 7, action, length, precision="16")
+    # "32" is the model's own precision, whatever it is; Hydra's int 32 is accepted
+    double = sample_indices(gpt.double(), 7, action, length, precision=32)
+    assert double.shape == (3, 7, K)
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,7 @@ import torch
 
 from posegpt.errors import ConfigError
 from posegpt.sampling import Picker, draw, filter_logits
+from posegpt.stages.prior import sampling_settings
 
 
 def test_top_k_keeps_the_k_largest():
@@ -68,3 +69,10 @@ def test_picker_guidance_mixes_each_pair_and_repeats_the_draw():
 def test_bad_settings_name_their_key(kwargs, key):
     with pytest.raises(ConfigError, match=key):
         Picker(**kwargs)
+
+
+def test_precision_setting_accepts_hydras_int_and_refuses_others() -> None:
+    assert sampling_settings({"precision": 32})["precision"] == "32"  # precision=32 on the CLI
+    assert sampling_settings({"precision": "bf16"})["precision"] == "bf16"
+    with pytest.raises(ConfigError, match="precision"):
+        sampling_settings({"precision": "fp8"})

@@ -33,7 +33,7 @@ def keep_mask(
     draws = torch.empty(-(-numel // 4), dtype=torch.int64, device=device)
     draws.random_(-(1 << 63), None, generator=generator)
     uniform = draws.view(torch.int16)[:numel].view(shape)  # uniform over [-2^15, 2^15)
-    dropped = round(p * LEVELS)
+    dropped = min(round(p * LEVELS), LEVELS - 1)  # p < 1: something is kept
     return uniform >= dropped - LEVELS // 2, LEVELS / (LEVELS - dropped)
 
 
@@ -44,7 +44,7 @@ def dropout(x: torch.Tensor, p: float, training: bool = True) -> torch.Tensor:
     if x.device.type != "cpu":
         return F.dropout(x, p, training)
     if p == 1.0:
-        return torch.zeros_like(x)
+        return x * 0.0
     keep, scale = keep_mask(x.shape, p, x.device)
     return torch.where(keep, x, 0.0).mul_(scale)
 

@@ -198,10 +198,10 @@ class MotionGPT(nn.Module):
         h = self.hidden(indices[:, :-1], cond)
         return self.head(h, self.tok_emb(indices + self.offsets))
 
-    def new_cache(self, steps: int, dtype: torch.dtype = torch.float32) -> KVCache:
-        """A KV cache for decoding ``steps`` latent steps, the transformer's products of
-        each step in ``dtype`` (float32, or bfloat16: faster on the CPU, logits within a
-        few hundredths)."""
+    def new_cache(self, steps: int, dtype: torch.dtype | None = None) -> KVCache:
+        """A KV cache for decoding ``steps`` latent steps, the transformer's layers of each
+        step in ``dtype`` (None: the model's; bfloat16: faster on the CPU, the logits of
+        the official-size prior within about 1e-2 of float32's)."""
         return self.blocks.new_cache(steps * self.tokens_per_step, dtype)
 
     def next_indices(

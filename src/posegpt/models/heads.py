@@ -19,8 +19,6 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from posegpt.models.transformer import DecodingLinear
-
 
 class IndependentHeads(nn.Module):
     """K linear classifiers over one hidden state (one matmul for all of them)."""
@@ -30,7 +28,7 @@ class IndependentHeads(nn.Module):
     def __init__(self, width: int, num_codebooks: int, codebook_size: int) -> None:
         super().__init__()
         self.num_codebooks, self.codebook_size = num_codebooks, codebook_size
-        self.proj = DecodingLinear(width, num_codebooks * codebook_size, bias=False)
+        self.proj = nn.Linear(width, num_codebooks * codebook_size, bias=False)
 
     def base(self, h: torch.Tensor) -> torch.Tensor:
         """The standard logits (..., K, V) of hidden states (..., width)."""
@@ -58,7 +56,7 @@ class AutoregressiveHead(IndependentHeads):
         super().__init__(width, num_codebooks, codebook_size)
         self.emb_dim = emb_dim
         self.extra = nn.ModuleList(
-            DecodingLinear(k * emb_dim + (num_codebooks - k) * codebook_size, codebook_size)
+            nn.Linear(k * emb_dim + (num_codebooks - k) * codebook_size, codebook_size)
             for k in range(1, num_codebooks)
         )
 

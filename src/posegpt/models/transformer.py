@@ -52,7 +52,8 @@ class DecodingLinear(nn.Linear):
     change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the fused
     Adam kernel changes the weight without bumping its version, so the version alone would
     keep serving the weight of before the first training step. Off the CPU, or in a build
-    without these oneDNN operators, :meth:`step` is the plain product, activation and sum.
+    without these oneDNN operators, :meth:`step` is the plain product, activation and sum
+    (with the weight cast to the input's dtype at every call).
     """
 
     def __init__(self, *args, **kwargs) -> None:
@@ -75,17 +76,21 @@ class DecodingLinear(nn.Linear):
         return super().forward(x)
 
     def _packed_weight(self, dtype: torch.dtype, rows: int) -> torch.Tensor | None:
-        """The weight in ``dtype`` packed by oneDNN for ``rows`` input rows, or None."""
-        w = self.weight
-        key = (w.data_ptr(), w._version, dtype, rows)
+        """The weight in ``dtype`` packed by oneDNN for ``rows`` input rows, or None where
+        oneDNN cannot multiply in that dtype (checked once, on one row of zeros)."""
+        w, b = self.weight, self.bias
+        key = (w.data_ptr(), w._version, None if b is None else (b.data_ptr(), b._version))
+        key += (dtype, rows)
         if self._key != key:
             self._drop_copies()
             try:
-                weight = w.detach().to(dtype)
-                self._packed = torch.ops.mkldnn._reorder_linear_weight(weight, rows)
-                self._bias = None if self.bias is None else self.bias.detach().to(dtype)
-            except (RuntimeError, AttributeError):  # a build without these oneDNN ops
-                self._packed = None
+                packed = torch.ops.mkldnn._reorder_linear_weight(w.detach().to(dtype), rows)
+                bias = None if b is None else b.detach().to(dtype)
+                probe = w.new_zeros(1, w.shape[1], dtype=dtype)
+                torch.ops.mkldnn._linear_pointwise(probe, packed, bias, "none", [], "")
+                self._packed, self._bias = packed, bias
+            except (RuntimeError, AttributeError):  # a build or CPU without these oneDNN ops
+                self._packed = self._bias = None
             self._key = key
         return self._packed
 
@@ -142,12 +147,12 @@ class LayerCache:
 class KVCache:
     """The :class:`LayerCache` of every layer of a causal :class:`TransformerBlock`.
 
-    ``dtype``: the precision of the products of single-position steps (float32, or
-    bfloat16 for speed; see :meth:`TransformerLayer.step`); keys, values and the rest stay
-    in the model's precision.
+    ``dtype``: the precision of single-position steps (:meth:`TransformerLayer.step`: the
+    residual stream, layer norms and products), None for the model's own; bfloat16 is
+    faster on the CPU. Keys, values and attention stay in the model's precision.
     """
 
-    def __init__(self, num_layers: int, max_len: int, dtype: torch.dtype = torch.float32) -> None:
+    def __init__(self, num_layers: int, max_len: int, dtype: torch.dtype | None = None) -> None:
         self.layers = [LayerCache(max_len) for _ in range(num_layers)]
         self.max_len = max_len
         self.dtype = dtype
@@ -239,7 +244,7 @@ class TransformerLayer(nn.Module):
 
     def step(self, x: torch.Tensor, cache: LayerCache) -> torch.Tensor:
         """The update of one new position x (B, width), as :meth:`forward` computes it in
-        eval mode, with fewer and fused operations (the products in x's dtype)."""
+        eval mode, with fewer and fused operations, in x's dtype (attention excepted)."""
         x = self.attn.step(self.ln1(x), cache, residual=x)
         return self.ff[2].step(self.ff[0].step(self.ln2(x), gelu=True), residual=x)
 
@@ -268,9 +273,9 @@ class TransformerBlock(nn.Module):
             for _ in range(num_layers)
         )
 
-    def new_cache(self, max_len: int, dtype: torch.dtype = torch.float32) -> KVCache:
+    def new_cache(self, max_len: int, dtype: torch.dtype | None = None) -> KVCache:
         """An empty KV cache for incremental decoding of up to ``max_len`` positions, whose
-        single-position steps compute their products in ``dtype``."""
+        single-position steps run in ``dtype`` (None: the model's)."""
         if not self.causal:
             raise ValueError("TransformerBlock: only a causal block decodes incrementally")
         return KVCache(len(self.layers), max_len, dtype)
@@ -300,8 +305,9 @@ class TransformerBlock(nn.Module):
 
     def _forward_cached(self, x: torch.Tensor, cache: KVCache) -> torch.Tensor:
         start, t = cache.length, x.shape[1]
-        if t == 1 and not self.training and isinstance(self.layers[0].ff[0], DecodingLinear):
-            h = x[:, 0].to(cache.dtype)
+        fast = not self.training and not torch.is_grad_enabled()
+        if t == 1 and fast and isinstance(self.layers[0].ff[0], DecodingLinear):
+            h = x[:, 0] if cache.dtype is None else x[:, 0].to(cache.dtype)
             for layer, layer_cache in zip(self.layers, cache.layers, strict=True):
                 h = layer.step(h, layer_cache)
             return h.to(x.dtype)[:, None]

@@ -34,10 +34,10 @@ def sample_indices(
     nothing else gives it. temperature, top_k, top_p shape each draw; guidance != 1 mixes
     the conditioned and null-action logits (needs a prior trained with cond_dropout > 0);
     generator makes the draws reproducible. use_cache=False recomputes every position at
-    every step (the reference cost the KV cache removes; same results). precision: '32',
-    or 'bf16' for the cached steps' matrix products in bfloat16 (about 2x faster on CPUs
-    with AVX512-BF16, whose memory then holds the weights of a step in its caches; the
-    logits move by a few hundredths, so the draws of a seed differ from float32's).
+    every step (the reference cost the KV cache removes; same results). precision: '32'
+    (the model's own precision) or 'bf16': the cached steps' layers in bfloat16 (faster on
+    CPUs with AVX512-BF16, about 1.2x end to end for the official prior on ours; the
+    logits move by about 1e-2, so the draws of a seed differ from float32's).
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
@@ -68,7 +68,7 @@ def sample_indices(
             if known > steps:
                 raise ConfigError(f"sample_indices: a prefix of {known} steps exceeds {steps}")
             grid[:, :known] = prefix.repeat(rows // b, 1, 1)
-        cache = gpt.new_cache(steps, PRECISIONS[precision]) if use_cache else None
+        cache = gpt.new_cache(steps, PRECISIONS[str(precision)]) if use_cache else None
         for t in range(known, steps):
             grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
     return grid[:b]

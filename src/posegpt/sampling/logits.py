@@ -6,8 +6,8 @@ import torch
 
 from posegpt.errors import ConfigError
 
-# sampling's ``precision`` setting -> the dtype of the KV-cached steps' matrix products
-PRECISIONS = {"32": torch.float32, "bf16": torch.bfloat16}
+# sampling's ``precision`` setting -> the dtype of the KV-cached steps (None: the model's)
+PRECISIONS = {"32": None, "bf16": torch.bfloat16}
 
 
 def check_settings(
@@ -26,7 +26,7 @@ def check_settings(
         raise ConfigError(f"top_p must be in (0, 1] (or null), got {top_p}")
     if not guidance >= 0:
         raise ConfigError(f"guidance must be non-negative, got {guidance}")
-    if precision not in PRECISIONS:
+    if str(precision) not in PRECISIONS:
         raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
 
 

@@ -72,6 +72,7 @@ def sampling_settings(sampling: Mapping[str, Any]) -> dict[str, Any]:
             f"{', '.join(SAMPLING_DEFAULTS)}"
         )
     settings = {**SAMPLING_DEFAULTS, **sampling}
+    settings["precision"] = str(settings["precision"])  # Hydra reads precision=32 as an int
     check_settings(**settings)
     return settings
 
