@@ -18,6 +18,9 @@ stage:
       vertex_weight: 1.0  # used with smpl_model
       joint_frame_fraction: 0.15
       rot_space: rotmat
+      # squared | euclidean: the error of translation, joints and vertices (euclidean keeps
+      # pulling centimetre errors down where the squared error's gradient fades)
+      position_loss: squared
     # an SMPL .npz model file (e.g. SMPL_NEUTRAL.npz) adds the vertex loss
     smpl_model: null
     vertex_stride: 1

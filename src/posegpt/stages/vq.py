@@ -33,7 +33,19 @@ LOSS_KEYS = {
     "vertex_weight",
     "joint_frame_fraction",
     "rot_space",
+    "position_loss",
 }
+POSITION_LOSSES = ("squared", "euclidean")
+
+
+def position_error(pred: torch.Tensor, true: torch.Tensor, kind: str) -> torch.Tensor:
+    """Per-point error of positions (..., 3): the squared error summed over coordinates
+    ('squared'), or the distance itself ('euclidean', whose gradient does not fade as the
+    error shrinks: it keeps pulling centimetre errors down)."""
+    diff = pred - true
+    if kind == "squared":
+        return diff.pow(2).sum(-1)
+    return (diff.pow(2).sum(-1) + 1e-8).sqrt()
 
 
 def target_joints(batch: MotionBatch) -> torch.Tensor:
@@ -61,7 +73,8 @@ class VQStage(FusedClipping, L.LightningModule):
             ('constant' or 'cosine', over the trainer's total steps) shape the learning rate.
         loss: weights ``rot_weight``, ``trans_weight``, ``joint_weight``, ``vertex_weight``;
             ``rot_space`` ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames
-            that get the joint (and vertex) loss.
+            that get the joint (and vertex) loss; ``position_loss`` ('squared' or
+            'euclidean', see :func:`position_error`) for translation, joints and vertices.
         smpl_model: an SMPL ``.npz`` model file: adds the vertex loss (squared vertex error
             summed over coordinates, averaged over vertices and frames). Read when training
             starts, so a checkpoint loads without it.
@@ -89,6 +102,7 @@ class VQStage(FusedClipping, L.LightningModule):
             "vertex_weight": 1.0,
             "joint_frame_fraction": 0.15,
             "rot_space": "rotmat",
+            "position_loss": "squared",
             **(loss or {}),
         }
         unknown = set(loss) - LOSS_KEYS
@@ -99,6 +113,11 @@ class VQStage(FusedClipping, L.LightningModule):
         if loss["rot_space"] not in ("rotmat", "rot6d"):
             raise ConfigError(
                 f"stage.module.loss.rot_space must be 'rotmat' or 'rot6d', got {loss['rot_space']!r}"
+            )
+        if loss["position_loss"] not in POSITION_LOSSES:
+            raise ConfigError(
+                f"stage.module.loss.position_loss must be one of {', '.join(POSITION_LOSSES)}, "
+                f"got {loss['position_loss']!r}"
             )
         if not 0 < loss["joint_frame_fraction"] <= 1:
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
@@ -139,7 +158,8 @@ class VQStage(FusedClipping, L.LightningModule):
             rot = masked_mean((out.rotmat - rot6d_to_matrix(batch.rot6d)).pow(2), valid)
         else:
             rot = masked_mean((out.rot6d - batch.rot6d).pow(2), valid)
-        trans = masked_mean((out.trans - target_trans).pow(2), valid)
+        kind = cfg["position_loss"]
+        trans = masked_mean(position_error(out.trans, target_trans, kind), valid)
         picked = valid & (
             torch.rand(valid.shape, device=valid.device) < cfg["joint_frame_fraction"]
         )
@@ -149,14 +169,14 @@ class VQStage(FusedClipping, L.LightningModule):
         true_joints = forward_kinematics_matrix(
             rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked]
         )
-        joint = (joints - true_joints).pow(2).sum((-2, -1)).mean()
+        joint = position_error(joints, true_joints, kind).sum(-1).mean()
         terms = {"loss_rot": rot, "loss_trans": trans, "loss_joints": joint}
         total = cfg["rot_weight"] * rot + cfg["trans_weight"] * trans + cfg["joint_weight"] * joint
         if self.vertices is not None:
             vertices = self.vertices.to(joints.device)
             pred = vertices(out.rotmat[picked], out.trans[picked])
             true = vertices(rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked])
-            terms["loss_vertices"] = (pred - true).pow(2).sum(-1).mean()
+            terms["loss_vertices"] = position_error(pred, true, kind).mean()
             total = total + cfg["vertex_weight"] * terms["loss_vertices"]
         total = total + out.quant.loss
         return {"loss": total, **terms, "loss_quant": out.quant.loss}

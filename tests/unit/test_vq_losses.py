@@ -1,0 +1,63 @@
+"""The VQ stage's position losses against a direct numpy computation, and their config."""
+
+import numpy as np
+import pytest
+import torch
+
+from posegpt.body import axis_angle_to_rot6d
+from posegpt.data.batch import MotionBatch
+from posegpt.errors import ConfigError
+from posegpt.models.vq import ground_relative
+from posegpt.stages.vq import VQStage, position_error
+
+NET = {
+    "_target_": "posegpt.models.vq.MotionVQ",
+    "width": 32,
+    "num_blocks": 2,
+    "layers_per_block": 1,
+    "heads": 2,
+    "head_dim": 8,
+    "ff_dim": 64,
+    "dropout": 0.0,
+    "latent_dim": 16,
+    "quantizer": {"num_codebooks": 2, "codebook_size": 16},
+}
+
+
+def test_position_error_squared_and_euclidean_against_numpy() -> None:
+    rng = np.random.default_rng(0)
+    pred, true = rng.normal(size=(2, 5, 24, 3)), rng.normal(size=(2, 5, 24, 3))
+    squared = ((pred - true) ** 2).sum(-1)
+    p, t = torch.from_numpy(pred), torch.from_numpy(true)
+    np.testing.assert_allclose(position_error(p, t, "squared").numpy(), squared, rtol=1e-12)
+    np.testing.assert_allclose(
+        position_error(p, t, "euclidean").numpy(), np.sqrt(squared), rtol=1e-6
+    )
+    # a zero error has a finite gradient (the distance's is undefined at 0)
+    zero = torch.zeros(4, 3, requires_grad=True)
+    position_error(zero, torch.zeros(4, 3), "euclidean").sum().backward()
+    assert torch.isfinite(zero.grad).all()
+
+
+def test_euclidean_translation_loss_is_the_mean_root_distance() -> None:
+    torch.manual_seed(0)
+    b, t = 3, 8
+    valid = torch.ones(b, t, dtype=torch.bool)
+    valid[0, 6:] = False
+    batch = MotionBatch(
+        axis_angle_to_rot6d(0.3 * torch.randn(b, t, 24, 3)),
+        0.1 * torch.randn(b, t, 3).cumsum(1),
+        valid,
+        torch.zeros(b, dtype=torch.long),
+        valid.sum(1),
+        torch.arange(b),
+        20.0,
+    )
+    stage = VQStage(NET, loss={"position_loss": "euclidean"})
+    with torch.no_grad():
+        out = stage(batch)
+        terms = stage.losses(batch, out)
+    dist = (out.trans - ground_relative(batch.trans)).norm(dim=-1)
+    torch.testing.assert_close(terms["loss_trans"], dist[valid].mean())
+    with pytest.raises(ConfigError, match="position_loss"):
+        VQStage(NET, loss={"position_loss": "l1"})
