@@ -28,8 +28,16 @@ def test_rot6d_round_trip_and_any_6d_gives_a_rotation():
     assert torch.allclose(R.rot6d_to_matrix(R.matrix_to_rot6d(rot)), rot, atol=1e-12)
     aa = roma.random_rotvec(50, dtype=torch.float64)
     assert torch.allclose(R.rot6d_to_axis_angle(R.axis_angle_to_rot6d(aa)), aa, atol=1e-9)
-    noisy = R.rot6d_to_matrix(torch.randn(50, 6, dtype=torch.float64))
+    six = torch.randn(50, 6, dtype=torch.float64, requires_grad=True)
+    noisy = R.rot6d_to_matrix(six)
     assert roma.is_rotation_matrix(noisy, epsilon=1e-9)
+    # the same map as roma's Gram-Schmidt, values and gradients
+    theirs = roma.special_gramschmidt(six.reshape(50, 3, 2))
+    torch.testing.assert_close(noisy, theirs, atol=1e-12, rtol=0)
+    g = torch.randn(50, 3, 3, dtype=torch.float64)
+    (ours_grad,) = torch.autograd.grad(noisy, six, g)
+    (theirs_grad,) = torch.autograd.grad(theirs, six, g)
+    torch.testing.assert_close(ours_grad, theirs_grad, atol=1e-10, rtol=0)
 
 
 def test_quat_round_trip():
