@@ -61,3 +61,8 @@ def test_euclidean_translation_loss_is_the_mean_root_distance() -> None:
     torch.testing.assert_close(terms["loss_trans"], dist[valid].mean())
     with pytest.raises(ConfigError, match="position_loss"):
         VQStage(NET, loss={"position_loss": "l1"})
+    with pytest.raises(ValueError, match="kind"):
+        position_error(out.trans, out.trans, "l1")
+    # the squared default: the squared root distance summed within a frame, as before
+    squared = VQStage(NET).losses(batch, out)["loss_trans"]
+    torch.testing.assert_close(squared, dist[valid].pow(2).mean())

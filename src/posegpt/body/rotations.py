@@ -29,11 +29,12 @@ def matrix_to_rot6d(rotmat: torch.Tensor) -> torch.Tensor:
 
 
 def rot6d_to_matrix(rot6d: torch.Tensor) -> torch.Tensor:
-    """(..., 6) -> (..., 3, 3) by Gram-Schmidt; any 6D input gives a valid rotation.
+    """(..., 6) -> (..., 3, 3) by Gram-Schmidt: a rotation for any 6D input whose two
+    columns are neither zero nor parallel (degenerate ones give zero columns, not NaN).
 
     :func:`roma.special_gramschmidt` of the (..., 3, 2) reshape, written with sums over
-    the strided columns instead of vector norms: 4x faster forward and 1.7x with its
-    backward on a training batch of the VQ (which converts every frame of every clip).
+    the strided columns instead of vector norms, which is several times faster on the
+    CPU (the VQ converts every frame of every clip at every step).
     """
     first, second = rot6d[..., 0::2], rot6d[..., 1::2]  # the two columns
     tiny = torch.finfo(rot6d.dtype).tiny

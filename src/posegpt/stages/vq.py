@@ -1,9 +1,10 @@
 """stage=vq: trains the motion auto-encoder with product quantization.
 
-Losses (weights configurable): L2 on rotations (rotation matrices or 6D) and on the
-ground-relative translation over valid frames, L2 on forward-kinematics joints for a random
+Losses (weights configurable): L2 on rotations (rotation matrices or 6D); on the
+ground-relative translation over valid frames, on forward-kinematics joints for a random
 ``joint_frame_fraction`` of the valid frames (and on SMPL mesh vertices for the same frames
-when ``smpl_model`` names a model file), and the quantizer's commitment (and, when
+when ``smpl_model`` names a model file) the squared error or, with
+``position_loss='euclidean'``, the distance; and the quantizer's commitment (and, when
 codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
 and :meth:`VQStage.decode`.
 """
@@ -39,13 +40,18 @@ POSITION_LOSSES = ("squared", "euclidean")
 
 
 def position_error(pred: torch.Tensor, true: torch.Tensor, kind: str) -> torch.Tensor:
-    """Per-point error of positions (..., 3): the squared error summed over coordinates
-    ('squared'), or the distance itself ('euclidean', whose gradient does not fade as the
-    error shrinks: it keeps pulling centimetre errors down)."""
-    diff = pred - true
+    """Per-point error of positions (..., 3) in metres: the squared error summed over
+    coordinates ('squared'), or the distance itself ('euclidean', whose gradient does not
+    fade as the error shrinks; 1e-8 under the root keeps the gradient finite at zero, a
+    floor of 0.1 mm per point)."""
+    squared = (pred - true).pow(2).sum(-1)
     if kind == "squared":
-        return diff.pow(2).sum(-1)
-    return (diff.pow(2).sum(-1) + 1e-8).sqrt()
+        return squared
+    if kind == "euclidean":
+        return (squared + 1e-8).sqrt()
+    raise ValueError(
+        f"position_error: kind must be one of {', '.join(POSITION_LOSSES)}, got {kind!r}"
+    )
 
 
 def target_joints(batch: MotionBatch) -> torch.Tensor:
@@ -75,9 +81,9 @@ class VQStage(FusedClipping, L.LightningModule):
             ``rot_space`` ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames
             that get the joint (and vertex) loss; ``position_loss`` ('squared' or
             'euclidean', see :func:`position_error`) for translation, joints and vertices.
-        smpl_model: an SMPL ``.npz`` model file: adds the vertex loss (squared vertex error
-            summed over coordinates, averaged over vertices and frames). Read when training
-            starts, so a checkpoint loads without it.
+        smpl_model: an SMPL ``.npz`` model file: adds the vertex loss (the
+            :func:`position_error` of each vertex, averaged over vertices and frames). Read
+            when training starts, so a checkpoint loads without it.
         vertex_stride: the vertex loss uses every n-th vertex.
     """
 
