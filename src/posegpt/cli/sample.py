@@ -139,7 +139,7 @@ def observed_frames(cfg: DictConfig, fps: float) -> tuple[torch.Tensor, torch.Te
 
 def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Motions:
     """``cfg.num_samples`` motions sampled from a prior checkpoint."""
-    check_settings(cfg.temperature, cfg.top_k, cfg.top_p, cfg.guidance, str(cfg.precision))
+    check_settings(cfg.temperature, cfg.top_k, cfg.top_p, cfg.guidance, cfg.precision)
     hp = module.hparams
     class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
     num = cfg.num_samples
@@ -166,7 +166,7 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
         top_p=cfg.top_p,
         guidance=cfg.guidance,
         generator=generator,
-        precision=str(cfg.precision),
+        precision=cfg.precision,
     )
     return Motions(
         motion.rotmat.cpu(),

@@ -6,7 +6,7 @@ import torch
 
 from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling.logits import PRECISIONS, Picker, check_settings
+from posegpt.sampling.logits import Picker, decoding_dtype
 from posegpt.utils.modes import evaluating
 
 
@@ -52,8 +52,8 @@ def sample_indices(
             "guidance needs a prior trained with model.prior.cond_dropout > 0 (its null "
             "action is untrained otherwise)"
         )
-    check_settings(temperature, top_k, top_p, guidance, precision)
     pick = Picker(temperature, top_k, top_p, guidance, generator)
+    dtype = decoding_dtype(precision)
     device = gpt.start.device
     with evaluating(gpt):
         cond = gpt.condition(action, length, b)
@@ -68,7 +68,7 @@ def sample_indices(
             if known > steps:
                 raise ConfigError(f"sample_indices: a prefix of {known} steps exceeds {steps}")
             grid[:, :known] = prefix.repeat(rows // b, 1, 1)
-        cache = gpt.new_cache(steps, PRECISIONS[str(precision)]) if use_cache else None
+        cache = gpt.new_cache(steps, dtype) if use_cache else None
         for t in range(known, steps):
             grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
     return grid[:b]

@@ -10,6 +10,14 @@ from posegpt.errors import ConfigError
 PRECISIONS = {"32": None, "bf16": torch.bfloat16}
 
 
+def decoding_dtype(precision: str | int) -> torch.dtype | None:
+    """The dtype of the cached decoding steps for sampling's ``precision`` setting ('32',
+    or Hydra's int 32: None, the model's own; 'bf16': bfloat16); refuses anything else."""
+    if str(precision) not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    return PRECISIONS[str(precision)]
+
+
 def check_settings(
     temperature: float,
     top_k: int | None,
@@ -26,8 +34,7 @@ def check_settings(
         raise ConfigError(f"top_p must be in (0, 1] (or null), got {top_p}")
     if not guidance >= 0:
         raise ConfigError(f"guidance must be non-negative, got {guidance}")
-    if str(precision) not in PRECISIONS:
-        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    decoding_dtype(precision)
 
 
 def filter_logits(
