@@ -23,9 +23,9 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from posegpt.errors import ConfigError, PosegptError, exit_on
+from posegpt.sweeps.runs import OPTUNA_SWEEPER
 
 SLURM_LAUNCHER = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
-OPTUNA_SWEEPER = "hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper"
 # What stage=pipeline returns (posegpt.cli.pipeline.run_pipeline): the protocol's
 # eval/<metric> and each stage's <stage>/<metric>.
 PIPELINE_PREFIXES = ("eval/", "classifier/", "vq/", "prior/")
