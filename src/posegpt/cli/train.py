@@ -17,6 +17,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from posegpt.errors import ConfigError, find_user_error, report_user_errors
 from posegpt.sweeps.launch import check_launch, check_train_config
+from posegpt.sweeps.runs import read_json_object
 from posegpt.utils.callbacks import ConfigInCheckpoint
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
@@ -152,11 +153,8 @@ def record_failure(cfg: DictConfig, err: BaseException) -> None:
     out.mkdir(parents=True, exist_ok=True)
     shown = find_user_error(err) or err  # the ConfigError, not Hydra's wrapper of it
     path = out / "summary.json"
-    try:  # a run that trained keeps its metrics and checkpoints in the summary
-        summary = json.loads(path.read_text()) if path.is_file() else {}
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        summary = {}
-    summary = summary if isinstance(summary, dict) else {}
+    # a run that trained keeps its metrics and checkpoints in the summary
+    summary = read_json_object(path)[0] or {}
     summary.update(run_dir=str(out), status="failed", error=f"{type(shown).__name__}: {shown}")
     path.write_text(json.dumps(summary, indent=2))
 

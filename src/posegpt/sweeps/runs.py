@@ -98,7 +98,9 @@ def _eval_metrics(results: dict[str, Any]) -> dict[str, float]:
     return scalars
 
 
-def _read_json(path: Path) -> tuple[dict[str, Any] | None, str | None]:
+def read_json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """The JSON object in ``path`` and None, or None and why it cannot be read (missing,
+    unreadable, not JSON, not an object)."""
     try:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
@@ -134,7 +136,7 @@ def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
         run["checkpoint"] = str(last)
     for name in ("summary.json", "metrics.json"):
         if (job_dir / name).is_file():
-            data, problem = _read_json(job_dir / name)
+            data, problem = read_json_object(job_dir / name)
             break
     else:
         run["error"] = (
