@@ -124,6 +124,11 @@ def command_line_keys() -> list[str]:
     return keys
 
 
+def paths_into(cfg: DictConfig, out: Path) -> dict[str, Any]:
+    """The pipeline's ``paths`` (unresolved) with ``output_dir`` set to a step's ``out``."""
+    return {**OmegaConf.to_container(cfg.paths, resolve=False), "output_dir": str(out)}
+
+
 def stage_config(
     cfg: DictConfig,
     name: str,
@@ -142,7 +147,6 @@ def stage_config(
         raise ConfigError(f"pipeline.{name}: missing (the stages are {', '.join(STAGES)})")
     base = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "pipeline"])
     OmegaConf.set_struct(base, False)
-    paths = OmegaConf.to_container(cfg.paths, resolve=False)
     merged = OmegaConf.merge(base, cfg.pipeline[name])
     keys = command_line_keys() if keep is None else keep
     own = f"pipeline.{name}."
@@ -150,9 +154,7 @@ def stage_config(
     for key in shared + [k for k in keys if k.startswith(own)]:  # this stage's keys last
         value = OmegaConf.select(cfg, key, throw_on_missing=False)
         OmegaConf.update(merged, key.removeprefix(own), value, merge=False, force_add=True)
-    merged = OmegaConf.merge(
-        merged, values, {"paths": {**paths, "output_dir": str(out)}, "ckpt_path": None}
-    )
+    merged = OmegaConf.merge(merged, values, {"paths": paths_into(cfg, out), "ckpt_path": None})
     OmegaConf.set_struct(merged, True)
     return merged
 
@@ -251,7 +253,6 @@ def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> 
             "score forecasting on the prior's checkpoint afterwards (python eval.py "
             "ckpt=<pipeline dir>/prior/checkpoints/... eval.task=forecast)"
         )
-    paths = OmegaConf.to_container(cfg.paths, resolve=False)
     return step_config(
         "eval",
         "evaluation",
@@ -261,7 +262,7 @@ def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> 
             "ckpt": ckpt,
             "evaluator": evaluator,
             "out": str(out),
-            "paths": {**paths, "output_dir": str(out)},
+            "paths": paths_into(cfg, out),
             "logger": step_loggers(cfg, "eval", out.parent),
         },
     )
@@ -269,14 +270,13 @@ def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> 
 
 def sample_step_config(cfg: DictConfig, out: Path, ckpt: str) -> DictConfig:
     """sample.py's config for ``pipeline.samples_per_action`` samples of every action."""
-    paths = OmegaConf.to_container(cfg.paths, resolve=False)
     count = int(cfg.pipeline.samples_per_action) * int(cfg.data.num_classes)
     return step_config(
         "sample",
         "samples",
         cfg,
         {"seed": cfg.seed, "num_samples": max(count, 1), "action": None},
-        {"ckpt": ckpt, "out": str(out), "paths": {**paths, "output_dir": str(out)}},
+        {"ckpt": ckpt, "out": str(out), "paths": paths_into(cfg, out)},
     )
 
 
