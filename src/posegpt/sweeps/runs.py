@@ -110,6 +110,25 @@ def read_json_object(path: Path) -> tuple[dict[str, Any] | None, str | None]:
     return data, None
 
 
+def _job(
+    job_dir: Path,
+    job: str,
+    overrides: dict[str, Any],
+    status: str = NO_SUMMARY,
+    error: str | None = None,
+) -> dict[str, Any]:
+    """A job's record (the keys of :func:`read_job`), with no metrics or checkpoint yet."""
+    return {
+        "dir": job_dir,
+        "job": job,
+        "overrides": overrides,
+        "metrics": {},
+        "status": status,
+        "error": error,
+        "checkpoint": None,
+    }
+
+
 def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
     """One job: ``dir``, ``job`` (its folder relative to the multirun), ``overrides``,
     ``metrics`` (the final ones, and summary.json's ``best/<monitor>``: the best
@@ -122,15 +141,9 @@ def read_job(job_dir: Path, multirun_dir: Path) -> dict[str, Any]:
         raise BadInputError(f"{overrides_file}: unreadable ({err})") from err
     if not isinstance(lines, list):
         raise BadInputError(f"{overrides_file}: not a list of overrides")
-    run: dict[str, Any] = {
-        "dir": job_dir,
-        "job": str(job_dir.relative_to(multirun_dir)),
-        "overrides": parse_overrides(lines, overrides_file),
-        "metrics": {},
-        "status": NO_SUMMARY,
-        "error": None,
-        "checkpoint": None,
-    }
+    run = _job(
+        job_dir, str(job_dir.relative_to(multirun_dir)), parse_overrides(lines, overrides_file)
+    )
     last = job_dir / "checkpoints" / "last.ckpt"
     if last.is_file():
         run["checkpoint"] = str(last)
@@ -220,17 +233,8 @@ def collect_runs(multirun_dir: Path) -> list[dict[str, Any]]:
         if str(num) in started:
             continue
         overrides = parse_overrides(planned[num]) if planned else {}
-        runs.append(
-            {
-                "dir": multirun_dir / str(num),
-                "job": str(num),
-                "overrides": overrides,
-                "metrics": {},
-                "status": NOT_STARTED,
-                "error": "planned, never started (the sweep stopped or is still running)",
-                "checkpoint": None,
-            }
-        )
+        error = "planned, never started (the sweep stopped or is still running)"
+        runs.append(_job(multirun_dir / str(num), str(num), overrides, NOT_STARTED, error))
     return sorted(runs, key=lambda r: _natural_key(Path(r["job"])))
 
 
