@@ -30,11 +30,10 @@ import lightning as L
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import Logger, WandbLogger
 
-from posegpt.errors import ConfigError
+from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.quantizer import codebook_perplexity
 from posegpt.utils.checkpoints import read_checkpoint
@@ -59,11 +58,9 @@ class SweepJob:
 
 def sweep_job() -> SweepJob | None:
     """This process's Hydra multirun job, or None outside a multirun."""
-    if not HydraConfig.initialized():
+    if not in_multirun():
         return None
     hydra = HydraConfig.get()
-    if hydra.mode != RunMode.MULTIRUN:
-        return None
     return SweepJob(
         group=Path(str(hydra.sweep.dir)).name,
         num=int(hydra.job.num),
