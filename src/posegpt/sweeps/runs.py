@@ -11,6 +11,7 @@ never started. NaN and inf values are kept (a diverged run), not dropped.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from collections.abc import Sequence
@@ -236,6 +237,15 @@ def collect_runs(multirun_dir: Path) -> list[dict[str, Any]]:
         error = "planned, never started (the sweep stopped or is still running)"
         runs.append(_job(multirun_dir / str(num), str(num), overrides, NOT_STARTED, error))
     return sorted(runs, key=lambda r: _natural_key(Path(r["job"])))
+
+
+def scored_runs(runs: Sequence[dict[str, Any]], metric: str) -> list[dict[str, Any]]:
+    """The completed jobs with a finite ``metric`` (what is ranked and plotted)."""
+    return [
+        r
+        for r in runs
+        if r["status"] == COMPLETED and math.isfinite(r["metrics"].get(metric, math.nan))
+    ]
 
 
 def swept_keys(runs: Sequence[dict[str, Any]]) -> list[str]:

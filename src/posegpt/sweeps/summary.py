@@ -10,7 +10,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from posegpt.sweeps.runs import COMPLETED, FAILED, NO_SUMMARY, NOT_STARTED, STATUSES, swept_keys
+from posegpt.sweeps.runs import (
+    COMPLETED,
+    FAILED,
+    NO_SUMMARY,
+    NOT_STARTED,
+    STATUSES,
+    scored_runs,
+    swept_keys,
+)
 from posegpt.viz.sweep import plot_sweep
 
 # Metric families shown in summary.md (summary.csv has every metric).
@@ -61,11 +69,7 @@ def best_run(
 ) -> dict[str, Any] | None:
     """The completed job with the best finite ``metric`` (None without a direction or a
     value)."""
-    scored = [
-        r
-        for r in runs
-        if r["status"] == COMPLETED and math.isfinite(r["metrics"].get(metric, math.nan))
-    ]
+    scored = scored_runs(runs, metric)
     if mode not in ("min", "max") or not scored:
         return None
     pick = min if mode == "min" else max

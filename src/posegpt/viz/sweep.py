@@ -6,11 +6,12 @@ is saved by ``python -m posegpt.summarize`` and shown inline in a notebook.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 from matplotlib.figure import Figure
+
+from posegpt.sweeps.runs import scored_runs
 
 # Panels draw a line through the per-value means when a parameter takes this few values.
 MAX_LINE_VALUES = 8
@@ -55,11 +56,7 @@ def plot_sweep(
     ``MAX_GROUPS``; the values of a random search are not grouped). With no swept
     parameter, one point per job. ``mode`` (min | max) says which way is better, in the
     axis label. NaN and inf values (diverged jobs) are not drawn."""
-    points = [
-        r
-        for r in runs
-        if r["status"] == "completed" and math.isfinite(r["metrics"].get(metric, math.nan))
-    ]
+    points = scored_runs(runs, metric)
     params = list(params) or ["job"]
     fig = Figure(figsize=(4.2 * len(params), 3.4), layout="constrained")
     axes = fig.subplots(1, len(params), squeeze=False)[0]
