@@ -171,17 +171,16 @@ class VQStage(FusedClipping, L.LightningModule):
         )
         if not picked.any():
             picked = valid
+        true_rotmat = rot6d_to_matrix(batch.rot6d[picked])
         joints = forward_kinematics_matrix(out.rotmat[picked], out.trans[picked])
-        true_joints = forward_kinematics_matrix(
-            rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked]
-        )
+        true_joints = forward_kinematics_matrix(true_rotmat, target_trans[picked])
         joint = position_error(joints, true_joints, kind).sum(-1).mean()
         terms = {"loss_rot": rot, "loss_trans": trans, "loss_joints": joint}
         total = cfg["rot_weight"] * rot + cfg["trans_weight"] * trans + cfg["joint_weight"] * joint
         if self.vertices is not None:
             vertices = self.vertices.to(joints.device)
             pred = vertices(out.rotmat[picked], out.trans[picked])
-            true = vertices(rot6d_to_matrix(batch.rot6d[picked]), target_trans[picked])
+            true = vertices(true_rotmat, target_trans[picked])
             terms["loss_vertices"] = position_error(pred, true, kind).mean()
             total = total + cfg["vertex_weight"] * terms["loss_vertices"]
         total = total + out.quant.loss
