@@ -13,6 +13,7 @@ from posegpt.metrics.diversity import Diversity, Multimodality
 from posegpt.metrics.fid import FrechetDistance
 from posegpt.metrics.forecast import ForecastMetrics
 from posegpt.metrics.generated import GeneratedMotionScore
+from posegpt.metrics.reconstruction import ReconstructionError
 from tests.evaluation_helpers import motion_set, tiny_evaluator
 
 N = 101  # uneven over two ranks
@@ -28,6 +29,7 @@ def _data():
         "hot": (torch.rand(N, 5, generator=g) < 0.3).long(),
         "pred": torch.randn(N, 3, 6, 24, 3, generator=g),
         "target": torch.randn(N, 6, 24, 3, generator=g),
+        "frames": torch.rand(N, 6, generator=g) < 0.8,
     }
 
 
@@ -48,6 +50,11 @@ def _values(part: torch.Tensor) -> dict[str, float]:
     ap.update(d["logits"][part], d["hot"][part])
     forecast = ForecastMetrics()
     forecast.update(d["pred"][part], d["target"][part], torch.ones(len(index), 6, dtype=torch.bool))
+    reconstruction = ReconstructionError(num_classes=5)
+    reconstruction.update(
+        d["pred"][part, 0], d["target"][part], d["frames"][part], d["labels"][part]
+    )
+    recon = reconstruction.compute()
     motions = motion_set(num=N, num_classes=4)
     score = GeneratedMotionScore(tiny_evaluator(num_classes=4))
     score.update(motions.joints[part], motions.length[part], real=True)
@@ -60,6 +67,8 @@ def _values(part: torch.Tensor) -> dict[str, float]:
         "map": ap.compute(),
         **{f"forecast_{k}": v for k, v in forecast.compute().items()},
         **{f"generated_{k}": v for k, v in score.compute().items()},
+        "reconstruction_mpjpe": recon["mpjpe_mm"],
+        "reconstruction_root_class3": recon["root_mm_per_class"][3],
     }
     return {k: float(v) for k, v in values.items()}
 

@@ -65,7 +65,7 @@ PANELS = {
     "classifier": [["train/loss", "val/loss"], ["train/accuracy", "val/accuracy"]],
     "vq": [
         ["train/loss", "val/loss"],
-        ["val/mpjpe_mm", "val/mpjpe_aligned_mm"],
+        ["val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/root_mm"],
         ["val/codebook_usage"],
     ],
     "prior": [
@@ -77,7 +77,13 @@ PANELS = {
 # What the report shows of each stage, at the epoch of the checkpoint passed on.
 REPORTED = {
     "classifier": ["val/accuracy", "val/loss", "test/accuracy"],
-    "vq": ["val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/codebook_usage", "val/perplexity"],
+    "vq": [
+        "val/mpjpe_mm",
+        "val/mpjpe_aligned_mm",
+        "val/root_mm",
+        "val/codebook_usage",
+        "val/perplexity",
+    ],
     "prior": [
         "val/loss",
         "val/token_accuracy",
@@ -451,7 +457,8 @@ def write_report(
             lines += [
                 "`val/mpjpe_mm`: mean joint error of the reconstruction in millimetres; "
                 "`val/mpjpe_aligned_mm`: the same with each frame's pelvis aligned (the pose "
-                "alone); `val/codebook_usage`: fraction of codes used over the validation set.",
+                "alone); `val/root_mm`: the error of the pelvis (the trajectory alone); "
+                "`val/codebook_usage`: fraction of codes used over the validation set.",
                 "",
             ]
     lines += ["## Training curves", ""]

@@ -23,6 +23,7 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
+from posegpt.metrics.reconstruction import joint_errors
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.utils.modes import evaluating
 from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
@@ -199,25 +200,25 @@ class VQStage(FusedClipping, L.LightningModule):
         return loss
 
     @torch.no_grad()
-    def mpjpe_mm(self, batch: MotionBatch, out: VQOutput) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean per-joint position error (mm) over valid frames: with the trajectory, and
-        with each frame's pelvis aligned (the pose alone)."""
+    def errors_mm(self, batch: MotionBatch, out: VQOutput) -> dict[str, torch.Tensor]:
+        """The :func:`~posegpt.metrics.reconstruction.joint_errors` of the reconstruction
+        (mm), averaged over valid frames: mean per-joint position error with the trajectory
+        (``mpjpe``), with each frame's pelvis aligned (``mpjpe_aligned``, the pose alone),
+        and of the pelvis (``root``, the trajectory alone)."""
         joints = forward_kinematics_matrix(out.rotmat, out.trans)
-        true = target_joints(batch)
-        full = masked_mean((joints - true).norm(dim=-1).mean(-1), batch.mask) * 1000.0
-        aligned_err = (joints - joints[..., :1, :]) - (true - true[..., :1, :])
-        aligned = masked_mean(aligned_err.norm(dim=-1).mean(-1), batch.mask) * 1000.0
-        return full, aligned
+        errors = joint_errors(joints, target_joints(batch))
+        return {k: masked_mean(v, batch.mask) * 1000.0 for k, v in errors.items()}
 
     def validation_step(self, batch: MotionBatch, batch_idx: int) -> None:
         out = self(batch)
         terms = self.losses(batch, out)
         b = batch.batch_size
         self.log("val/loss", terms["loss"], prog_bar=True, batch_size=b, sync_dist=True)
-        full, aligned = self.mpjpe_mm(batch, out)
+        errors = self.errors_mm(batch, out)
         frames = int(batch.mask.sum())  # the epoch value is a mean over frames, not clips
-        self.log("val/mpjpe_mm", full, prog_bar=True, batch_size=frames, sync_dist=True)
-        self.log("val/mpjpe_aligned_mm", aligned, batch_size=frames, sync_dist=True)
+        self.log("val/mpjpe_mm", errors["mpjpe"], prog_bar=True, batch_size=frames, sync_dist=True)
+        self.log("val/mpjpe_aligned_mm", errors["mpjpe_aligned"], batch_size=frames, sync_dist=True)
+        self.log("val/root_mm", errors["root"], batch_size=frames, sync_dist=True)
         self.val_usage.update(out.indices, out.latent_valid)
 
     def on_validation_epoch_end(self) -> None:
