@@ -1,5 +1,6 @@
 # Primary config of `python eval.py`: score a checkpoint, or motions with the protocol.
 #   python eval.py ckpt=<classifier ckpt> [split=test] [data=...]    accuracy, per class, confusion
+#   python eval.py ckpt=<vq ckpt> [split=val]                         reconstruction error, per class
 #   python eval.py motions=<npz> evaluator=classifier evaluator.ckpt=<classifier ckpt>
 #   python eval.py motions=<npz> data=humanact12 evaluator=a2m_humanact12 evaluator.ckpt=<tar>
 #   python eval.py motions=<npz> reference=<npz> evaluator=...       against a reference file
@@ -18,7 +19,7 @@ defaults:
 task_name: eval
 run_name: ${split}
 seed: 0
-# A checkpoint: a classifier (scored on split), or a stage that generates motion.
+# A checkpoint: a classifier or a VQ (scored on split), or a stage that generates motion.
 ckpt: null
 # Motions made by any model: an npz with joints (N, T, 24, 3) metres and action (N,) ids
 # or (N, C) multi-hot; optional length (N,) and fps. sample.py writes this form.

@@ -373,6 +373,18 @@ def test_the_vq_refuses_joints_only_data_clearly(compose_cfg, datasets):
         train(compose_cfg("train", [*data_overrides(datasets, "a2m"), *STEPS, *VQ]))
 
 
+def test_vq_evaluation_refuses_joints_only_data_clearly(compose_cfg, datasets, tmp_path, capsys):
+    from posegpt.cli.eval import evaluate
+
+    train(compose_cfg("train", [*data_overrides(datasets, "humanact12"), *STEPS, *VQ]))
+    last = tmp_path / "run" / "checkpoints" / "last.ckpt"
+    cfg = compose_cfg("eval", [f"ckpt={last}", *data_overrides(datasets, "a2m")], run="eval")
+    with pytest.raises(SystemExit):
+        evaluate(cfg)
+    assert "joint positions only" in capsys.readouterr().err
+    assert not (tmp_path / "eval" / "metrics.json").exists()
+
+
 def test_sample_refuses_joints_only_data_clearly(compose_cfg, datasets, capsys):
     from posegpt.cli.sample import sample
 

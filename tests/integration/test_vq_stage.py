@@ -8,6 +8,7 @@ import torch
 from omegaconf import OmegaConf
 
 from posegpt.body import axis_angle_to_rot6d
+from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
 from posegpt.stages.vq import VQStage
@@ -36,6 +37,8 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
     run = tmp_path / "run"
     for key in (
         "val/mpjpe_mm",
+        "val/mpjpe_aligned_mm",
+        "val/root_mm",
         "val/codebook_usage",
         "val/perplexity",
         "train/loss",
@@ -71,6 +74,19 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
     assert rotmat.shape == (2, 32, 24, 3, 3) and trans.shape == (2, 32, 3)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["best_checkpoint"].endswith(".ckpt")
+
+    # eval.py ckpt=<vq ckpt> on the validation split gives the last epoch's val metrics
+    out = tmp_path / "eval"
+    last = run / "checkpoints" / "last.ckpt"
+    results = evaluate(compose_cfg("eval", [f"ckpt={last}", "split=val", f"out={out}"]))
+    for key in ("mpjpe_mm", "mpjpe_aligned_mm", "root_mm", "codebook_usage", "perplexity"):
+        assert results[key] == pytest.approx(metrics[f"val/{key}"], rel=1e-4), key
+    written = json.loads((out / "metrics.json").read_text())
+    assert list(written["per_class"]) == config["data"]["class_names"]
+    per_class = [row for row in written["per_class"].values() if row["clips"]]
+    assert sum(row["clips"] for row in per_class) == written["num_clips"] > 0
+    last_row = (out / "metrics.md").read_text().splitlines()[-1]
+    assert last_row.startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
 
 
 def test_vertex_loss_with_an_smpl_model_file(compose_cfg, tmp_path):

@@ -3,6 +3,9 @@
 What is scored depends on what the config names:
 
 - ``ckpt=<classifier ckpt>``: its accuracy on ``split``, per class, and the confusion;
+- ``ckpt=<vq ckpt>``: its reconstruction error on ``split`` (joint error with the
+  trajectory, with each frame's pelvis aligned, and of the root alone), overall and per
+  class, and its codebook usage there;
 - ``ckpt=<generating ckpt>``: the generation protocol on motions it generates (a stage
   implementing :class:`~posegpt.metrics.protocol.GeneratingStage`), or with
   ``eval.task=forecast`` the forecasting protocol (``ForecastingStage``);
@@ -27,9 +30,11 @@ from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig
 from torchmetrics.classification import MulticlassConfusionMatrix
 
+from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
+from posegpt.metrics.codebook import CodebookUsage
 from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
 from posegpt.metrics.motion_set import MotionSet, RealClips, read_motion_set
 from posegpt.metrics.protocol import (
@@ -43,6 +48,7 @@ from posegpt.metrics.protocol import (
     run_forecast_protocol,
     run_generation_protocol,
 )
+from posegpt.metrics.reconstruction import ERRORS, ReconstructionError, per_class_table
 from posegpt.metrics.report import (
     FORECAST_COLUMNS,
     GENERATION_COLUMNS,
@@ -52,6 +58,7 @@ from posegpt.metrics.report import (
     write_results,
 )
 from posegpt.stages.classifier import ClassifierStage
+from posegpt.stages.vq import VQStage, target_joints
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import flat_config, to_primitive
 from posegpt.utils.dashboards import finishing_wandb
@@ -157,6 +164,72 @@ def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str,
         results["accuracy"],
     )
     log.info("metrics written to %s", out / "metrics.json")
+    return results
+
+
+@torch.no_grad()
+def evaluate_reconstruction(
+    module: VQStage, loader: torch.utils.data.DataLoader, class_names: list[str]
+) -> dict:
+    """The VQ's reconstruction errors (mm) over the clips of ``loader``, overall and per
+    class (a multi-hot clip counts under its first label), and its codebook usage and
+    perplexity over their latent steps."""
+    quantizer = module.net.quantizer
+    device = module.device
+    errors = ReconstructionError(len(class_names)).to(device)
+    usage = CodebookUsage(quantizer.num_codebooks, quantizer.codebook_size).to(device)
+    for batch in loader:
+        batch = batch.to(device)
+        out = module(batch)
+        labels = batch.action.argmax(-1) if batch.action.ndim == 2 else batch.action
+        joints = forward_kinematics_matrix(out.rotmat, out.trans)
+        errors.update(joints, target_joints(batch), batch.mask, labels)
+        usage.update(out.indices, out.latent_valid)
+    measured = errors.compute()
+    codebook_usage, perplexity = usage.compute()
+    clips = measured["clips"].tolist()
+    results: dict[str, Any] = {
+        **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
+        "codebook_usage": float(codebook_usage),
+        "perplexity": float(perplexity),
+        "num_clips": int(sum(clips)),
+        "num_frames": int(measured["frames"].sum()),
+        "per_class": {
+            name: {
+                "clips": clips[c],
+                **{f"{k}_mm": float(measured[f"{k}_mm_per_class"][c]) for k in ERRORS},
+            }
+            for c, name in enumerate(class_names)
+        },
+    }
+    return results
+
+
+def score_vq(
+    cfg: DictConfig, module: VQStage, stored: dict[str, Any], device: torch.device
+) -> dict:
+    """``ckpt=<vq ckpt>``: the reconstruction errors on ``split`` of its data (or
+    ``data=...``), to metrics.json, metrics.md and the loggers."""
+    data_cfg = to_primitive(cfg.data) if cfg.get("data") else stored["data"]
+    datamodule = build_datamodule(data_cfg)
+    datamodule.prepare_data()
+    if not datamodule.has_rotations:
+        raise ConfigError(
+            f"{type(datamodule).__name__}: this data has joint positions only (no SMPL "
+            f"rotations), and a VQ reconstructs SMPL poses: {datamodule.joints_only_hint()}"
+        )
+    module = module.to(device).eval()
+    results = evaluate_reconstruction(
+        module, datamodule.eval_dataloader(cfg.split), datamodule.class_names
+    )
+    results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
+    markdown = per_class_table(results, datamodule.class_names)
+    out = Path(cfg.out)
+    json_path, md_path = write_results(out, results, markdown)
+    keys = [*(f"{k}_mm" for k in ERRORS), "codebook_usage", "perplexity"]
+    _log(cfg, out, {f"eval/{k}": results[k] for k in keys})
+    log.info("%s reconstruction on %s:\n%s", type(module).__name__, cfg.split, markdown)
+    log.info("metrics written to %s and %s", json_path, md_path)
     return results
 
 
@@ -370,6 +443,8 @@ def evaluate(cfg: DictConfig) -> dict:
         module, stored = load_stage(cfg.ckpt)
         if isinstance(module, ClassifierStage):
             return score_classifier(cfg, module, stored)
+        if isinstance(module, VQStage):
+            return score_vq(cfg, module, stored, device)
         name = cfg.get("name") or Path(cfg.ckpt).stem
         if cfg.eval.task == "forecast":
             if not isinstance(module, ForecastingStage):
