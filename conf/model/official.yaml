@@ -34,6 +34,7 @@ vq:
     init_from_data: true
     reset_dead: true
     dead_threshold: 0.03
+    bypass: false  # true: no quantization (a diagnostic bound)
 vq_optim:
   seq_len: 64
   lr: 5.0e-5

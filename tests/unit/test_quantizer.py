@@ -52,6 +52,22 @@ def test_ema_update_on_a_hand_made_case():
     assert torch.allclose(q.usage, torch.tensor([[1.5, 1.0]]))
 
 
+def test_bypass_passes_the_latent_on_and_still_counts_and_updates():
+    torch.manual_seed(1)
+    plain, bypass = (
+        make(dim=4, num_codebooks=2, codebook_size=3),
+        make(dim=4, num_codebooks=2, codebook_size=3, bypass=True),
+    )
+    bypass.load_state_dict(plain.state_dict())
+    z = torch.randn(2, 5, 4, requires_grad=True)
+    valid = torch.ones(2, 5, dtype=torch.bool)
+    valid[1, 3:] = False
+    ref, out = plain.train()(z, valid), bypass.train()(z, valid)
+    assert out.quantized is z and out.loss.item() == 0.0
+    assert torch.equal(out.indices, ref.indices) and torch.equal(out.counts, ref.counts)
+    assert torch.equal(bypass.codebook, plain.codebook) and torch.equal(bypass.usage, plain.usage)
+
+
 def test_laplace_smoothing_keeps_unused_codes_finite():
     q = make(dim=2, num_codebooks=1, codebook_size=3, decay=0.0, eps=1e-5)
     q.codebook.copy_(torch.tensor([[[0.0, 0.0], [5.0, 5.0], [9.0, 9.0]]]))

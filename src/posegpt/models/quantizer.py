@@ -76,6 +76,10 @@ class ProductQuantizer(nn.Module):
         init_from_data: set the codebooks from the first training batch's encoder outputs.
         reset_dead: replace codes whose usage EMA falls below ``dead_threshold``.
         dead_threshold: usage (moving average of per-step counts) under which a code is dead.
+        bypass: a diagnostic: the latent passes on unquantized (a continuous auto-encoder
+            of the same size, the bound of what quantization costs). Indices, statistics
+            and codebook updates are as usual and the loss is zero; its indices do not
+            decode what it was trained to decode, so a prior has no use for it.
     """
 
     def __init__(
@@ -90,6 +94,7 @@ class ProductQuantizer(nn.Module):
         init_from_data: bool = True,
         reset_dead: bool = True,
         dead_threshold: float = 0.03,
+        bypass: bool = False,
     ) -> None:
         super().__init__()
         if dim % num_codebooks:
@@ -106,6 +111,7 @@ class ProductQuantizer(nn.Module):
             reset_dead,
             dead_threshold,
         )
+        self.bypass = bypass
         codebook = torch.randn(num_codebooks, codebook_size, self.code_dim)
         if update == "ema":
             self.register_buffer("codebook", codebook)
@@ -211,4 +217,6 @@ class ProductQuantizer(nn.Module):
             self._update(valid_chunks, flat_idx, counts)
         quantized = (chunks + (codes - chunks).detach()).view(b, t, -1)
         perplexity, usage = perplexity_and_usage(counts)
+        if self.bypass:
+            return QuantizerOutput(z, indices, loss.new_zeros(()), counts, perplexity, usage)
         return QuantizerOutput(quantized, indices, loss, counts, perplexity, usage)
