@@ -8,10 +8,14 @@ import torch
 from omegaconf import OmegaConf
 
 from posegpt.body import axis_angle_to_rot6d
-from posegpt.cli.eval import evaluate
+from posegpt.body.kinematics import forward_kinematics_matrix
+from posegpt.cli.eval import evaluate, evaluate_reconstruction
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
-from posegpt.stages.vq import VQStage
+from posegpt.errors import ConfigError
+from posegpt.metrics.reconstruction import ReconstructionError
+from posegpt.stages.prior import PriorStage
+from posegpt.stages.vq import VQStage, target_joints
 from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.config import build_module
 from tests.conftest import TINY_DATA
@@ -32,7 +36,7 @@ VQ_FAST = [
 ]
 
 
-def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
+def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path, capsys):
     metrics = train(compose_cfg("train", VQ_FAST))
     run = tmp_path / "run"
     for key in (
@@ -78,15 +82,35 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path):
     # eval.py ckpt=<vq ckpt> on the validation split gives the last epoch's val metrics
     out = tmp_path / "eval"
     last = run / "checkpoints" / "last.ckpt"
-    results = evaluate(compose_cfg("eval", [f"ckpt={last}", "split=val", f"out={out}"]))
+    results = evaluate(
+        compose_cfg("eval", [f"ckpt={last}", "split=val", "device=cpu", f"out={out}"])
+    )
     for key in ("mpjpe_mm", "mpjpe_aligned_mm", "root_mm", "codebook_usage", "perplexity"):
         assert results[key] == pytest.approx(metrics[f"val/{key}"], rel=1e-4), key
     written = json.loads((out / "metrics.json").read_text())
     assert list(written["per_class"]) == config["data"]["class_names"]
     per_class = [row for row in written["per_class"].values() if row["clips"]]
     assert sum(row["clips"] for row in per_class) == written["num_clips"] > 0
-    last_row = (out / "metrics.md").read_text().splitlines()[-1]
-    assert last_row.startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
+    table = (out / "metrics.md").read_text().split("\n\n")[0].splitlines()
+    assert table[-1].startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
+    assert written["bypass"] is False
+    # other data is scored at the VQ's frame rate and within its length only
+    other = [f"ckpt={last}", "data=synthetic", *TINY_DATA, "device=cpu", f"out={out}"]
+    for extra, message in (
+        ("data.fps=30", "data.fps=30 differs from the 20 fps the VQ"),
+        ("data.seq_len=2000", f"exceeds the VQ's model.vq.max_frames={stage.net.max_frames}"),
+    ):
+        with pytest.raises(SystemExit):
+            evaluate(compose_cfg("eval", [*other, extra]))
+        assert message in capsys.readouterr().err, extra
+
+
+def test_a_bypassed_vq_trains_and_no_prior_takes_it(compose_cfg, tmp_path):
+    overrides = [*VQ_FAST, "trainer.max_epochs=1", "trainer.limit_train_batches=2"]
+    metrics = train(compose_cfg("train", [*overrides, "model.vq.quantizer.bypass=true"]))
+    assert metrics["train/loss_quant"] == 0.0 and metrics["val/mpjpe_mm"] > 0
+    with pytest.raises(ConfigError, match=r"trained with model.vq.quantizer.bypass=true"):
+        PriorStage._load_vq(str(tmp_path / "run" / "checkpoints" / "last.ckpt"))
 
 
 def test_vertex_loss_with_an_smpl_model_file(compose_cfg, tmp_path):
@@ -159,3 +183,34 @@ def test_vq_cli_tiny_run_with_the_wandb_logger(tmp_path, cache_dir):
     assert "val/mpjpe_mm" in json.loads((run / "summary.json").read_text())["metrics"]
     assert (run / "videos" / "recon_epoch000_0.gif").is_file() and (run / "metrics.csv").is_file()
     assert not list(run.glob("wandb/*run-*"))  # WANDB_MODE=disabled is honoured: no wandb run
+
+
+def test_reconstruction_scoring_files_a_multi_hot_clip_under_its_lowest_label(compose_cfg):
+    cfg = compose_cfg("train", [*TINY_DATA, "stage=vq", "model=tiny"])
+    OmegaConf.resolve(cfg)
+    stage = build_module(cfg.stage.module).eval()
+    torch.manual_seed(0)
+    rot6d = axis_angle_to_rot6d(0.2 * torch.randn(3, 16, 24, 3))
+    multi_hot = torch.tensor([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    length = torch.tensor([16, 12, 9])
+    mask = torch.arange(16) < length[:, None]
+    batch = MotionBatch(
+        rot6d, 0.1 * torch.randn(3, 16, 3), mask, multi_hot, length, torch.arange(3), 20.0
+    )
+    results = evaluate_reconstruction(stage, [batch], ["a", "b", "c"])
+    assert [results["per_class"][n]["clips"] for n in "abc"] == [1, 1, 1]
+    with torch.no_grad():
+        out = stage(batch)
+        joints = forward_kinematics_matrix(out.rotmat, out.trans)
+    for clip, name in zip((1, 0, 2), "abc", strict=True):  # clip 1 files under a, clip 0 under b
+        expected = ReconstructionError(1)
+        expected.update(
+            joints[clip : clip + 1],
+            target_joints(batch)[clip : clip + 1],
+            mask[clip : clip + 1],
+            torch.zeros(1, dtype=torch.long),
+        )
+        assert results["per_class"][name]["mpjpe_mm"] == pytest.approx(
+            float(expected.compute()["mpjpe_mm"]), rel=1e-6
+        )
+    assert results["num_frames"] == 16 + 12 + 9 and results["bypass"] is False

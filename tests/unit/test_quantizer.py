@@ -68,6 +68,19 @@ def test_bypass_passes_the_latent_on_and_still_counts_and_updates():
     assert torch.equal(bypass.codebook, plain.codebook) and torch.equal(bypass.usage, plain.usage)
 
 
+def test_bypass_keeps_the_codebook_term_of_a_loss_updated_codebook():
+    torch.manual_seed(2)
+    q = make(dim=4, num_codebooks=2, codebook_size=3, update="loss", bypass=True).train()
+    z = torch.randn(2, 5, 4, requires_grad=True)
+    out = q(z)
+    codes = q.lookup(out.indices).detach()
+    expected = (z.detach() - codes).pow(2).mean()  # the codebook term alone, no commitment
+    assert out.quantized is z and out.loss.item() == pytest.approx(expected.item(), rel=1e-6)
+    out.loss.backward()
+    assert q.codebook.grad is not None and q.codebook.grad.abs().sum() > 0
+    assert z.grad is None  # the encoder is not pulled toward the codes
+
+
 def test_laplace_smoothing_keeps_unused_codes_finite():
     q = make(dim=2, num_codebooks=1, codebook_size=3, decay=0.0, eps=1e-5)
     q.codebook.copy_(torch.tensor([[[0.0, 0.0], [5.0, 5.0], [9.0, 9.0]]]))

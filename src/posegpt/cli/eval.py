@@ -172,8 +172,8 @@ def evaluate_reconstruction(
     module: VQStage, loader: torch.utils.data.DataLoader, class_names: list[str]
 ) -> dict:
     """The VQ's reconstruction errors (mm) over the clips of ``loader``, overall and per
-    class (a multi-hot clip counts under its first label), and its codebook usage and
-    perplexity over their latent steps."""
+    class (a multi-hot clip counts under its lowest-index label), and its codebook usage
+    and perplexity over their latent steps."""
     quantizer = module.net.quantizer
     device = module.device
     errors = ReconstructionError(len(class_names)).to(device)
@@ -194,6 +194,7 @@ def evaluate_reconstruction(
         "perplexity": float(perplexity),
         "num_clips": int(sum(clips)),
         "num_frames": int(measured["frames"].sum()),
+        "bypass": bool(quantizer.bypass),
         "per_class": {
             name: {
                 "clips": clips[c],
@@ -209,21 +210,42 @@ def score_vq(
     cfg: DictConfig, module: VQStage, stored: dict[str, Any], device: torch.device
 ) -> dict:
     """``ckpt=<vq ckpt>``: the reconstruction errors on ``split`` of its data (or
-    ``data=...``), to metrics.json, metrics.md and the loggers."""
+    ``data=...``, at the VQ's frame rate), to metrics.json, metrics.md and the loggers."""
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else stored["data"]
     datamodule = build_datamodule(data_cfg)
-    datamodule.prepare_data()
-    if not datamodule.has_rotations:
+    datamodule.require_rotations("a VQ")
+    trained = stored["data"]
+    if abs(datamodule.fps - float(trained["fps"])) > 1e-6:
         raise ConfigError(
-            f"{type(datamodule).__name__}: this data has joint positions only (no SMPL "
-            f"rotations), and a VQ reconstructs SMPL poses: {datamodule.joints_only_hint()}"
+            f"data.fps={datamodule.fps:g} differs from the {float(trained['fps']):g} fps "
+            f"the VQ (ckpt={cfg.ckpt}) was trained at"
         )
+    if datamodule.seq_len > module.net.max_frames:
+        raise ConfigError(
+            f"data.seq_len={datamodule.seq_len} exceeds the VQ's "
+            f"model.vq.max_frames={module.net.max_frames}"
+        )
+    if datamodule.seq_len != int(trained["seq_len"]):
+        log.warning(
+            "scoring crops of up to data.seq_len=%d frames; the VQ was trained and "
+            "validated on %d (data.seq_len=%d scores those)",
+            datamodule.seq_len,
+            int(trained["seq_len"]),
+            int(trained["seq_len"]),
+        )
+    datamodule.prepare_data()
     module = module.to(device).eval()
     results = evaluate_reconstruction(
         module, datamodule.eval_dataloader(cfg.split), datamodule.class_names
     )
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
-    markdown = per_class_table(results, datamodule.class_names)
+    markdown = per_class_table(results, datamodule.class_names) + (
+        f"\n\nCodebook usage {results['codebook_usage']:.3f}, perplexity "
+        f"{results['perplexity']:.1f} ({results['num_frames']} frames of {results['num_clips']} "
+        f"clips, split {cfg.split})."
+    )
+    if results["bypass"]:
+        markdown += " Quantizer bypassed (model.vq.quantizer.bypass=true): no quantization."
     out = Path(cfg.out)
     json_path, md_path = write_results(out, results, markdown)
     keys = [*(f"{k}_mm" for k in ERRORS), "codebook_usage", "perplexity"]

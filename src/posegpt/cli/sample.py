@@ -238,11 +238,7 @@ def sample(cfg: DictConfig) -> Path:
             "observed=... continues a motion with a prior: give ckpt=<prior checkpoint>"
         )
     datamodule = build_datamodule(to_primitive(cfg.data))
-    if not datamodule.has_rotations:
-        raise ConfigError(
-            f"{type(datamodule).__name__}: this data has joint positions only, and samples.npz "
-            f"holds SMPL poses: {datamodule.joints_only_hint()}"
-        )
+    datamodule.require_rotations("samples.npz (SMPL poses)")
     datamodule.prepare_data()
     action = resolve_action(cfg.action, datamodule.class_names)
     batch = reference_motions(datamodule, cfg.split, cfg.num_samples, action, cfg.seed)

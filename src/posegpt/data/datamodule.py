@@ -201,6 +201,14 @@ class MotionDataModule(L.LightningDataModule):
         """What to change when a stage needs rotations this data lacks (for the error)."""
         return "use a dataset with SMPL poses"
 
+    def require_rotations(self, needer: str) -> None:
+        """Refuse joints-only data for ``needer`` (what needs SMPL rotations), by name."""
+        if not self.has_rotations:
+            raise ConfigError(
+                f"{type(self).__name__}: this data has joint positions only (no SMPL rotations), "
+                f"and {needer} needs rotations: {self.joints_only_hint()}"
+            )
+
     def _resampled(self, clip: Clip) -> Clip:
         if np.isclose(clip.fps, self.fps):
             return (
@@ -267,11 +275,8 @@ class MotionDataModule(L.LightningDataModule):
                 "itself, and Lightning's DistributedSampler on top would shard it twice"
             )
         module = self.trainer.lightning_module if self.trainer is not None else None
-        if not self.has_rotations and getattr(module, "needs_rotations", module is not None):
-            raise ConfigError(
-                f"{type(self).__name__}: this data has joint positions only (no SMPL rotations), "
-                f"and {type(module).__name__} needs rotations: {self.joints_only_hint()}"
-            )
+        if getattr(module, "needs_rotations", module is not None):
+            self.require_rotations(type(module).__name__)
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
             stage, SPLITS
         )

@@ -62,11 +62,13 @@ class ReconstructionError(Metric):
                 f"ReconstructionError: labels must lie in [0, {self.num_classes}), got "
                 f"{labels.min().item()}..{labels.max().item()}"
             )
-        weight = valid.to(torch.float64)
+        valid = valid.bool()
         errors = joint_errors(pred, true)
-        per_clip = torch.stack([(errors[k].to(torch.float64) * weight).sum(1) for k in ERRORS])
+        per_clip = torch.stack(  # where, not a product: a padded frame's value never enters
+            [torch.where(valid, errors[k].to(torch.float64), 0.0).sum(1) for k in ERRORS]
+        )
         self.sums.index_add_(1, labels, per_clip)
-        self.frames.index_add_(0, labels, weight.sum(1))
+        self.frames.index_add_(0, labels, valid.sum(1).to(torch.float64))
         self.clips.index_add_(0, labels, torch.ones_like(labels))
 
     def compute(self) -> dict[str, torch.Tensor]:

@@ -78,8 +78,9 @@ class ProductQuantizer(nn.Module):
         dead_threshold: usage (moving average of per-step counts) under which a code is dead.
         bypass: a diagnostic: the latent passes on unquantized (a continuous auto-encoder
             of the same size, the bound of what quantization costs). Indices, statistics
-            and codebook updates are as usual and the loss is zero; its indices do not
-            decode what it was trained to decode, so a prior has no use for it.
+            and codebook updates are as usual; there is no commitment term (a learned
+            codebook keeps its own). Its indices do not decode what it was trained to
+            decode, so a prior refuses it.
     """
 
     def __init__(
@@ -210,7 +211,9 @@ class ProductQuantizer(nn.Module):
         codes = self.lookup(indices).view_as(chunks)
         weight = valid[..., None, None].to(z.dtype)
         denom = weight.sum().clamp(min=1) * self.dim
-        loss = self.beta * ((chunks - codes.detach()).pow(2) * weight).sum() / denom
+        loss = z.new_zeros(())
+        if not self.bypass:  # bypassed, the encoder output is not pulled to the codes
+            loss = self.beta * ((chunks - codes.detach()).pow(2) * weight).sum() / denom
         if self.update == "loss":
             loss = loss + ((chunks.detach() - codes).pow(2) * weight).sum() / denom
         if self.training:
@@ -218,5 +221,5 @@ class ProductQuantizer(nn.Module):
         quantized = (chunks + (codes - chunks).detach()).view(b, t, -1)
         perplexity, usage = perplexity_and_usage(counts)
         if self.bypass:
-            return QuantizerOutput(z, indices, loss.new_zeros(()), counts, perplexity, usage)
+            quantized = z
         return QuantizerOutput(quantized, indices, loss, counts, perplexity, usage)

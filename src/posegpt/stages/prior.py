@@ -167,6 +167,12 @@ class PriorStage(FusedClipping, L.LightningModule):
             raise CheckpointError(
                 f"vq_ckpt={path}: a {type(vq).__name__} checkpoint, not a stage=vq one"
             )
+        if vq.net.quantizer.bypass:
+            raise ConfigError(
+                f"vq_ckpt={path}: trained with model.vq.quantizer.bypass=true (no "
+                "quantization), so its indices do not decode what it learnt; train a VQ "
+                "without bypass for a prior"
+            )
         data = config.get("data", {})
         return vq, {"fps": float(data["fps"]), "canonicalize": bool(data.get("canonicalize", True))}
 
