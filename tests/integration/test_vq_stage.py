@@ -94,11 +94,12 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path, cap
     table = (out / "metrics.md").read_text().split("\n\n")[0].splitlines()
     assert table[-1].startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
     assert written["bypass"] is False
-    # other data is scored at the VQ's frame rate and within its length only
+    # other data is scored at the VQ's frame rate and within its length only; a VQ never forecasts
     other = [f"ckpt={last}", "data=synthetic", *TINY_DATA, "device=cpu", f"out={out}"]
     for extra, message in (
         ("data.fps=30", "data.fps=30 differs from the 20 fps the VQ"),
         ("data.seq_len=2000", f"exceeds the VQ's model.vq.max_frames={stage.net.max_frames}"),
+        ("eval.task=forecast", "a VQStage checkpoint cannot forecast"),
     ):
         with pytest.raises(SystemExit):
             evaluate(compose_cfg("eval", [*other, extra]))

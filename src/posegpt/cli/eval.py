@@ -463,16 +463,17 @@ def evaluate(cfg: DictConfig) -> dict:
     device = _device(cfg)
     if cfg.get("ckpt"):
         module, stored = load_stage(cfg.ckpt)
+        if cfg.eval.task == "forecast" and not isinstance(module, ForecastingStage):
+            raise CheckpointError(
+                f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot forecast "
+                "(eval.task=forecast needs a prior)"
+            )
         if isinstance(module, ClassifierStage):
             return score_classifier(cfg, module, stored)
         if isinstance(module, VQStage):
             return score_vq(cfg, module, stored, device)
         name = cfg.get("name") or Path(cfg.ckpt).stem
         if cfg.eval.task == "forecast":
-            if not isinstance(module, ForecastingStage):
-                raise CheckpointError(
-                    f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot forecast"
-                )
             return run_forecast(cfg, module.to(device), stored, name)
         if not isinstance(module, GeneratingStage):
             raise CheckpointError(
