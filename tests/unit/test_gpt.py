@@ -9,7 +9,7 @@ from torch import nn
 from posegpt.errors import ConfigError
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import HEADS, MotionGPT
-from posegpt.models.transformer import DecodingLinear, TransformerBlock
+from posegpt.models.transformer import MKL_ROWS, DecodingLinear, TransformerBlock
 from posegpt.sampling import sample_indices
 from posegpt.utils.optim import parameter_groups
 
@@ -149,9 +149,10 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
     torch.manual_seed(0)
     fast = DecodingLinear(8, 5, bias=bias)
     with torch.no_grad():
-        fast.step(torch.randn(2, 8))
+        fast.step(torch.randn(MKL_ROWS + 1, 8))
         assert (fast._packed is not None) == (fused and torch.backends.mkldnn.is_available())
-        for rows in (1, 3, 70):  # one row, a few, many (each packed for its row count)
+        # one row and a few (float32: the plain product), many (packed for its row count)
+        for rows in (1, 3, 70):
             x, res = torch.randn(rows, 8), torch.randn(rows, 5)
             for gelu, residual in ((False, None), (True, None), (False, res), (True, res)):
                 torch.testing.assert_close(
@@ -214,10 +215,20 @@ def test_bfloat16_decoding_stays_close_to_float32():
             gpt.head.base(gpt.hidden(target[:, :t], cond, cache.length, cache)[:, -1])
             for t in range(7)
         ]
+        assert cache.layers[0].keys.dtype == torch.bfloat16  # stored and attended in bf16
+        # a first chunk of several positions (a prefix) runs in float32 and is stored in
+        # the cache's bfloat16; the steps after it attend it
+        chunked = gpt.new_cache(7, torch.bfloat16)
+        first = gpt.head.base(gpt.hidden(target[:, :3], cond, 0, chunked))
+        rest = [
+            gpt.head.base(gpt.hidden(target[:, :t], cond, chunked.length, chunked)[:, -1])
+            for t in range(4, 7)
+        ]
     cached = torch.stack(steps, 1)
     assert cached.dtype == torch.float32  # the logits are float32 whatever the products
     torch.testing.assert_close(cached, full, atol=0.05, rtol=0)
     assert not torch.allclose(cached, full, atol=1e-6, rtol=0)  # bfloat16 did the products
+    torch.testing.assert_close(torch.cat([first, torch.stack(rest, 1)], 1), full, atol=0.05, rtol=0)
     out = sample_indices(
         gpt, 7, action, length, generator=torch.Generator().manual_seed(0), precision="bf16"
     )

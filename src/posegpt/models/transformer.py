@@ -37,6 +37,11 @@ def attention_mask(
     return mask
 
 
+# Up to this many float32 rows, the plain product (MKL's) is faster than oneDNN's packed
+# one on the CPU: a oneDNN call costs about 30 us more around a product of a few us.
+MKL_ROWS = 8
+
+
 class DecodingLinear(nn.Linear):
     """nn.Linear (same parameters, same state dict) that is faster at incremental decoding.
 
@@ -47,6 +52,8 @@ class DecodingLinear(nn.Linear):
     product are fused into it, and a bfloat16 input is multiplied by bfloat16 weights
     (half the memory traffic, twice the arithmetic rate of CPUs with AVX512-BF16).
     ``forward`` is nn.Linear's, everywhere (training, and the full forward of evaluation).
+    A float32 step of at most ``MKL_ROWS`` rows (batch 1) is the plain product instead,
+    then the activation and the sum: cheaper than the oneDNN call there.
 
     The copy is dropped by a new version of the weight (an in-place change or a load), by a
     change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the fused
@@ -101,13 +108,15 @@ class DecodingLinear(nn.Linear):
         """``residual + act(x @ W.T + b)`` for rows x (N, in); act is the exact GELU when
         ``gelu``, else the identity. The result has x's dtype (float32 or bfloat16)."""
         fused = x.device.type == "cpu" and torch.backends.mkldnn.is_available()
+        if x.dtype == torch.float32 and x.shape[0] <= MKL_ROWS:
+            fused = False
         packed = self._packed_weight(x.dtype, x.shape[0]) if fused else None
         if packed is None:
             out = F.linear(
                 x, self.weight.to(x.dtype), None if self.bias is None else self.bias.to(x.dtype)
             )
             out = F.gelu(out) if gelu else out
-            return out if residual is None else out + residual
+            return out if residual is None else out.add_(residual)
         if residual is not None and not gelu:
             return torch.ops.mkldnn._linear_pointwise.binary(x, residual, packed, self._bias, "add")
         out = torch.ops.mkldnn._linear_pointwise(
@@ -119,12 +128,13 @@ class DecodingLinear(nn.Linear):
 class LayerCache:
     """Keys and values of one attention layer, (B, heads, max_len, head_dim) each.
 
-    Allocated on the first write (with the dtype and device of the keys) and filled in
-    place afterwards, so incremental decoding allocates nothing per step.
+    Allocated on the first write (in ``dtype``, None: the keys' own, on their device) and
+    filled in place afterwards, so incremental decoding allocates nothing per step.
     """
 
-    def __init__(self, max_len: int) -> None:
+    def __init__(self, max_len: int, dtype: torch.dtype | None = None) -> None:
         self.max_len = max_len
+        self.dtype = dtype
         self.length = 0
         self.keys: torch.Tensor | None = None
         self.values: torch.Tensor | None = None
@@ -136,8 +146,8 @@ class LayerCache:
             raise ValueError(f"KV cache: {end} positions exceed its {self.max_len}")
         if self.keys is None:
             shape = (k.shape[0], k.shape[1], self.max_len, k.shape[3])
-            self.keys = k.new_empty(shape)
-            self.values = v.new_empty(shape)
+            self.keys = k.new_empty(shape, dtype=self.dtype or k.dtype)
+            self.values = v.new_empty(shape, dtype=self.dtype or v.dtype)
         self.keys[:, :, start:end] = k
         self.values[:, :, start:end] = v
         self.length = end
@@ -148,12 +158,12 @@ class KVCache:
     """The :class:`LayerCache` of every layer of a causal :class:`TransformerBlock`.
 
     ``dtype``: the precision of single-position steps (:meth:`TransformerLayer.step`: the
-    residual stream, layer norms and products), None for the model's own; bfloat16 is
-    faster on the CPU. Keys, values and attention stay in the model's precision.
+    residual stream, layer norms, products, and the stored keys and values with the
+    attention over them), None for the model's own; bfloat16 is faster on the CPU.
     """
 
     def __init__(self, num_layers: int, max_len: int, dtype: torch.dtype | None = None) -> None:
-        self.layers = [LayerCache(max_len) for _ in range(num_layers)]
+        self.layers = [LayerCache(max_len, dtype) for _ in range(num_layers)]
         self.max_len = max_len
         self.dtype = dtype
 
@@ -194,21 +204,20 @@ class SelfAttention(nn.Module):
         """
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        if cache is not None:
-            k, v = cache.update(k, v)
+        if cache is not None:  # its keys may be stored in another precision (bfloat16 steps)
+            k, v = (t.to(q.dtype) for t in cache.update(k, v))
         out = attention(q, k, v, mask, is_causal, self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
 
     def step(self, h: torch.Tensor, cache: LayerCache, residual: torch.Tensor) -> torch.Tensor:
         """``residual`` plus the attention output of one new position, in eval mode with
-        :class:`DecodingLinear` maps: h (B, width) normalised input, in the step's dtype;
-        keys, values and the attention itself stay in the model's dtype."""
+        :class:`DecodingLinear` maps: h (B, width) normalised input, in the step's dtype,
+        which is the cache's (keys, values and the attention are in it too)."""
         b = h.shape[0]
-        qkv = self.qkv.step(h).to(self.qkv.weight.dtype)
-        q, k, v = qkv.view(b, 3, self.heads, 1, self.head_dim).unbind(1)
+        q, k, v = self.qkv.step(h).view(b, 3, self.heads, 1, self.head_dim).unbind(1)
         keys, values = cache.update(k, v)
         out = F.scaled_dot_product_attention(q, keys, values).view(b, -1)
-        return self.proj.step(out.to(h.dtype), residual=residual)
+        return self.proj.step(out, residual=residual)
 
 
 class TransformerLayer(nn.Module):

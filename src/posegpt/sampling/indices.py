@@ -35,9 +35,10 @@ def sample_indices(
     the conditioned and null-action logits (needs a prior trained with cond_dropout > 0);
     generator makes the draws reproducible. use_cache=False recomputes every position at
     every step (the reference cost the KV cache removes; same results). precision: '32'
-    (the model's own precision) or 'bf16': the cached steps' layers in bfloat16 (faster on
-    CPUs with AVX512-BF16, about 1.2x end to end for the official prior on ours; the
-    logits move by about 1e-2, so the draws of a seed differ from float32's).
+    (the model's own precision) or 'bf16': the cached steps' layers and KV cache in
+    bfloat16 (faster on CPUs with AVX512-BF16: about 1.5x end to end for the official
+    prior at batch 32 on ours, slower at batch 1; the logits move by about 1e-2, so the
+    draws of a seed differ from float32's).
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
