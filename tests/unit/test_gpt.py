@@ -9,7 +9,7 @@ from torch import nn
 from posegpt.errors import ConfigError
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import HEADS, MotionGPT
-from posegpt.models.transformer import MKL_ROWS, DecodingLinear, TransformerBlock
+from posegpt.models.transformer import MKL_ROWS, DecodingLinear, TransformerBlock, layer_norm
 from posegpt.sampling import sample_indices
 from posegpt.utils.optim import parameter_groups
 
@@ -152,6 +152,13 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
         fast.step(torch.randn(MKL_ROWS + 1, 8))
         assert (fast._packed is not None) == (fused and torch.backends.mkldnn.is_available())
         # one row and a few (float32: the plain product), many (packed for its row count)
+        if fused:  # float32 rows up to MKL_ROWS never reach oneDNN (an instance override)
+            packed = fast._packed_weight
+            fast._packed_weight = lambda dtype, rows: (
+                pytest.fail(f"{rows} float32 rows packed")
+                if rows <= MKL_ROWS
+                else packed(dtype, rows)
+            )
         for rows in (1, 3, 70):
             x, res = torch.randn(rows, 8), torch.randn(rows, 5)
             for gelu, residual in ((False, None), (True, None), (False, res), (True, res)):
@@ -168,12 +175,14 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
             torch.testing.assert_close(
                 fast.step(x), linear_reference(fast, x), atol=1e-6, rtol=1e-5
             )
-        # bfloat16 rows: bfloat16 products, within bfloat16's resolution
-        out = fast.step(x.bfloat16(), residual=res.bfloat16())
-        assert out.dtype == torch.bfloat16
-        torch.testing.assert_close(
-            out.float(), linear_reference(fast, x, residual=res), atol=0.1, rtol=0.02
-        )
+        fast.__dict__.pop("_packed_weight", None)
+        # bfloat16 rows (many, and few: oneDNN either way), within bfloat16's resolution
+        for rows_in, res_in in ((x, res), (x[:2], res[:2])):
+            out = fast.step(rows_in.bfloat16(), residual=res_in.bfloat16())
+            assert out.dtype == torch.bfloat16
+            torch.testing.assert_close(
+                out.float(), linear_reference(fast, rows_in, residual=res_in), atol=0.1, rtol=0.02
+            )
     assert fast(x).requires_grad  # forward is nn.Linear's
     assert set(fast.state_dict()) == set(nn.Linear(8, 5, bias=bias).state_dict())
 
@@ -224,6 +233,7 @@ def test_bfloat16_decoding_stays_close_to_float32():
             gpt.head.base(gpt.hidden(target[:, :t], cond, chunked.length, chunked)[:, -1])
             for t in range(4, 7)
         ]
+        assert chunked.layers[0].keys.dtype == torch.bfloat16
     cached = torch.stack(steps, 1)
     assert cached.dtype == torch.float32  # the logits are float32 whatever the products
     torch.testing.assert_close(cached, full, atol=0.05, rtol=0)
@@ -238,6 +248,38 @@ def test_bfloat16_decoding_stays_close_to_float32():
     # "32" is the model's own precision, whatever it is; Hydra's int 32 is accepted
     double = sample_indices(gpt.double(), 7, action, length, precision=32)
     assert double.shape == (3, 7, K)
+
+
+@pytest.mark.parametrize("batch", [1, 12])
+def test_sampling_under_autocast_draws_what_it_draws_without(batch):
+    """A bf16-mixed validation step samples inside autocast: precision= decides, not it."""
+    gpt = tiny_gpt("independent", "sum", cond_dropout=0.1).eval()
+    action, length = torch.arange(batch) % 5, torch.full((batch,), 12)
+    for precision in ("32", "bf16"):
+        draws = []
+        for autocast in (False, True):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+                draws.append(
+                    sample_indices(
+                        gpt,
+                        6,
+                        action,
+                        length,
+                        guidance=2.0,
+                        generator=torch.Generator().manual_seed(0),
+                        precision=precision,
+                    )
+                )
+        assert torch.equal(*draws), precision
+
+
+def test_layer_norm_casts_its_parameters_off_the_cpu_only():
+    norm = nn.LayerNorm(8)
+    x = torch.randn(3, 8).bfloat16()
+    assert layer_norm(norm, x).dtype == torch.bfloat16  # the CPU kernel takes mixed dtypes
+    torch.testing.assert_close(layer_norm(norm, x), norm(x))
+    meta = layer_norm(norm.to("meta"), x.to("meta"))  # a non-CPU device: parameters cast
+    assert meta.dtype == torch.bfloat16 and meta.shape == (3, 8)
 
 
 @pytest.mark.parametrize(

@@ -71,6 +71,18 @@ def test_reconstruction_error_is_frame_weighted_per_class_over_updates():
         assert math.isnan(per_class[3])  # class 3 has no clips
 
 
+def test_a_nan_in_a_padded_frame_never_reaches_the_errors():
+    pred, true, valid = _batch(4)
+    valid[0, -1] = False  # a padded frame holding NaN (0 * NaN would be NaN)
+    pred[0, -1] = float("nan")
+    clean, dirty = ReconstructionError(num_classes=2), ReconstructionError(num_classes=2)
+    labels = torch.tensor([0, 1, 0, 1, 0])
+    clean.update(torch.nan_to_num(pred), true, valid, labels)
+    dirty.update(pred, true, valid, labels)
+    for key, value in dirty.compute().items():
+        assert torch.equal(value, clean.compute()[key]), key
+
+
 def test_reconstruction_error_rejects_labels_outside_its_classes():
     pred, true, valid = _batch(3)
     with pytest.raises(ValueError, match=r"labels must lie in \[0, 3\), got 0\.\.3"):

@@ -218,8 +218,6 @@ class ProductQuantizer(nn.Module):
             loss = loss + ((chunks.detach() - codes).pow(2) * weight).sum() / denom
         if self.training:
             self._update(valid_chunks, flat_idx, counts)
-        quantized = (chunks + (codes - chunks).detach()).view(b, t, -1)
+        quantized = z if self.bypass else (chunks + (codes - chunks).detach()).view(b, t, -1)
         perplexity, usage = perplexity_and_usage(counts)
-        if self.bypass:
-            quantized = z
         return QuantizerOutput(quantized, indices, loss, counts, perplexity, usage)

@@ -52,8 +52,9 @@ class DecodingLinear(nn.Linear):
     product are fused into it, and a bfloat16 input is multiplied by bfloat16 weights
     (half the memory traffic, twice the arithmetic rate of CPUs with AVX512-BF16).
     ``forward`` is nn.Linear's, everywhere (training, and the full forward of evaluation).
-    A float32 step of at most ``MKL_ROWS`` rows (batch 1) is the plain product instead,
-    then the activation and the sum: cheaper than the oneDNN call there.
+    A float32 step of at most ``MKL_ROWS`` rows (a batch of up to 8, 4 with guidance) is
+    the plain product instead, then the activation and the sum: cheaper than the oneDNN
+    call there.
 
     The copy is dropped by a new version of the weight (an in-place change or a load), by a
     change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the fused
@@ -205,7 +206,7 @@ class SelfAttention(nn.Module):
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
         if cache is not None:  # its keys may be stored in another precision (bfloat16 steps)
-            k, v = (t.to(q.dtype) for t in cache.update(k, v))
+            k, v = (stored.to(q.dtype) for stored in cache.update(k, v))
         out = attention(q, k, v, mask, is_causal, self.dropout if self.training else 0.0)
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
 
@@ -218,6 +219,20 @@ class SelfAttention(nn.Module):
         keys, values = cache.update(k, v)
         out = F.scaled_dot_product_attention(q, keys, values).view(b, -1)
         return self.proj.step(out, residual=residual)
+
+
+def layer_norm(norm: nn.LayerNorm, x: torch.Tensor) -> torch.Tensor:
+    """``norm(x)`` in x's dtype: the CPU kernel takes float32 parameters with a bfloat16
+    input, the CUDA one wants them in the input's dtype (cast here, off the CPU only)."""
+    if norm.weight is None or x.dtype == norm.weight.dtype or x.device.type == "cpu":
+        return norm(x)
+    return F.layer_norm(
+        x,
+        norm.normalized_shape,
+        norm.weight.to(x.dtype),
+        None if norm.bias is None else norm.bias.to(x.dtype),
+        norm.eps,
+    )
 
 
 class TransformerLayer(nn.Module):
@@ -253,9 +268,9 @@ class TransformerLayer(nn.Module):
 
     def step(self, x: torch.Tensor, cache: LayerCache) -> torch.Tensor:
         """The update of one new position x (B, width), as :meth:`forward` computes it in
-        eval mode, with fewer and fused operations, in x's dtype (attention excepted)."""
-        x = self.attn.step(self.ln1(x), cache, residual=x)
-        return self.ff[2].step(self.ff[0].step(self.ln2(x), gelu=True), residual=x)
+        eval mode, with fewer and fused operations, in x's dtype."""
+        x = self.attn.step(layer_norm(self.ln1, x), cache, residual=x)
+        return self.ff[2].step(self.ff[0].step(layer_norm(self.ln2, x), gelu=True), residual=x)
 
 
 class TransformerBlock(nn.Module):

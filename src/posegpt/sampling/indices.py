@@ -38,7 +38,7 @@ def sample_indices(
     (the model's own precision) or 'bf16': the cached steps' layers and KV cache in
     bfloat16 (faster on CPUs with AVX512-BF16: about 1.5x end to end for the official
     prior at batch 32 on ours, slower at batch 1; the logits move by about 1e-2, so the
-    draws of a seed differ from float32's).
+    draws of a seed differ from float32's). An enclosing autocast is switched off.
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
@@ -56,7 +56,8 @@ def sample_indices(
     pick = Picker(temperature, top_k, top_p, guidance, generator)
     dtype = decoding_dtype(precision)
     device = gpt.start.device
-    with evaluating(gpt):
+    # autocast off (a validation step under bf16-mixed samples too): precision= decides
+    with evaluating(gpt), torch.autocast(device.type, enabled=False):
         cond = gpt.condition(action, length, b)
         if pick.guided:
             drop = torch.ones(b, dtype=torch.bool, device=device)
