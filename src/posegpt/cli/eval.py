@@ -215,11 +215,7 @@ def score_vq(
     datamodule = build_datamodule(data_cfg)
     datamodule.require_rotations("a VQ")
     trained = stored["data"]
-    if abs(datamodule.fps - float(trained["fps"])) > 1e-6:
-        raise ConfigError(
-            f"data.fps={datamodule.fps:g} differs from the {float(trained['fps']):g} fps "
-            f"the VQ (ckpt={cfg.ckpt}) was trained at"
-        )
+    datamodule.require_fps(float(trained["fps"]), f"the VQ (ckpt={cfg.ckpt})")
     if datamodule.seq_len > module.net.max_frames:
         raise ConfigError(
             f"data.seq_len={datamodule.seq_len} exceeds the VQ's "

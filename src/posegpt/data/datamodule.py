@@ -209,6 +209,13 @@ class MotionDataModule(L.LightningDataModule):
                 f"and {needer} needs rotations: {self.joints_only_hint()}"
             )
 
+    def require_fps(self, fps: float, trained: str) -> None:
+        """Refuse a frame rate other than ``fps``, the one ``trained`` (a model) was trained at."""
+        if abs(self.fps - fps) > 1e-6:
+            raise ConfigError(
+                f"data.fps={self.fps:g} differs from the {fps:g} fps {trained} was trained at"
+            )
+
     def _resampled(self, clip: Clip) -> Clip:
         if np.isclose(clip.fps, self.fps):
             return (

@@ -182,11 +182,8 @@ class PriorStage(FusedClipping, L.LightningModule):
         return self.hparams.vq_data["fps"]
 
     def _check_data(self, datamodule: MotionDataModule) -> None:
-        vq_fps, factor = self.fps, self.vq.net.downsample
-        if abs(datamodule.fps - vq_fps) > 1e-6:
-            raise ConfigError(
-                f"data.fps={datamodule.fps:g} differs from the {vq_fps:g} fps the VQ (vq_ckpt) was trained at"
-            )
+        factor = self.vq.net.downsample
+        datamodule.require_fps(self.fps, "the VQ (vq_ckpt)")
         if datamodule.seq_len > self.gpt.max_frames:
             raise ConfigError(
                 f"data.seq_len={datamodule.seq_len} exceeds model.prior.max_frames={self.gpt.max_frames}"
