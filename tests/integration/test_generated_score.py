@@ -26,7 +26,7 @@ class GeneratingToy(L.LightningModule):
 
     def validation_step(self, batch, batch_idx):
         joints, length, action = batch
-        if not self.generated_score.has_real:
+        if not self.generated_score.real_complete:
             self.generated_score.update(joints, length, real=True)
         self.generated_score.update(joints + self.offset.detach() + 0.5, length, action)
 

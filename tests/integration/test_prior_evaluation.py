@@ -4,6 +4,7 @@ and forecasting protocols (the seams of posegpt.metrics.protocol)."""
 
 import json
 
+import lightning as L
 import pytest
 import torch
 
@@ -11,12 +12,15 @@ from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
+from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
 from posegpt.stages import prior as prior_module
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import prior_overrides
+from tests.evaluation_helpers import tiny_evaluator
+from tests.integration.test_prior_stage import TINY_PRIOR
 
 
 def test_generated_motions_are_scored_in_training_and_select_checkpoints(scored_prior):
@@ -143,3 +147,38 @@ def test_eval_py_scores_a_prior_checkpoint(
     stored = json.loads((out / "metrics.json").read_text())
     assert set(stored["metrics"]) == {"ade", "fde", "apd"} and stored["num_inputs"] == 12
     assert stored["metrics"]["ade"]["mean"] > 0 and stored["metrics"]["apd"]["mean"] > 0
+
+
+@pytest.mark.parametrize("score_batches", [None, 2])
+def test_val_fid_scores_every_scored_clip_against_the_same_real_clips(tiny_vq_ckpt, score_batches):
+    """val/fid: the real set is the clips the generated set copies labels and lengths from,
+    all of them, and it is not added again at later scorings."""
+    stage = PriorStage(
+        {**TINY_PRIOR, "max_frames": 64, "max_steps": 32},
+        str(tiny_vq_ckpt),
+        num_classes=12,
+        score_batches=score_batches,
+    )
+    stage.generated_score = GeneratedMotionScore(tiny_evaluator(num_classes=12))
+    counts = []
+    compute = stage.generated_score.compute
+
+    def counting_compute():
+        fid = stage.generated_score.fid
+        counts.append((int(fid.real_count), int(fid.gen_count)))
+        return compute()
+
+    stage.generated_score.compute = counting_compute
+    _, config = load_stage(tiny_vq_ckpt)
+    datamodule = build_datamodule(config["data"])
+    datamodule.eval_batch_size = 4  # several batches, so the first alone would show
+    trainer = L.Trainer(
+        accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False
+    )
+    for _ in range(2):
+        trainer.validate(stage, datamodule=datamodule, verbose=False)
+    clips = len(datamodule.dataset("val"))
+    batch = datamodule.eval_batch_size
+    scored = clips if score_batches is None else min(clips, score_batches * batch)
+    assert clips > 2 * batch
+    assert counts == [(scored, scored), (scored, scored)]

@@ -5,12 +5,16 @@ For a stage that generates a small set every few validation epochs (the prior)::
     # __init__ (evaluator: a MotionEvaluator, or its config dict with _target_)
     self.generated_score = GeneratedMotionScore(evaluator, multi_label=multi_label)
     # validation_step
-    if not self.generated_score.has_real:            # real features once, kept across resets
+    if not self.generated_score.real_complete:       # every batch's real clips, once
         self.generated_score.update(batch.joints(), batch.length, real=True)
     self.generated_score.update(joints, batch.length, batch.action)    # generated
     # on_validation_epoch_end
     self.log_dict({f"val/{k}": v for k, v in self.generated_score.compute().items()})
     self.generated_score.reset()                      # val/fid, val/accuracy_generated
+
+The real set is every scored batch's clips, added during the first scoring epoch and
+kept across resets (they do not change); :attr:`~GeneratedMotionScore.real_complete` turns
+true at the reset that ends that epoch, not after its first batch.
 
 The evaluator stays frozen in eval mode and out of the stage's checkpoints (it is held
 outside the module tree and follows the inputs' device); the metric states are sums, so
@@ -64,15 +68,18 @@ class GeneratedMotionScore(nn.Module):
         self.pad_short = pad_short
         self.fid = FrechetDistance(evaluator.feature_dim, reset_real_features=not keep_real)
         self.accuracy = label_accuracy(evaluator.num_classes, multi_label)
+        self._real_complete = False
 
     @property
     def evaluator(self) -> MotionEvaluator:
         return self._evaluator
 
     @property
-    def has_real(self) -> bool:
-        """Whether this process has added real motions since the last full reset."""
-        return int(self.fid.real_count) > 0
+    def real_complete(self) -> bool:
+        """Whether this process's real set is complete: real motions were added and a
+        :meth:`reset` that keeps them has passed since (the end of the epoch that added
+        them). Until then, every batch adds its real clips."""
+        return self._real_complete
 
     def update(
         self,
@@ -98,5 +105,7 @@ class GeneratedMotionScore(nn.Module):
 
     def reset(self, real: bool = False) -> None:
         """Drop the generated motions (and the real ones with ``real=True`` or ``keep_real=False``)."""
+        drop_real = real or self.fid.reset_real_features
+        self._real_complete = not drop_real and int(self.fid.real_count) > 0
         self.fid.reset(real=True if real else None)
         self.accuracy.reset()

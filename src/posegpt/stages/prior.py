@@ -305,11 +305,12 @@ class PriorStage(FusedClipping, L.LightningModule):
 
     def _score_batch(self, batch: MotionBatch, batch_idx: int) -> None:
         """Generate a motion for every clip of the batch (its label and length) and add
-        both to the score; the real clips only the first time (they do not change). The
+        both to the score; the real clips at the first scoring only, every scored batch's
+        (they do not change), so the real and generated sets are the same clips. The
         seed depends on the batch and the process only, so every scoring draws the same
         dice and the score moves with the model alone."""
         score = self.generated_score
-        if not score.has_real:
+        if not score.real_complete:
             score.update(batch.joints(), batch.length, real=True)
         seed = int(np.random.SeedSequence([self.global_rank, batch_idx]).generate_state(1)[0] >> 1)
         joints = self.motion_generator()(batch.action, batch.length, seed)
