@@ -155,3 +155,19 @@ def test_quantizer_and_outputs_stay_float32_under_autocast():
     assert out.rotmat.dtype == torch.float32 and out.trans.dtype == torch.float32
     with pytest.raises(ValueError, match="indices"):
         model.quantizer.lookup(torch.full((1, 2, 2), -1))
+
+
+def test_encoding_under_bf16_autocast_gives_the_float32_indices():
+    """Validation and data.tokens=online encode under the trainer's autocast; the token
+    cache encodes in float32: both must give the same indices."""
+    torch.manual_seed(0)
+    model = tiny(quantizer={"codebook_size": 64})
+    rot, trans = motion(b=8, t=64)
+    valid = torch.ones(8, 64, dtype=torch.bool)
+    model(rot, trans, valid)  # codebooks initialised from these latents: close codes
+    model.eval()
+    expected, mask = model.encode(rot, trans, valid)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        indices, bf16_mask = model.encode(rot, trans, valid)
+    assert torch.equal(bf16_mask, mask)
+    assert torch.equal(indices, expected)

@@ -132,6 +132,14 @@ class ProductQuantizer(nn.Module):
             + book.pow(2).sum(-1)
         )
 
+    def nearest(self, z: torch.Tensor) -> torch.Tensor:
+        """Indices (..., K) of the nearest codes to latents (..., D): the one code search
+        of :meth:`forward` and of encoding, in float32 whatever the autocast context (bf16
+        distances lose near ties, so tokens would depend on the precision)."""
+        with torch.autocast(z.device.type, enabled=False):
+            chunks = z.detach().float().unflatten(-1, (self.num_codebooks, self.code_dim))
+            return self.distances(chunks).argmin(-1)
+
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
         """Codes for indices (..., K) -> (..., D); indices outside [0, V) are an error."""
         if indices.numel() and (indices.min() < 0 or indices.max() >= self.codebook_size):
@@ -199,7 +207,7 @@ class ProductQuantizer(nn.Module):
         valid_chunks = chunks[valid].detach().float()
         if self.training and not bool(self.initialized):
             self._initialize(valid_chunks)
-        indices = self.distances(chunks.detach()).argmin(-1)
+        indices = self.nearest(z)
         flat_idx = indices[valid]
         counts = (
             F.one_hot(flat_idx, self.codebook_size).sum(0).float()

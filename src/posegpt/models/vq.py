@@ -240,12 +240,14 @@ class MotionVQ(nn.Module):
     def encode(
         self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Indices (B, T/f, K) and their mask (B, T/f)."""
-        z, latent_valid = self.encode_latent(motion_features(rot6d, trans), valid)
-        indices = self.quantizer.distances(
-            z.view(*z.shape[:2], self.quantizer.num_codebooks, -1)
-        ).argmin(-1)
-        return indices, latent_valid
+        """Indices (B, T/f, K) and their mask (B, T/f), in float32 whatever the autocast
+        context: validation and ``data.tokens=online`` encode under the trainer's autocast,
+        the token cache outside it, and both must give the same tokens."""
+        with torch.autocast(rot6d.device.type, enabled=False):
+            z, latent_valid = self.encode_latent(
+                motion_features(rot6d.float(), trans.float()), valid
+            )
+            return self.quantizer.nearest(z), latent_valid
 
     def decode(
         self, indices: torch.Tensor, latent_valid: torch.Tensor, num_frames: int
