@@ -11,6 +11,8 @@ from collections.abc import Callable
 
 import torch
 
+from posegpt.utils.precision import bf16_emulated
+
 
 def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
     """Median wall-clock seconds of fn() over repeats, after warm-up calls."""
@@ -29,7 +31,24 @@ def machine() -> dict:
     return {"cpus": os.cpu_count(), "platform": platform.platform(), "torch": torch.__version__}
 
 
-def matmul_gflops() -> float:
-    """GFLOP/s of a 2048 x 2048 fp32 matmul now (median of 10)."""
-    a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
+def matmul_gflops(dtype: torch.dtype = torch.float32) -> float:
+    """GFLOP/s of a 2048 x 2048 matmul in ``dtype`` now (median of 10)."""
+    a, m = torch.randn(2048, 2048, dtype=dtype), torch.randn(2048, 2048, dtype=dtype)
     return round(2 * 2048**3 / timed(lambda: a @ m, 10) / 1e9, 1)
+
+
+def bf16_skipped() -> str | None:
+    """Why this machine's bfloat16 timings are skipped, for the JSON (None: they run). A
+    CPU that only emulates bf16 takes about a minute per 2048 x 2048 product, so its bf16
+    runs would take hours and time nothing a user should run there."""
+    if not bf16_emulated("cpu"):
+        return None
+    return (
+        "skipped: bfloat16 is emulated on this CPU (torch.ops.mkldnn."
+        "_is_mkldnn_bf16_supported() is False), hundreds of times slower than float32"
+    )
+
+
+def bf16_matmul_gflops() -> float | None:
+    """GFLOP/s of a 2048 x 2048 bf16 matmul now; None where bf16 is emulated."""
+    return None if bf16_skipped() else matmul_gflops(torch.bfloat16)

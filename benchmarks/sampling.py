@@ -14,7 +14,9 @@
 
 Weights are random (the cost does not depend on them); every timing is the best of
 ``--repeats`` runs, the runs of the variants interleaved so a noisy machine slows them
-alike. Prints and writes benchmarks/results/sampling.json.
+alike. On a CPU that only emulates bfloat16 (AVX2 only) the bf16 runs are skipped (their
+figures are null) and the JSON's ``bf16`` says so; elsewhere it reads ``native``. Prints and
+writes benchmarks/results/sampling.json.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import time
 from pathlib import Path
 
 import torch
+from common import bf16_skipped
 from omegaconf import OmegaConf
 
 from posegpt.models.gpt import MotionGPT
@@ -68,6 +71,16 @@ def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True, preci
     return run
 
 
+def official_runs(official: MotionGPT) -> dict:
+    """The cached runs of the official recipe: batch 32 and 1, in float32 and (where the
+    CPU has native bfloat16) with ``precision=bf16``."""
+    runs = {"batch32": runner(official, 32, 32), "batch1": runner(official, 1, 32)}
+    if bf16_skipped() is None:
+        runs["batch32_bf16"] = runner(official, 32, 32, precision="bf16")
+        runs["batch1_bf16"] = runner(official, 1, 32, precision="bf16")
+    return runs
+
+
 def best_of(runs: dict, repeats: int) -> dict[str, float]:
     """Best wall-clock seconds of each closure, over interleaved repeats (after a warm-up)."""
     for run in runs.values():
@@ -105,15 +118,7 @@ def main() -> None:
         {"uncached": runner(paper_ar, 32, 64, False)}, args.uncached_repeats
     )["uncached"]
     official = build("official")
-    off = best_of(
-        {
-            "batch32": runner(official, 32, 32),
-            "batch1": runner(official, 1, 32),
-            "batch32_bf16": runner(official, 32, 32, precision="bf16"),
-            "batch1_bf16": runner(official, 1, 32, precision="bf16"),
-        },
-        args.repeats,
-    )
+    off = best_of(official_runs(official), args.repeats)
     off["batch32_uncached"] = best_of(
         {"u": runner(official, 32, 32, False)}, max(args.uncached_repeats, 2)
     )["u"]
@@ -124,6 +129,7 @@ def main() -> None:
         "benchmark": "prior_sampling",
         "threads": args.threads,
         "dtype": "float32",
+        "bf16": bf16_skipped() or "native",
         "machine": {
             "cpus": os.cpu_count(),
             "platform": platform.platform(),
@@ -150,8 +156,8 @@ def main() -> None:
             "head": "independent",
             "batch32_s": round(off["batch32"], 4),
             "batch1_s": round(off["batch1"], 4),
-            "batch32_bf16_s": round(off["batch32_bf16"], 4),
-            "batch1_bf16_s": round(off["batch1_bf16"], 4),
+            "batch32_bf16_s": _rounded(off.get("batch32_bf16")),
+            "batch1_bf16_s": _rounded(off.get("batch1_bf16")),
             "batch32_uncached_s": round(off["batch32_uncached"], 4),
             "targets_s": {"batch32": 0.14, "batch1": 0.05},
             "reference_full_recompute_s": {"batch32": 1.43, "batch1": 0.17},
@@ -161,6 +167,10 @@ def main() -> None:
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+def _rounded(seconds: float | None) -> float | None:
+    return None if seconds is None else round(seconds, 4)
 
 
 def _timed(fn) -> float:

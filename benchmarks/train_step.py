@@ -19,19 +19,19 @@ backward and the optimizer step the stage configures (weight-decay groups), in t
 
 Both time 2048x2048 matmuls (fp32, and bf16 for the VQ) in the same run for scale, and
 print the medians and the achieved GFLOP/s of the step (from the forward FLOPs counted by
-torch, times three).
+torch, times three). On a CPU that only emulates bfloat16 (AVX2 only), the bf16 timings
+are skipped (``--precision bf16-mixed`` writes no step time) and the JSON's ``bf16`` says
+so; elsewhere it reads ``native``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 from pathlib import Path
 
 import torch
-from common import machine, matmul_gflops, timed
+from common import bf16_matmul_gflops, bf16_skipped, machine, matmul_gflops, timed
 from omegaconf import OmegaConf
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -118,16 +118,27 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
+    suffix = "" if args.precision == "32" else "_bf16"
+    name = f"train_step_prior_{args.model}" if args.stage == "prior" else f"train_step_{args.model}"
+    out = args.out or RESULTS / f"{name}{suffix}.json"
+    skipped = bf16_skipped()
+    if args.precision != "32" and skipped:
+        write(
+            {
+                "benchmark": f"{args.stage}_train_step",
+                "model": args.model,
+                "precision": args.precision,
+                "bf16": skipped,
+                "machine": machine(),
+            },
+            out,
+        )
+        return
     conf = OmegaConf.to_container(
         OmegaConf.load(ROOT / "conf" / "model" / f"{args.model}.yaml"), resolve=True
     )
     if args.stage == "prior":
-        result = prior_step(args, conf)
-        print(json.dumps(result, indent=2))
-        suffix = "" if args.precision == "32" else "_bf16"
-        out = args.out or RESULTS / f"train_step_prior_{args.model}{suffix}.json"
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2) + "\n")
+        write({**prior_step(args, conf), "bf16": skipped or "native"}, out)
         return
     args.batch = args.batch or 64
     net = conf["vq"]
@@ -172,10 +183,6 @@ def main() -> None:
     stage.eval()
     encode_s = timed(encode, args.repeats)
     decode_s = timed(decode, args.repeats)
-    a, m = torch.randn(2048, 2048), torch.randn(2048, 2048)
-    matmul_s = timed(lambda: a @ m, 10)
-    a16, m16 = a.bfloat16(), m.bfloat16()
-    matmul16_s = timed(lambda: a16 @ m16, 10)
     result = {
         "benchmark": "vq_train_step",
         "model": args.model,
@@ -185,22 +192,22 @@ def main() -> None:
         "precision": args.precision,
         "optimizer": "Adam (fused)" if optimizer.defaults.get("fused") else "Adam (foreach)",
         "parameters": sum(p.numel() for p in stage.parameters()),
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "torch": torch.__version__,
-        },
+        "machine": machine(),
         "train_step_s": round(step_s, 4),
         "encode_s": round(encode_s, 4),
         "decode_s": round(decode_s, 4),
         "forward_gflop": round(forward_flops / 1e9, 2),
         "train_step_gflops_per_s": round(3 * forward_flops / step_s / 1e9, 1),
-        "matmul_2048_gflops_per_s": round(2 * 2048**3 / matmul_s / 1e9, 1),
-        "matmul_2048_bf16_gflops_per_s": round(2 * 2048**3 / matmul16_s / 1e9, 1),
+        "matmul_2048_gflops_per_s": matmul_gflops(),
+        "matmul_2048_bf16_gflops_per_s": bf16_matmul_gflops(),
+        "bf16": skipped or "native",
     }
+    write(result, out)
+
+
+def write(result: dict, out: Path) -> None:
+    """Print ``result`` and write it to ``out`` as JSON."""
     print(json.dumps(result, indent=2))
-    suffix = "" if args.precision == "32" else "_bf16"
-    out = args.out or ROOT / "benchmarks" / "results" / f"train_step_{args.model}{suffix}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
 

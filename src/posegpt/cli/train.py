@@ -22,6 +22,7 @@ from posegpt.utils.callbacks import ConfigInCheckpoint
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
 from posegpt.utils.dashboards import best_values, finishing_wandb
+from posegpt.utils.precision import training_precision
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +102,12 @@ def train(cfg: DictConfig) -> dict[str, float]:
     callbacks = [*build_group(cfg.get("callbacks")), ConfigInCheckpoint(to_primitive(cfg))]
     if not loggers:  # logger=none: nothing to report learning rates to
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    trainer: L.Trainer = instantiate(
+        cfg.trainer,
+        callbacks=callbacks,
+        logger=loggers or False,
+        precision=training_precision(cfg.trainer.precision, cfg.trainer.accelerator),
+    )
     with finishing_wandb(trainer.loggers, trainer.is_global_zero):
         for logger in trainer.loggers:
             logger.log_hyperparams(flat_config(cfg))

@@ -8,6 +8,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import Picker, decoding_dtype
 from posegpt.utils.modes import evaluating
+from posegpt.utils.precision import bf16_emulated, warn_bf16_fallback
 
 
 @torch.inference_mode()
@@ -38,7 +39,9 @@ def sample_indices(
     (the model's own precision) or 'bf16': the cached steps' layers and KV cache in
     bfloat16 (faster on CPUs with AVX512-BF16: about 1.5x end to end for the official
     prior at batch 32 on ours, slower at batch 1; the logits move by about 1e-2, so the
-    draws of a seed differ from float32's). An enclosing autocast is switched off.
+    draws of a seed differ from float32's; float32, with a warning, on a CPU that only
+    emulates bfloat16: see :mod:`posegpt.utils.precision`). An enclosing autocast is
+    switched off.
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
@@ -56,6 +59,9 @@ def sample_indices(
     pick = Picker(temperature, top_k, top_p, guidance, generator)
     dtype = decoding_dtype(precision)
     device = gpt.start.device
+    if dtype == torch.bfloat16 and bf16_emulated(device):
+        warn_bf16_fallback(f"precision={precision}")
+        dtype = None
     # autocast off (a validation step under bf16-mixed samples too): precision= decides
     with evaluating(gpt), torch.autocast(device.type, enabled=False):
         cond = gpt.condition(action, length, b)
