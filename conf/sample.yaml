@@ -19,7 +19,8 @@ num_samples: 8
 # Action name or id (a list sets several labels on multi-label data); null: every action
 # in turn.
 action: null
-# Frames per generated motion; null: the prior's training crop length (its data.seq_len).
+# Frames per generated motion; null: the prior's training crop length (its data.seq_len),
+# which is also the most it generates (past it its embeddings are untrained).
 length: null
 # An npz motion to continue: `poses` (T, 72) axis-angle or `rot6d` (T, 24, 6), `trans`
 # (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.

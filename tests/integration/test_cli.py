@@ -206,7 +206,7 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     for overrides, message in (
         ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
         ([f"ckpt={prior}", "guidance=-1"], "guidance must be non-negative"),
-        ([f"ckpt={prior}", "length=400"], "length 400 exceeds what the models cover"),
+        ([f"ckpt={prior}", "length=400"], "400 frames exceed the 32 the prior was trained on"),
         ([f"ckpt={prior}", "observed_frames=3"], "observed_frames needs observed="),
         ([f"ckpt={prior}", "action=[walk,run]"], "this data has one label per clip"),
         ([f"ckpt={prior}", "top_p=0"], "top_p must be in"),

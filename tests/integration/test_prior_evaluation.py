@@ -18,8 +18,9 @@ from posegpt.stages import prior as prior_module
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
-from tests.conftest import prior_overrides
+from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import tiny_evaluator
+from tests.integration.test_eval_protocol import REAL_SKATING_CM_S, SCORES
 from tests.integration.test_prior_stage import TINY_PRIOR
 
 
@@ -124,7 +125,10 @@ def test_eval_py_scores_a_prior_checkpoint(
     )
     stored = json.loads((out / "metrics.json").read_text())
     for section in ("metrics", "real"):
-        assert set(stored[section]) == {"fid", "accuracy", "diversity", "multimodality"}
+        assert set(stored[section]) == SCORES
+        assert 0 < stored[section]["contact_fraction"]["mean"] <= 1
+        assert stored[section]["foot_skating_cm_s"]["mean"] > 0
+    assert stored["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
     assert stored["metrics"]["fid"]["mean"] > 0 and results["num_samples"] == 16
     assert "| last |" in (out / "metrics.md").read_text()
     assert stored["config"]["eval"]["sampling"]["top_p"] == 0.9
@@ -182,3 +186,72 @@ def test_val_fid_scores_every_scored_clip_against_the_same_real_clips(tiny_vq_ck
     scored = clips if score_batches is None else min(clips, score_batches * batch)
     assert clips > 2 * batch
     assert counts == [(scored, scored), (scored, scored)]
+
+
+def test_the_trained_length_is_kept_and_longer_requests_are_refused(scored_prior, tmp_path):
+    run, _ = scored_prior
+    ckpt = run / "checkpoints" / "last.ckpt"
+    assert read_checkpoint(ckpt)["hyper_parameters"]["trained_frames"] == 32  # data.seq_len
+    stage, _ = load_stage(ckpt)
+    assert stage.trained_frames == 32 < stage.gpt.max_frames
+    action = torch.tensor([0, 3])
+    motion = stage.sample_motions(action, torch.tensor([32, 20]))
+    assert motion.rotmat.shape[1] == 32
+    with pytest.raises(ConfigError, match="33 frames exceed the 32 the prior was trained on"):
+        stage.sample_motions(action, torch.tensor([33, 20]))
+    with pytest.raises(ConfigError, match="the 32 the prior was trained on"):
+        stage.motion_generator()(action, torch.tensor([20, 40]), 0)
+
+    # a checkpoint from before the length was kept loads, accepts up to max_frames, warns
+    old = read_checkpoint(ckpt)
+    del old["hyper_parameters"]["trained_frames"]
+    torch.save(old, tmp_path / "old.ckpt")
+    stage, _ = load_stage(tmp_path / "old.ckpt")
+    assert stage.trained_frames is None
+    with pytest.warns(UserWarning, match="no trained length"):
+        motion = stage.sample_motions(action, torch.tensor([40, 20]))
+    assert motion.rotmat.shape[1] == 40
+
+
+def test_sample_and_eval_default_to_the_trained_length(
+    compose_cfg, tmp_path, scored_prior, tiny_classifier_ckpt, monkeypatch, capsys
+):
+    from posegpt.cli.sample import sample
+
+    run, _ = scored_prior
+    ckpt = run / "checkpoints" / "last.ckpt"
+    lengths = []
+    sample_motions = PriorStage.sample_motions
+
+    def recording(self, action, length, **kwargs):
+        lengths.append(int(length.max()))
+        return sample_motions(self, action, length, **kwargs)
+
+    monkeypatch.setattr(PriorStage, "sample_motions", recording)
+    common = [f"ckpt={ckpt}", "num_samples=2", "render=none"]
+    sample(compose_cfg("sample", [*common, f"out={tmp_path / 'default'}"], run="s1"))
+    assert lengths == [32]
+    with pytest.raises(SystemExit):
+        sample(compose_cfg("sample", [*common, "length=40", f"out={tmp_path / 'long'}"], run="s2"))
+    assert "error: 40 frames exceed the 32 the prior was trained on" in capsys.readouterr().err
+
+    # data=synthetic alone crops at its own seq_len (120): scored at the trained 32 instead
+    lengths.clear()
+    evaluate(
+        compose_cfg(
+            "eval",
+            [
+                f"ckpt={ckpt}",
+                "data=synthetic",
+                *TINY_DATA,
+                "evaluator=classifier",
+                f"evaluator.ckpt={tiny_classifier_ckpt}",
+                "evaluator.hidden_init=zeros",
+                "eval.num_samples=8",
+                "eval.repetitions=1",
+                f"out={tmp_path / 'eval'}",
+            ],
+            run="eval",
+        )
+    )
+    assert lengths and max(lengths) <= 32

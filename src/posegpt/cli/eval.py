@@ -18,6 +18,7 @@ Protocol results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to th
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 from pathlib import Path
@@ -58,6 +59,7 @@ from posegpt.metrics.report import (
     write_results,
 )
 from posegpt.stages.classifier import ClassifierStage
+from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage, target_joints
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import flat_config, to_primitive
@@ -435,6 +437,24 @@ def _finish(cfg: DictConfig, results: dict, markdown: str, sections: dict) -> No
     log.info("metrics written to %s and %s", json_path, md_path)
 
 
+def _at_trained_length(cfg: DictConfig, module: Any) -> DictConfig:
+    """``cfg`` with ``data.seq_len`` cut to the length a prior was trained on where
+    ``data=`` crops longer (a data config's own seq_len, e.g. synthetic's 120, is no
+    request for motions the prior refuses to generate); unchanged otherwise."""
+    trained = module.trained_frames if isinstance(module, PriorStage) else None
+    if trained is None or not cfg.get("data") or int(cfg.data.seq_len) <= trained:
+        return cfg
+    log.info(
+        "data.seq_len=%d exceeds the %d frames the prior was trained on: scoring crops of %d",
+        int(cfg.data.seq_len),
+        trained,
+        trained,
+    )
+    cfg = copy.deepcopy(cfg)
+    cfg.data.seq_len = trained
+    return cfg
+
+
 def check_config(cfg: DictConfig) -> None:
     """The settings' own checks (before any checkpoint or data is read)."""
     if cfg.eval.task not in TASKS:
@@ -469,6 +489,7 @@ def evaluate(cfg: DictConfig) -> dict:
         if isinstance(module, VQStage):
             return score_vq(cfg, module, stored, device)
         name = cfg.get("name") or Path(cfg.ckpt).stem
+        cfg = _at_trained_length(cfg, module)
         if cfg.eval.task == "forecast":
             return run_forecast(cfg, module.to(device), stored, name)
         if not isinstance(module, GeneratingStage):

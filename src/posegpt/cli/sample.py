@@ -144,7 +144,7 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
     class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
     num = cfg.num_samples
     action = resolve_actions(cfg.action, class_names, hp.multi_label, num)
-    frames = cfg.get("length") or stored["data"]["seq_len"]
+    frames = cfg.get("length") or module.trained_frames or stored["data"]["seq_len"]
     observed = observed_frames(cfg, module.fps)
     if observed is not None and observed[0].shape[0] > frames:
         raise ConfigError(

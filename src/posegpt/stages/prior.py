@@ -99,6 +99,10 @@ class PriorStage(FusedClipping, L.LightningModule):
         vq_net, vq_data: filled in from ``vq_ckpt`` on first construction (the VQ's model
             config, and the frame rate and canonicalisation of its data); a checkpoint of
             this stage rebuilds its VQ from them, without the VQ checkpoint.
+        trained_frames: filled in at fit start: the length of the training crops
+            (``data.seq_len``). Generation refuses longer motions (the position and length
+            embeddings past it are untrained); checkpoints from before it was kept have
+            None and accept up to ``model.prior.max_frames``, with a warning.
     """
 
     def __init__(
@@ -119,6 +123,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         score_batches: int | None = None,
         vq_net: dict[str, Any] | None = None,
         vq_data: dict[str, Any] | None = None,
+        trained_frames: int | None = None,
     ) -> None:
         super().__init__()
         if evaluator is not None and score_every_n_epochs < 1:
@@ -181,6 +186,30 @@ class PriorStage(FusedClipping, L.LightningModule):
         """The frame rate of the VQ's (and so the prior's) motions."""
         return self.hparams.vq_data["fps"]
 
+    @property
+    def trained_frames(self) -> int | None:
+        """The length of the crops the prior was trained on; None when not recorded."""
+        return self.hparams.get("trained_frames")
+
+    def _check_length(self, frames: int) -> None:
+        """Refuse motions longer than the training crops (their position and length
+        embeddings were never trained); without a recorded length, warn instead."""
+        trained = self.trained_frames
+        if trained is None:
+            warnings.warn(
+                "this prior has no trained length (a checkpoint from before it was kept, or "
+                f"an untrained prior): accepting {frames} frames, up to model.prior.max_frames="
+                f"{self.gpt.max_frames}, although past its training crops the position and "
+                "length embeddings are untrained",
+                stacklevel=3,
+            )
+        elif frames > trained:
+            raise ConfigError(
+                f"{frames} frames exceed the {trained} the prior was trained on (its "
+                "data.seq_len): past them its position and length embeddings are untrained; "
+                f"ask for {trained} frames or fewer"
+            )
+
     def _check_data(self, datamodule: MotionDataModule) -> None:
         factor = self.vq.net.downsample
         datamodule.require_fps(self.fps, "the VQ (vq_ckpt)")
@@ -233,6 +262,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         warnings.filterwarnings("ignore", message=rf"Found {frozen} module\(s\) in eval mode")
         datamodule = self.trainer.datamodule
         self._check_data(datamodule)
+        self.hparams.trained_frames = datamodule.seq_len
         self._scored_in_fit = False
         if datamodule.tokens != "cache":
             return
@@ -335,7 +365,8 @@ class PriorStage(FusedClipping, L.LightningModule):
     ) -> Generated:
         """Motions of actions (B,) or (B, C) and lengths (B,) frames; keyword arguments as
         :func:`posegpt.sampling.generate` (observed frames, temperature, top_k, top_p,
-        guidance, generator, precision)."""
+        guidance, generator, precision). Lengths past :attr:`trained_frames` are refused."""
+        self._check_length(int(length.max()))
         return generate(
             self.gpt,
             self.vq,
