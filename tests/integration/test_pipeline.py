@@ -11,7 +11,12 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
-from posegpt.cli.pipeline import eval_step_config, stage_config, step_loggers
+from posegpt.cli.pipeline import (
+    eval_step_config,
+    reconstruction_step_config,
+    stage_config,
+    step_loggers,
+)
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.stages.classifier import ClassifierStage
@@ -19,6 +24,7 @@ from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_module
 from tests.conftest import ROOT, TINY_DATA
+from tests.integration.test_eval_protocol import REAL_SKATING_CM_S, SCORES
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -123,6 +129,13 @@ def test_pipeline_names_its_wandb_runs_after_its_steps(compose_cfg, tmp_path):
         str(out / "eval"),
     )
     assert "csv" in evaluation.logger
+    scoring = reconstruction_step_config(cfg, out / "reconstruction", "vq.ckpt")
+    assert scoring.ckpt == "vq.ckpt" and scoring.split == evaluation.split
+    wandb = OmegaConf.to_container(scoring.logger.wandb, resolve=True)
+    assert (wandb["name"], wandb["save_dir"]) == (
+        "demo-reconstruction",
+        str(out / "reconstruction"),
+    )
 
 
 def test_pipeline_refuses_to_resume(compose_cfg):
@@ -172,6 +185,7 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
 
     report = (run / "report.md").read_text()
     assert "| Real |" in report and "| PoseGPT |" in report and "FID ↓" in report
+    assert "Foot skating (cm/s) →" in report and "| Reconstructed |" in report
     for key in ("val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/codebook_usage", "val/fid"):
         assert f"`{key}`" in report, key
     for name in ("classifier", "vq", "prior"):
@@ -186,7 +200,12 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
 
     results = json.loads((run / "eval" / "metrics.json").read_text())
     for section in ("metrics", "real"):
-        assert set(results[section]) == {"fid", "accuracy", "diversity", "multimodality"}
+        assert set(results[section]) == SCORES
+    assert 0 < results["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
+    reconstruction = json.loads((run / "reconstruction" / "metrics.json").read_text())
+    assert reconstruction["split"] == "test" and reconstruction["ckpt"].endswith(".ckpt")
+    assert 0 < reconstruction["real_foot_skating_cm_s"] < REAL_SKATING_CM_S
+    assert 0 <= reconstruction["contact_fraction"] <= 1
     assert results["num_samples"] == 16 and results["repetitions"] == 2
     summary = json.loads((run / "summary.json").read_text())
     ckpts = summary["checkpoints"]
@@ -196,6 +215,17 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     assert prior["stage"]["module"]["vq_ckpt"] == ckpts["vq"]
     assert prior["stage"]["module"]["evaluator"]["ckpt"] == ckpts["classifier"]
     assert summary["metrics"]["eval/fid"] == results["metrics"]["fid"]["mean"]
-    assert set(summary["seconds"]) >= {"classifier", "vq", "prior", "evaluation", "total"}
+    assert summary["metrics"]["reconstruction/real_foot_skating_cm_s"] == pytest.approx(
+        reconstruction["real_foot_skating_cm_s"]
+    )
+    assert ckpts["vq"] == reconstruction["ckpt"]
+    assert set(summary["seconds"]) >= {
+        "classifier",
+        "vq",
+        "prior",
+        "evaluation",
+        "reconstruction",
+        "total",
+    }
     with open(run / "prior" / "metrics.csv") as f:
         assert {"val/fid", "val/accuracy_generated"} <= set(f.readline().strip().split(","))

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 
 import pytest
 import torch
@@ -13,6 +14,7 @@ from posegpt.cli.eval import evaluate, evaluate_reconstruction
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
+from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.reconstruction import ReconstructionError
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage, target_joints
@@ -20,6 +22,7 @@ from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.config import build_module
 from tests.conftest import TINY_DATA
 from tests.fixtures.smpl import write_fake_smpl
+from tests.integration.test_eval_protocol import REAL_SKATING_CM_S
 
 VQ_FAST = [
     *TINY_DATA,
@@ -94,6 +97,22 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path, cap
     table = (out / "metrics.md").read_text().split("\n\n")[0].splitlines()
     assert table[-1].startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
     assert written["bypass"] is False
+    # foot skating of the clips and of their reconstructions, in metrics.json, .md and the csv
+    assert 0 < written["real_contact_fraction"] <= 1
+    assert 0 < written["real_foot_skating_cm_s"] < REAL_SKATING_CM_S
+    # a VQ trained for two epochs may put no foot near the ground twice running: undefined
+    assert 0 <= written["contact_fraction"] <= 1
+    if written["contact_fraction"] == 0:
+        assert written["foot_skating_cm_s"] is None and math.isnan(results["foot_skating_cm_s"])
+    else:
+        assert written["foot_skating_cm_s"] > 0
+    assert "| Real clips |" in (out / "metrics.md").read_text()
+    assert "Foot skating (cm/s) →" in (out / "metrics.md").read_text()
+    with open(out / "metrics.csv") as f:
+        logged = next(csv.DictReader(f))
+    assert float(logged["eval/real_foot_skating_cm_s"]) == pytest.approx(
+        written["real_foot_skating_cm_s"]
+    )
     # other data is scored at the VQ's frame rate and within its length only; a VQ never forecasts
     other = [f"ckpt={last}", "data=synthetic", *TINY_DATA, "device=cpu", f"out={out}"]
     for extra, message in (
@@ -215,3 +234,7 @@ def test_reconstruction_scoring_files_a_multi_hot_clip_under_its_lowest_label(co
             float(expected.compute()["mpjpe_mm"]), rel=1e-6
         )
     assert results["num_frames"] == 16 + 12 + 9 and results["bypass"] is False
+    for prefix, motions in (("", joints), ("real_", target_joints(batch))):
+        expected = foot_skating(motions, mask, fps=20.0)
+        for key, value in expected.items():
+            assert results[f"{prefix}{key}"] == pytest.approx(value, rel=1e-6, nan_ok=True), key

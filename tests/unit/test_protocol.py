@@ -7,6 +7,7 @@ import torch
 from posegpt.data.batch import collate_motion
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.metrics.diversity import Diversity
+from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.motion_set import MotionSet, RealClips
 from posegpt.metrics.protocol import (
     ProtocolSettings,
@@ -16,6 +17,7 @@ from posegpt.metrics.protocol import (
     from_motion_set,
     run_forecast_protocol,
     run_generation_protocol,
+    set_skating,
     summarize,
 )
 from tests.evaluation_helpers import StillForecaster, clip_dataset, motion_set, tiny_evaluator
@@ -57,7 +59,16 @@ def test_generator_gets_the_labels_and_lengths_of_the_real_draw_with_chunk_seeds
         assert [c[2] for c in calls] == [chunk_seed(r, c) for c in range(3)]
     assert len({c[2] for c in generator.calls}) == 9
     assert (
-        set(result.metrics) == set(result.real) == {"fid", "accuracy", "diversity", "multimodality"}
+        set(result.metrics)
+        == set(result.real)
+        == {
+            "fid",
+            "accuracy",
+            "diversity",
+            "multimodality",
+            "foot_skating_cm_s",
+            "contact_fraction",
+        }
     )
     fids = [row["generated"]["fid"] for row in result.repetitions]
     assert result.metrics["fid"] == summarize(fids)
@@ -66,6 +77,20 @@ def test_generator_gets_the_labels_and_lengths_of_the_real_draw_with_chunk_seeds
         evaluator, pool, SETTINGS, from_generator(RecordingGenerator(), 16)
     )
     assert again.metrics == result.metrics and again.real == result.real  # seeded throughout
+
+
+def test_foot_skating_of_each_row_is_that_of_its_motions_within_their_lengths():
+    pool, evaluator = motion_set(), tiny_evaluator()
+    result = run_generation_protocol(evaluator, pool, SETTINGS, lambda condition, seed: condition)
+    for r, row in enumerate(result.repetitions):
+        for name, seed in (("generated", [r, 0]), ("real", [r, 1])):
+            motions = pool.draw(40, seed)
+            valid = torch.arange(motions.joints.shape[1])[None] < motions.length[:, None]
+            expected = foot_skating(motions.joints, valid, fps=20.0)
+            assert {k: row[name][k] for k in expected} == pytest.approx(expected)
+    unknown = MotionSet(pool.joints, pool.action, pool.length)
+    assert set_skating(unknown) == {}  # no frame rate: not scored
+    assert set_skating(unknown, fps=20.0) == set_skating(pool)
 
 
 def test_generated_set_equal_to_the_real_draw_scores_as_the_real_draw():

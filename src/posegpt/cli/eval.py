@@ -5,7 +5,8 @@ What is scored depends on what the config names:
 - ``ckpt=<classifier ckpt>``: its accuracy on ``split``, per class, and the confusion;
 - ``ckpt=<vq ckpt>``: its reconstruction error on ``split`` (joint error with the
   trajectory, with each frame's pelvis aligned, and of the root alone), overall and per
-  class, and its codebook usage there;
+  class, its codebook usage there, and the foot skating of the clips and of their
+  reconstructions;
 - ``ckpt=<generating ckpt>``: the generation protocol on motions it generates (a stage
   implementing :class:`~posegpt.metrics.protocol.GeneratingStage`), or with
   ``eval.task=forecast`` the forecasting protocol (``ForecastingStage``);
@@ -21,6 +22,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import math
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,9 @@ from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
+from posegpt.metrics.foot_skating import COLUMNS as SKATING
+from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
+from posegpt.metrics.foot_skating import FootSkating, skating_table
 from posegpt.metrics.motion_set import MotionSet, RealClips, read_motion_set
 from posegpt.metrics.protocol import (
     ForecastingStage,
@@ -174,19 +179,25 @@ def evaluate_reconstruction(
     module: VQStage, loader: torch.utils.data.DataLoader, class_names: list[str]
 ) -> dict:
     """The VQ's reconstruction errors (mm) over the clips of ``loader``, overall and per
-    class (a multi-hot clip counts under its lowest-index label), and its codebook usage
-    and perplexity over their latent steps."""
+    class (a multi-hot clip counts under its lowest-index label), its codebook usage
+    and perplexity over their latent steps, and the foot skating (cm/s) and contact
+    fraction of the reconstructions (``foot_skating_cm_s``, ``contact_fraction``) and of
+    the clips (``real_...``)."""
     quantizer = module.net.quantizer
     device = module.device
     errors = ReconstructionError(len(class_names)).to(device)
     usage = CodebookUsage(quantizer.num_codebooks, quantizer.codebook_size).to(device)
+    skating = {"": FootSkating().to(device), "real_": FootSkating().to(device)}
     for batch in loader:
         batch = batch.to(device)
         out = module(batch)
         labels = batch.action.argmax(-1) if batch.action.ndim == 2 else batch.action
         joints = forward_kinematics_matrix(out.rotmat, out.trans)
-        errors.update(joints, target_joints(batch), batch.mask, labels)
+        true = target_joints(batch)
+        errors.update(joints, true, batch.mask, labels)
         usage.update(out.indices, out.latent_valid)
+        skating[""].update(joints, batch.mask, batch.fps)
+        skating["real_"].update(true, batch.mask, batch.fps)
     measured = errors.compute()
     codebook_usage, perplexity = usage.compute()
     clips = measured["clips"].tolist()
@@ -194,6 +205,11 @@ def evaluate_reconstruction(
         **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
         "codebook_usage": float(codebook_usage),
         "perplexity": float(perplexity),
+        **{
+            f"{prefix}{key}": float(value)
+            for prefix, metric in skating.items()
+            for key, value in metric.compute().items()
+        },
         "num_clips": int(sum(clips)),
         "num_frames": int(measured["frames"].sum()),
         "bypass": bool(quantizer.bypass),
@@ -206,6 +222,27 @@ def evaluate_reconstruction(
         },
     }
     return results
+
+
+def skating_rows(results: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """The foot skating of :func:`evaluate_reconstruction`'s results, real clips and
+    reconstructions, as rows of :func:`~posegpt.metrics.foot_skating.skating_table`."""
+    return {
+        "Real clips": {k: results[f"real_{k}"] for k in SKATING},
+        "Reconstructed": {k: results[k] for k in SKATING},
+    }
+
+
+def reconstruction_scalars(results: dict[str, Any]) -> dict[str, float]:
+    """The scalars of :func:`evaluate_reconstruction`'s results (undefined ones left out)."""
+    keys = [
+        *(f"{k}_mm" for k in ERRORS),
+        "codebook_usage",
+        "perplexity",
+        *SKATING,
+        *(f"real_{k}" for k in SKATING),
+    ]
+    return {k: results[k] for k in keys if math.isfinite(results[k])}
 
 
 def score_vq(
@@ -244,10 +281,13 @@ def score_vq(
     )
     if results["bypass"]:
         markdown += " Quantizer bypassed (model.vq.quantizer.bypass=true): no quantization."
+    markdown += (
+        f"\n\n{skating_table(skating_rows(results))}\n\n{SKATING_DEFINITION} → : closer to "
+        "the real clips is better."
+    )
     out = Path(cfg.out)
     json_path, md_path = write_results(out, results, markdown)
-    keys = [*(f"{k}_mm" for k in ERRORS), "codebook_usage", "perplexity"]
-    _log(cfg, out, {f"eval/{k}": results[k] for k in keys})
+    _log(cfg, out, {f"eval/{k}": v for k, v in reconstruction_scalars(results).items()})
     log.info("%s reconstruction on %s:\n%s", type(module).__name__, cfg.split, markdown)
     log.info("metrics written to %s and %s", json_path, md_path)
     return results
@@ -373,7 +413,8 @@ def run_generation(
             f"Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}), "
             f"{settings.num_samples} motions per set. Real motions: {real_desc}. Evaluator: "
             f"{evaluator.description}, hidden_init={evaluator.hidden_init}. Real row: two "
-            f"independent draws of real motions. → : closer to the real row is better.{note}",
+            f"independent draws of real motions. → : closer to the real row is better. "
+            f"{SKATING_DEFINITION}{note}",
         ]
     )
     results = {

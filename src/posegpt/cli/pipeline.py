@@ -6,7 +6,9 @@ sequence on one dataset, each feeding the next, into one folder with ``report.md
 3. ``prior/``: stage=prior, scored during training by the classifier (``val/fid``,
    ``val/accuracy_generated``);
 4. ``eval/``: eval.py's generation protocol on the prior's best checkpoint with the
-   classifier as evaluator (``metrics.json``, ``metrics.md``);
+   classifier as evaluator (``metrics.json``, ``metrics.md``); ``reconstruction/``:
+   eval.py on the VQ's best checkpoint (its joint errors and the foot skating of the
+   clips and of their reconstructions, on the same split);
 5. ``samples/``: sample.py's ``samples.npz`` and GIFs, ``pipeline.samples_per_action`` per
    action;
 6. ``plots/<stage>.png`` (training curves from each stage's ``metrics.csv``),
@@ -40,12 +42,14 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError
 
 from posegpt.cli.eval import check_config as check_eval_config
-from posegpt.cli.eval import evaluate
+from posegpt.cli.eval import evaluate, reconstruction_scalars, skating_rows
 from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.metrics.evaluator import load_classifier_evaluator
+from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
+from posegpt.metrics.foot_skating import skating_table
 from posegpt.metrics.report import GENERATION_COLUMNS, flat_scalars, json_safe, markdown_table
 from posegpt.sweeps.launch import trainer_devices, trainer_nodes
 from posegpt.utils.checkpoints import read_checkpoint
@@ -274,6 +278,23 @@ def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> 
     )
 
 
+def reconstruction_step_config(cfg: DictConfig, out: Path, ckpt: str) -> DictConfig:
+    """eval.py's config scoring the VQ's reconstructions (``pipeline.evaluation`` merged
+    in: the same split as the protocol)."""
+    return step_config(
+        "eval",
+        "evaluation",
+        cfg,
+        {"seed": cfg.seed},
+        {
+            "ckpt": ckpt,
+            "out": str(out),
+            "paths": paths_into(cfg, out),
+            "logger": step_loggers(cfg, "reconstruction", out.parent),
+        },
+    )
+
+
 def sample_step_config(cfg: DictConfig, out: Path, ckpt: str) -> DictConfig:
     """sample.py's config for ``pipeline.samples_per_action`` samples of every action."""
     count = int(cfg.pipeline.samples_per_action) * int(cfg.data.num_classes)
@@ -338,6 +359,12 @@ def run_pipeline(cfg: DictConfig) -> dict[str, float]:
     eval_dir = out / "eval"
     results = evaluate(eval_step_config(cfg, eval_dir, str(prior.checkpoint), evaluator))
     eval_seconds = time.perf_counter() - start
+    log.info("pipeline: scoring the reconstructions of %s", vq.checkpoint)
+    start = time.perf_counter()
+    reconstruction = evaluate(
+        reconstruction_step_config(cfg, out / "reconstruction", str(vq.checkpoint))
+    )
+    reconstruction_seconds = time.perf_counter() - start
 
     start = time.perf_counter()
     samples_dir = out / "samples"
@@ -352,11 +379,16 @@ def run_pipeline(cfg: DictConfig) -> dict[str, float]:
                 run.rows, PANELS[name], out / "plots" / f"{name}.png", TITLES[name]
             )
     timings = {name: run.seconds for name, run in stages.items()}
-    timings.update(evaluation=eval_seconds, samples=sample_seconds)
+    timings.update(
+        evaluation=eval_seconds, reconstruction=reconstruction_seconds, samples=sample_seconds
+    )
     timings["total"] = time.perf_counter() - started
-    report = write_report(out, cfg, stages, results, samples_dir, plots, timings)
+    report = write_report(out, cfg, stages, results, reconstruction, samples_dir, plots, timings)
 
     scalars = flat_scalars({"metrics": results["metrics"], "real": results["real"]})
+    scalars.update(
+        {f"reconstruction/{k}": v for k, v in reconstruction_scalars(reconstruction).items()}
+    )
     for name, run in stages.items():
         scalars.update({f"{name}/{k}": v for k, v in run.metrics.items()})
     summary = {
@@ -392,12 +424,15 @@ def write_report(
     cfg: DictConfig,
     stages: dict[str, StageRun],
     results: dict,
+    reconstruction: dict,
     samples_dir: Path,
     plots: dict[str, Path],
     timings: dict[str, float],
 ) -> Path:
-    """``<out>/report.md``: the protocol's table (generated vs real), each stage's figures
-    at the checkpoint passed on, the wall times, the curves and the sample GIFs."""
+    """``<out>/report.md``: the protocol's table (generated vs real), the foot skating of
+    the VQ's reconstructions (``reconstruction``: eval.py's results on the VQ), each
+    stage's figures at the checkpoint passed on, the wall times, the curves and the
+    sample GIFs."""
     choices = _choices()
     setting = ", ".join(f"{k}={choices[k]}" for k in ("data", "model", "trainer") if k in choices)
     lines = [
@@ -417,7 +452,17 @@ def write_report(
         f"{results['num_samples']} motions per set, mean ± 1.96 std / sqrt(n) over "
         f"n = {results['repetitions']} repetitions; real motions: {results['real_motions']}; "
         f"evaluator: {results['evaluator']}. Real row: two independent draws of real clips. "
+        f"{SKATING_DEFINITION} "
         "Details: [eval/metrics.md](eval/metrics.md), [eval/metrics.json](eval/metrics.json).",
+        "",
+        "## Reconstructed vs real",
+        "",
+        skating_table(skating_rows(reconstruction)),
+        "",
+        f"The VQ's reconstructions of the {reconstruction['num_clips']} clips of the "
+        f"{reconstruction['split']} split (MPJPE {reconstruction['mpjpe_mm']:.1f} mm). "
+        "→ : closer to the real clips is better. Details: "
+        "[reconstruction/metrics.md](reconstruction/metrics.md).",
         "",
         "## Stages",
         "",
@@ -431,6 +476,7 @@ def write_report(
         )
     lines += [
         f"| evaluation | {timings['evaluation']:.0f} s | `eval/metrics.json` |",
+        f"| reconstruction | {timings['reconstruction']:.0f} s | `reconstruction/metrics.json` |",
         f"| samples | {timings['samples']:.0f} s | `samples/` |",
         f"| total | {timings['total']:.0f} s | |",
         "",

@@ -21,6 +21,7 @@ samples over all samples. Motions without contact add nothing to the first.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -30,6 +31,18 @@ from posegpt.body import smpl_skeleton
 
 FOOT_JOINTS = ("left_ankle", "right_ankle", "left_foot", "right_foot")
 CONTACT_HEIGHT = 0.05  # metres above the joint's lowest height in the motion
+# Table headers of the results (-> : closer to real motions is better).
+COLUMNS = {
+    "foot_skating_cm_s": "Foot skating (cm/s) →",
+    "contact_fraction": "Foot contact (fraction) →",
+}
+# What the columns mean, for the notes under tables.
+DEFINITION = (
+    "Foot skating: the mean horizontal speed of the ankles and toes between consecutive "
+    "frames in which they touch the ground (less than "
+    f"{100 * CONTACT_HEIGHT:g} cm above their lowest in the motion); foot contact: the "
+    "fraction of (joint, frame pair) samples in contact."
+)
 
 
 def foot_indices() -> list[int]:
@@ -110,3 +123,15 @@ class FootSkating(Metric):
     def compute(self) -> dict[str, torch.Tensor]:
         """``foot_skating_cm_s`` (NaN without contact) and ``contact_fraction``."""
         return _results(self.speed, self.contacts, self.samples)
+
+
+def skating_table(rows: Mapping[str, Mapping[str, float]]) -> str:
+    """Markdown: one row per entry of ``rows`` (name -> :func:`foot_skating`'s values)."""
+    lines = ["| | " + " | ".join(COLUMNS.values()) + " |", "| --- |" + " --- |" * len(COLUMNS)]
+    for name, values in rows.items():
+        cells = [
+            f"{values[k]:.3f}" if values[k] is not None and math.isfinite(values[k]) else "-"
+            for k in COLUMNS
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -9,7 +9,9 @@ docs/evaluation.md), one repetition with seed r:
    by any model;
 3. draw a second, independent set of real clips (seed (r, 1)): the "real" row;
 4. score both against the first draw with the evaluator: FID, accuracy (and mean
-   average precision for multi-label data), diversity and multimodality.
+   average precision for multi-label data), diversity and multimodality; and both on
+   their joints alone: foot skating and the feet's contact fraction
+   (:mod:`posegpt.metrics.foot_skating`).
 
 ``repetitions`` repetitions with seeds 0..n-1 give mean and 1.96 * std / sqrt(n) (std
 over repetitions, ddof 0, as the reference tables compute it).
@@ -39,6 +41,7 @@ from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
 from posegpt.metrics.evaluator import MotionEvaluator
 from posegpt.metrics.fid import FrechetDistance
+from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.forecast import ForecastMetrics
 from posegpt.metrics.motion_set import MotionSet, Seed, pad_after_length
 
@@ -216,6 +219,16 @@ def score_set(
     return scores
 
 
+def set_skating(motions: MotionSet, fps: float | None = None) -> dict[str, float]:
+    """``foot_skating_cm_s`` and ``contact_fraction`` of a set within each motion's length,
+    at the set's frame rate, else ``fps`` (nothing when neither is known)."""
+    rate = motions.fps if motions.fps is not None else fps
+    if rate is None:
+        return {}
+    valid = torch.arange(motions.joints.shape[1])[None] < motions.length[:, None]
+    return foot_skating(motions.joints, valid, rate)
+
+
 def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSource:
     """Generated sets from a model: the labels and lengths of the real draw, generated in
     chunks of ``batch_size`` (chunk c of repetition r gets seed ``chunk_seed(r, c)``)."""
@@ -271,7 +284,15 @@ class ProtocolResult:
     num_samples: int = 0
 
 
-SUMMARIZED = ("fid", "accuracy", "map", "diversity", "multimodality")
+SUMMARIZED = (
+    "fid",
+    "accuracy",
+    "map",
+    "diversity",
+    "multimodality",
+    "foot_skating_cm_s",
+    "contact_fraction",
+)
 
 
 def _summaries(rows: list[dict[str, float]]) -> dict[str, dict[str, float]]:
@@ -312,6 +333,7 @@ def run_generation_protocol(
                 settings,
                 r,
             )
+            | set_skating(second)
         }
         if gen is not None:
             row["generated"] = score_set(
@@ -320,7 +342,7 @@ def run_generation_protocol(
                 reference,
                 settings,
                 r,
-            )
+            ) | set_skating(gen, condition.fps)
         rows.append(row)
         shown = row.get("generated", row["real"])
         log.info(

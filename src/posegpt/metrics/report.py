@@ -11,6 +11,8 @@ from typing import Any
 
 from lightning.pytorch.loggers import Logger
 
+from posegpt.metrics.foot_skating import COLUMNS as SKATING_COLUMNS
+
 # Column headers: arrows say which way is better (-> : closer to the real row).
 GENERATION_COLUMNS = {
     "fid": "FID ↓",
@@ -18,6 +20,7 @@ GENERATION_COLUMNS = {
     "map": "mAP ↑",
     "diversity": "Diversity →",
     "multimodality": "Multimodality →",
+    **SKATING_COLUMNS,
 }
 FORECAST_COLUMNS = {"ade": "ADE ↓", "fde": "FDE ↓", "apd": "APD ↑"}
 
