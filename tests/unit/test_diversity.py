@@ -113,3 +113,21 @@ def test_bad_input_and_too_few_samples():
         Multimodality(num_classes=3).update(torch.zeros(2, 3), torch.tensor([0, 3]))
     with pytest.raises(ValueError, match="multi-hot"):
         Multimodality(num_classes=3).update(torch.zeros(2, 3), torch.zeros(2, 3))
+
+
+def test_multi_hot_diversity_is_over_motions_multimodality_over_labels():
+    """A motion with three labels counts once for diversity (expanded, it would weigh three
+    times and its copies pair at distance zero), once per label for multimodality."""
+    from posegpt.metrics.protocol import ProtocolSettings, score_set
+
+    # m0 at the origin with labels {0, 1, 2}; m1 at distance 5 (label 0); m2 at 10 (label 1)
+    features = torch.tensor([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])
+    action = torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    pairs = 200_000
+    settings = ProtocolSettings(diversity_pairs=pairs, multimodality_pairs=pairs)
+    scores = score_set(features, torch.randn(3, 3), action, features, settings, seed=0)
+    # hand count over the 9 ordered pairs of motions: 2 * (5 + 10 + 5) / 9 (expanded: 100 / 25)
+    assert scores["diversity"] == pytest.approx(40 / 9, abs=0.03)
+    # class 0: {m0, m1} -> 2 * 5 / 4; class 1: {m0, m2} -> 2 * 10 / 4; class 2: m0 alone
+    assert scores["multimodality"] == pytest.approx((2.5 + 5.0) / 2, abs=0.03)
+    assert scores["multimodality_classes"] == 2

@@ -1,9 +1,13 @@
 """Diversity and multimodality of a set of motions, on evaluator features.
 
 - Diversity: ``num_pairs`` (S_d = 200) pairs drawn uniformly with replacement over all
-  features; the mean Euclidean distance of the pairs.
+  features; the mean Euclidean distance of the pairs. It is defined over motions: one
+  feature per motion, whatever its labels (with multi-hot labels expanded, a motion with
+  three labels would weigh three times and its copies pair at distance zero).
 - Multimodality: ``pairs_per_class`` (S_l = 20) pairs per class, both members drawn with
-  replacement within the class; the mean distance over all drawn pairs.
+  replacement within the class; the mean distance over all drawn pairs. With multi-hot
+  labels a motion belongs to every class it has: :func:`expand_multi_label` repeats it
+  once per label, for multimodality only.
 
 Both keep the features as "cat" states: under DDP every rank gathers all of them, puts
 them in one order (by the ``index`` given with each feature, when given; otherwise rank
@@ -24,8 +28,9 @@ def expand_multi_label(
     features: torch.Tensor, labels: torch.Tensor, index: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Multi-hot labels (B, C): each sample repeated once per label it has, as the
-    reference code does for BABEL. Returns features (M, D), class ids (M,) and the
-    repeated index (M,) (None stays None)."""
+    reference code does for BABEL, for :class:`Multimodality` (not for
+    :class:`Diversity`, which is over motions). Returns features (M, D), class ids (M,)
+    and the repeated index (M,) (None stays None)."""
     rows, classes = labels.gt(0).nonzero(as_tuple=True)
     return features[rows], classes, None if index is None else index[rows]
 

@@ -193,7 +193,8 @@ def score_set(
     seed: int,
 ) -> dict[str, float]:
     """FID against the reference features, accuracy (and ``map`` for multi-hot labels),
-    diversity and multimodality of one set."""
+    diversity and multimodality of one set. Diversity is over motions (one feature each);
+    only multimodality, a per-class figure, repeats a multi-hot motion once per label."""
     multi_label = action.ndim == 2
     num_classes = logits.shape[1]
     fid = FrechetDistance(num_features=features.shape[1])
@@ -206,13 +207,14 @@ def score_set(
         ap = MeanAveragePrecision(num_labels=num_classes)
         ap.update(logits, action)
         scores["map"] = float(ap.compute())
-        features, labels, _ = expand_multi_label(features, action)
-    else:
-        labels = action
     diversity = Diversity(num_pairs=settings.diversity_pairs, seed=seed)
-    diversity.update(features)
+    diversity.update(features)  # one feature per motion, whatever its labels
+    # multi-hot: a motion counts in every class it has
+    per_class, labels, _ = (
+        expand_multi_label(features, action) if multi_label else (features, action, None)
+    )
     multimodality = Multimodality(num_classes, settings.multimodality_pairs, seed=seed)
-    multimodality.update(features, labels)
+    multimodality.update(per_class, labels)
     scores["diversity"] = float(diversity.compute())
     scores["multimodality"] = float(multimodality.compute())
     scores["multimodality_classes"] = multimodality.classes_scored
