@@ -73,7 +73,9 @@ def test_prior_stage_trains_on_cached_tokens_logs_renders_and_reloads(
     caches = list(tokens_dir.glob("tokens-*.npz"))
     assert len(caches) == 1
     with np.load(caches[0]) as cached:
-        assert cached["indices"].shape[0] == 2 * len(cached["labels"]) and cached["copies"] == 2
+        # two copies of every clip, each with the label of its own crop
+        assert cached["copies"] == 2 and cached["indices"].shape[0] % 2 == 0
+        assert cached["labels"].shape == cached["indices"].shape[:1]
 
     stage, config = load_stage(run / "checkpoints" / "last.ckpt")
     assert isinstance(stage, PriorStage) and config["stage"]["name"] == "prior"
@@ -196,12 +198,12 @@ def test_observed_frames_are_reproduced_and_continued(stage_and_data, frames):
     pad = steps * 2 - frames
     can_rot = torch.cat([can_rot, can_rot[:, -1:].expand(1, pad, -1, -1, -1)], 1)
     can_trans = torch.cat([can_trans, can_trans[:, -1:].expand(1, pad, -1)], 1)
-    batch = MotionBatch(
+    batch = MotionBatch(  # the frames filling the last step masked, as padding in training
         matrix_to_rot6d(can_rot),
         can_trans,
-        torch.ones(1, steps * 2, dtype=torch.bool),
+        torch.arange(steps * 2)[None] < frames,
         torch.tensor([2]),
-        torch.tensor([steps * 2]),
+        torch.tensor([frames]),
         torch.tensor([0]),
         20.0,
     )
@@ -238,3 +240,38 @@ def test_paper_and_official_priors_take_a_training_step(compose_cfg, model):
     assert type(gpt.head).__name__ == expected_head
     assert cfg.stage.module.lr == {"paper": 5e-5, "official": 1e-5}[model]
     assert (ROOT / "conf" / "model" / f"{model}.yaml").is_file()
+
+
+@pytest.mark.slow
+def test_forecast_ade_does_not_jump_where_the_observed_frames_end_mid_step(
+    tmp_path_factory, cache_dir
+):
+    """At f=4, 11 observed frames end inside a latent step: its padding is masked, so the
+    ADE at N=11 lies within noise of the interpolation of N=10 and N=12 (with the padding
+    encoded as a frozen pose it would stand apart on a trained model; a model trained for
+    a test's seconds only bounds it)."""
+    from posegpt.metrics.protocol import run_forecast_protocol
+    from tests.conftest import TINY_VQ, prior_overrides, train_in
+
+    root = tmp_path_factory.mktemp("forecast_f4")
+    train_in(root / "vq", cache_dir, [*TINY_VQ, "model.vq.downsample=4", "trainer.max_epochs=3"])
+    vq_ckpt = root / "vq" / "run" / "checkpoints" / "last.ckpt"
+    overrides = [*prior_overrides(vq_ckpt), "logger=none", f"stage.module.token_cache_dir={root}"]
+    train_in(root / "prior", cache_dir, overrides)
+    stage, config = load_stage(root / "prior" / "run" / "checkpoints" / "last.ckpt")
+    assert stage.vq.net.downsample == 4
+    dataset = build_datamodule(config["data"]).dataset("val")
+    ade = {}
+    for n in (10, 11, 12):
+        result = run_forecast_protocol(
+            stage.forecaster(),
+            dataset,
+            observed_frames=n,
+            samples_per_input=5,
+            repetitions=5,
+            batch_size=64,
+            distance="joint",
+        )
+        ade[n] = result.metrics["ade"]
+    noise = sum(a["ci95"] for a in ade.values())
+    assert abs(ade[11]["mean"] - (ade[10]["mean"] + ade[12]["mean"]) / 2) < noise

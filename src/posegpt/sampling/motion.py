@@ -5,10 +5,12 @@ Three modes, one function (:func:`generate`):
 - from scratch: an action and a length;
 - from an initial pose: one observed frame;
 - from N observed frames: they are put in the frame the VQ was trained in (canonicalised,
-  when the data was), encoded into the first ceil(N / f) latent steps (the last frame is
-  repeated to fill the last step; a causal encoder makes these indices independent of
-  what follows), the prior continues from them, and the decoded motion is put back where
-  the observed frames were, which it then starts with verbatim.
+  when the data was), encoded into the first ceil(N / f) latent steps (when N is not a
+  multiple of f, the frames that fill the last step are masked, as padding is in
+  training, so that step encodes the observed frames only, not a frozen pose; a causal
+  encoder makes these indices independent of what follows), the prior continues from
+  them, and the decoded motion is put back where the observed frames were, which it then
+  starts with verbatim.
 
 The output has exactly the requested number of frames per sample (the decoder is cut to
 it), padded to the longest with the last frame repeated.
@@ -161,12 +163,15 @@ def _encode_observed(
     extra = padded - n
     rotmat = torch.cat([rotmat, rotmat[:, -1:].expand(b, extra, -1, -1, -1)], 1)
     trans = torch.cat([trans, trans[:, -1:].expand(b, extra, -1)], 1)
+    # the frames filling the last step are padding, masked as in training (marked valid,
+    # the last step would encode a pose frozen for them)
+    mask = (torch.arange(padded, device=trans.device) < n).repeat(b, 1)
     batch = MotionBatch(
         rot6d=matrix_to_rot6d(rotmat),
         trans=trans,
-        mask=torch.ones(b, padded, dtype=torch.bool, device=trans.device),
+        mask=mask,
         action=action if action is not None else torch.zeros(b, dtype=torch.long),
-        length=torch.full((b,), padded, device=trans.device),
+        length=torch.full((b,), n, device=trans.device),
         index=torch.arange(b),
         fps=fps,
     )
