@@ -2,7 +2,7 @@
 
 For each observed input the model proposes N continuations. With the per-frame error
 e(a, b)_t between two motions (``distance="joint"``: the mean over joints of the joint
-position error, as evaluation.md defines it; ``"pose"``: the Euclidean norm of the whole
+position error, the protocol's default; ``"pose"``: the Euclidean norm of the whole
 flattened pose, the convention of the stochastic human motion prediction papers, e.g.
 DLow):
 

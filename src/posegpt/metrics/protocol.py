@@ -1,7 +1,7 @@
 """The evaluation protocol of action-conditioned motion generation, and of forecasting.
 
-Generation (the protocol HumanAct12 results are reported with; see
-docs/evaluation.md), one repetition with seed r:
+Generation (the protocol HumanAct12 results are reported with, from Action2Motion to
+ACTOR and MDM; README.md, "Evaluation"), one repetition with seed r:
 
 1. draw ``num_samples`` real clips (labels, lengths and random crops from seed (r, 0));
 2. get as many generated motions: a model generates them for the labels and lengths of
