@@ -275,3 +275,32 @@ def test_forecast_ade_does_not_jump_where_the_observed_frames_end_mid_step(
         ade[n] = result.metrics["ade"]
     noise = sum(a["ci95"] for a in ade.values())
     assert abs(ade[11]["mean"] - (ade[10]["mean"] + ade[12]["mean"]) / 2) < noise
+
+
+def test_fit_leaves_no_warnings_filter_behind(tiny_vq_ckpt, tmp_path, recwarn):
+    """The frozen VQ's eval-mode warning is ignored during a fit only: no process-wide
+    filter outlives it, however many fits run."""
+    import warnings
+
+    import lightning as L
+
+    before = list(warnings.filters)
+    _, config = load_stage(tiny_vq_ckpt)
+    for _ in range(2):
+        stage = PriorStage(
+            TINY_PRIOR, str(tiny_vq_ckpt), num_classes=12, token_cache_dir=str(tmp_path)
+        )
+        trainer = L.Trainer(
+            accelerator="cpu",
+            max_steps=1,
+            limit_val_batches=1,
+            num_sanity_val_steps=0,
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            default_root_dir=tmp_path,
+        )
+        trainer.fit(stage, datamodule=build_datamodule(config["data"]))
+    assert warnings.filters == before
+    assert not [w for w in recwarn if "in eval mode" in str(w.message)]

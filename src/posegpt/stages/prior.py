@@ -32,6 +32,7 @@ import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
+from lightning.pytorch.utilities.warnings import PossibleUserWarning
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.batch import MotionBatch
@@ -154,6 +155,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         self.generated_score: GeneratedMotionScore | None = None
         self._scoring = False
         self._scored_in_fit = False
+        self._eval_mode_filter: tuple | None = None
 
     @staticmethod
     def _rebuild_vq(vq_net: dict[str, Any]) -> VQStage:
@@ -257,9 +259,7 @@ class PriorStage(FusedClipping, L.LightningModule):
     def on_fit_start(self) -> None:
         """Check the data against the VQ; with ``data.tokens=cache``, encode the training
         set (rank 0, once per VQ and data; the other ranks wait) and serve it."""
-        # the frozen VQ is in eval mode on purpose (Lightning would warn about its modules)
-        frozen = sum(1 for _ in self.vq.modules())
-        warnings.filterwarnings("ignore", message=rf"Found {frozen} module\(s\) in eval mode")
+        self._ignore_eval_mode_warning()
         datamodule = self.trainer.datamodule
         self._check_data(datamodule)
         self.hparams.trained_frames = datamodule.seq_len
@@ -292,6 +292,33 @@ class PriorStage(FusedClipping, L.LightningModule):
             if tokens is None:
                 raise RuntimeError(f"token cache {path} missing after rank 0 built it")
         datamodule.serve_train_items(tokens, collate_tokens)
+
+    def _ignore_eval_mode_warning(self) -> None:
+        """The frozen VQ is in eval mode on purpose: Lightning's warning about modules in
+        eval mode, which it gives once between on_fit_start and on_train_start, is ignored
+        in that window only (a process-wide filter would outlive the fit)."""
+        frozen = sum(1 for _ in self.vq.modules())
+        before = list(warnings.filters)
+        warnings.filterwarnings(
+            "ignore",
+            message=rf"Found {frozen} module\(s\) in eval mode",
+            category=PossibleUserWarning,
+        )
+        added = warnings.filters[0]
+        self._eval_mode_filter = None if added in before else added
+
+    def _drop_eval_mode_filter(self) -> None:
+        """Remove the filter :meth:`_ignore_eval_mode_warning` added, if still there."""
+        if self._eval_mode_filter in warnings.filters:
+            warnings.filters.remove(self._eval_mode_filter)
+        self._eval_mode_filter = None
+
+    def on_train_start(self) -> None:
+        self._drop_eval_mode_filter()
+
+    def teardown(self, stage: str) -> None:
+        """Also after a fit that stopped before training started."""
+        self._drop_eval_mode_filter()
 
     def tokenize(self, batch: MotionBatch | TokenBatch) -> TokenBatch:
         """Index grids of a batch: cached ones as they are, motion encoded by the VQ."""
