@@ -8,12 +8,16 @@ import pytest
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
-from posegpt.utils.config import build_group, build_module
+from posegpt.utils.checkpoints import build_datamodule
+from posegpt.utils.config import build_group, build_module, to_primitive
 from tests.conftest import CONF, ROOT
 
 # stage=pipeline runs these in sequence (tests/integration/test_pipeline.py)
 STAGES = sorted(p.stem for p in (CONF / "stage").glob("*.yaml") if p.stem != "pipeline")
 MODELS = ["tiny", "paper", "official"]
+DATA = sorted(p.stem for p in (CONF / "data").glob("*.yaml"))
+# what a data config leaves to the user (data=bvh: the class names of one's own library)
+DATA_REQUIRES = {"bvh": ["data.class_names=[walk,turn-left,turn-right]"]}
 GROUPS = [
     "stage",
     "data",
@@ -48,6 +52,17 @@ def test_stage_by_model_composes_on_synthetic(compose_cfg, stage, model):
     assert isinstance(module, get_class(cfg.stage.module._target_))
     assert cfg.trainer.use_distributed_sampler is False
     assert cfg.callbacks.model_checkpoint.monitor == cfg.stage.monitor
+
+
+@pytest.mark.parametrize("data", DATA)
+def test_every_data_config_composes_and_builds(compose_cfg, data):
+    cfg = compose_cfg("train", [f"data={data}", "stage=classifier", *DATA_REQUIRES.get(data, [])])
+    module = to_primitive(cfg.stage.module)
+    data_cfg = to_primitive(cfg.data)
+    assert len(data_cfg["class_names"]) == data_cfg["num_classes"] == module["num_classes"]
+    assert module["class_names"] == data_cfg["class_names"]
+    datamodule = build_datamodule(data_cfg)  # reads no file
+    assert datamodule.class_names == data_cfg["class_names"]
 
 
 @pytest.mark.parametrize(

@@ -22,12 +22,12 @@ from posegpt.errors import ConfigError, report_user_errors
 from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import register_resolvers, to_primitive
 
-USAGE = """usage: python -m posegpt.data.prepare data=<humanact12|babel|grab> data.root=<folder> [key=value ...]
+USAGE = """usage: python -m posegpt.data.prepare data=<humanact12|babel|grab|bandai_namco|bvh> data.root=<folder> [key=value ...]
 
 Prepares a dataset's clip cache once (it is also done on first use by train.py) and
 prints the clips kept and skipped per split. Any data.* key can be set, e.g.
-data.amass_root=... (BABEL), data.format=a2m_joints (HumanAct12), data.on_bad=skip,
-paths.cache_dir=...
+data.amass_root=... (BABEL), data.format=a2m_joints (HumanAct12), data.subset=1
+(Bandai-Namco Dataset-1), data.class_names=[...] (bvh), data.on_bad=skip, paths.cache_dir=...
 """
 
 
@@ -63,7 +63,12 @@ def format_summary(summary: dict) -> str:
 @report_user_errors
 def prepare(cfg: DictConfig) -> dict | None:
     """Prepare ``cfg.data``'s cache; returns its summary (None for the synthetic data)."""
-    datamodule = build_datamodule(to_primitive(cfg.data))
+    try:
+        data_cfg = to_primitive(cfg.data)
+    except OmegaConfBaseException as err:  # a value left missing (???), say
+        key = f" ({err.full_key})" if getattr(err, "full_key", None) else ""
+        raise ConfigError(str(err).strip().splitlines()[0] + key) from err
+    datamodule = build_datamodule(data_cfg)
     datamodule.prepare_data()
     if not isinstance(datamodule, PreparedDataModule):
         print(f"{type(datamodule).__name__}: ready")

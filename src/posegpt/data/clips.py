@@ -6,6 +6,8 @@ for multi-label datasets) and its frame rate. Every dataset, synthetic or real, 
 list of clips; the datamodule does the rest, so all datasets share one path. A dataset
 published as joint positions only (the Action2Motion HumanAct12 files) gives clips with
 ``joints`` (T, 24, 3) and no poses: they serve the stages that need joints only.
+A clip may carry ``tags``, metadata that is not its label (a mocap clip's style, say):
+the cache keeps them and preparation counts clips per tag.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ NUM_JOINTS = 24
 @dataclass
 class Clip:
     """One motion: poses (T, 72) axis-angle, trans (T, 3), label, fps, and a name; or,
-    for joints-only data, ``poses = trans = None`` and ``joints`` (T, 24, 3)."""
+    for joints-only data, ``poses = trans = None`` and ``joints`` (T, 24, 3). ``tags``:
+    metadata beside the label, names to values (both strings)."""
 
     name: str
     poses: np.ndarray | None
@@ -39,6 +42,7 @@ class Clip:
     label: int | np.ndarray
     fps: float
     joints: np.ndarray | None = None
+    tags: dict[str, str] = field(default_factory=dict)
 
     @property
     def joints_only(self) -> bool:
@@ -172,6 +176,7 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
     """Write clips to one npz, atomically (an interrupted write leaves nothing).
 
     All clips hold poses and trans, or all hold joints only (then the npz has ``joints``).
+    Tags, when any clip has some, go in ``tags``: one JSON object string per clip.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -196,6 +201,8 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
         "splits": np.array(splits),
         "meta": np.array(json.dumps(meta)),
     }
+    if any(c.tags for c in clips):
+        arrays["tags"] = np.array([json.dumps(c.tags, sort_keys=True) for c in clips])
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     os.close(fd)
     try:
@@ -231,6 +238,7 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
             lengths = np.diff(offsets)
             frames = np.repeat(chosen, lengths) if split is not None else slice(None)
             arrays = {key: data[key][frames] for key in motion}
+            tags = _tags(data["tags"][chosen]) if "tags" in data.files else None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
         raise BadInputError(f"{path}: unreadable clip cache ({err}); delete it to rebuild") from err
     starts = np.concatenate([[0], np.cumsum(lengths[chosen])])
@@ -246,9 +254,30 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
                 label=int(label) if label.ndim == 0 else label,
                 fps=float(index["fps"][i]),
                 joints=arrays["joints"][lo:hi] if "joints" in arrays else None,
+                tags=tags[k] if tags is not None else {},
             )
         )
     return clips
+
+
+def _tags(column: np.ndarray) -> list[dict[str, str]]:
+    """The tags of a cache's clips from their JSON strings (ValueError when malformed)."""
+    out = []
+    for text in column:
+        tags = json.loads(str(text))
+        if not isinstance(tags, dict) or not all(isinstance(v, str) for v in tags.values()):
+            raise ValueError(f"tags {str(text)[:80]!r} are not an object of strings")
+        out.append(tags)
+    return out
+
+
+def tag_counts(clips: Iterable[Clip]) -> dict[str, dict[str, int]]:
+    """Clips per value of each tag, e.g. ``{"style": {"normal": 3, "elderly": 2}}``."""
+    counts: dict[str, Counter] = {}
+    for clip in clips:
+        for key, value in clip.tags.items():
+            counts.setdefault(key, Counter())[value] += 1
+    return {key: dict(sorted(c.items())) for key, c in sorted(counts.items())}
 
 
 def read_cache_meta(path: str | Path) -> dict | None:

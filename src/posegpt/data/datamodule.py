@@ -4,7 +4,8 @@ A subclass only says how to get its clips (:meth:`MotionDataModule.load_split`, 
 :meth:`MotionDataModule.prepare_data` for one-off conversion); the base validates them,
 resamples them to ``fps``, and serves crops (random in training, centred in evaluation)
 that are canonicalised (first frame facing +z above the origin), augmented in training
-(random yaw, mirror with left/right swap), converted to 6D and collated into
+(random yaw, mirror with left/right swap, and the label of a sided class swapped with
+its twin's), converted to 6D and collated into
 :class:`~posegpt.data.batch.MotionBatch` with a validity mask. Joints-only clips get the
 same crops, canonicalisation and augmentation on their joint positions.
 """
@@ -12,7 +13,8 @@ same crops, canonicalisation and augmentation on their joint positions.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 
 import lightning as L
 import numpy as np
@@ -42,6 +44,55 @@ from posegpt.errors import BadInputError, ConfigError
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
+SIDES = ("left", "right")
+
+
+def mirror_label_map(
+    pairs: Mapping[str, str] | None, class_names: Sequence[str], mirror_prob: float
+) -> list[int]:
+    """The class each class becomes when its clip is mirrored, from name pairs
+    (``data.augment.mirror_labels``), made symmetric: ``{a: b}`` maps b to a too.
+
+    Refuses unknown names, a class paired with two others, and, when clips get mirrored
+    (``mirror_prob > 0``), a class whose name says a side ("left" or "right") that is not
+    in the map: its mirrored clips would keep a wrong label. A class that is its own
+    mirror image despite its name is mapped to itself.
+    """
+    key = "data.augment.mirror_labels"
+    if not isinstance(pairs, Mapping | None):
+        raise ConfigError(f"{key} must map class names to class names, got {pairs!r}")
+    index = {name: i for i, name in enumerate(class_names)}
+    twin = list(range(len(class_names)))
+    paired: set[int] = set()
+    for a, b in (pairs or {}).items():
+        for name in (a, b):
+            if name not in index:
+                raise ConfigError(
+                    f"{key}: unknown class {name!r} (classes: {', '.join(class_names)})"
+                )
+        i, j = index[a], index[b]
+        for x, y in ((i, j), (j, i)):
+            if x in paired and twin[x] != y:
+                raise ConfigError(
+                    f"{key}: {class_names[x]!r} is paired with both "
+                    f"{class_names[twin[x]]!r} and {class_names[y]!r}"
+                )
+        twin[i], twin[j] = j, i
+        paired.update((i, j))
+    if mirror_prob > 0:
+        sided = [
+            name
+            for i, name in enumerate(class_names)
+            if i not in paired and any(side in name.lower() for side in SIDES)
+        ]
+        if sided:
+            raise ConfigError(
+                f"data.augment.mirror_prob={mirror_prob:g} mirrors training clips, but the "
+                f"classes {', '.join(map(repr, sided))} name a side and are not in {key}: "
+                "pair each with its mirrored class (a class that is its own mirror image "
+                "with itself), or set data.augment.mirror_prob=0"
+            )
+    return twin
 
 
 class MotionDataset(Dataset):
@@ -50,6 +101,7 @@ class MotionDataset(Dataset):
     Indexed by ``(clip index, sample seed)`` from :class:`SeededSampler`: a seed means a
     training sample (random crop and augmentation drawn from it), None an evaluation
     sample (centre crop, no augmentation). A plain int index is an evaluation sample.
+    ``mirror_labels`` (from :func:`mirror_label_map`) gives a mirrored crop's label.
     """
 
     def __init__(
@@ -59,12 +111,14 @@ class MotionDataset(Dataset):
         canonical: bool = True,
         random_yaw: bool = False,
         mirror_prob: float = 0.0,
+        mirror_labels: Sequence[int] | None = None,
     ) -> None:
         self.clips = list(clips)
         self.seq_len = seq_len
         self.canonical = canonical
         self.random_yaw = random_yaw
         self.mirror_prob = mirror_prob
+        self.mirror_labels = None if mirror_labels is None else [int(i) for i in mirror_labels]
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -79,14 +133,16 @@ class MotionDataset(Dataset):
         n = clip.num_frames
         length = min(n, self.seq_len)
         start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
-        meta = {"action": clip.label, "index": index, "fps": clip.fps}
+        mirrored = rng is not None and rng.random() < self.mirror_prob
+        meta = {"action": self._label(clip.label, mirrored), "index": index, "fps": clip.fps}
         if clip.joints_only:
-            return {"joints": self._joints_item(clip.joints[start : start + length], rng), **meta}
+            joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
+            return {"joints": joints, **meta}
         aa = torch.from_numpy(np.ascontiguousarray(clip.poses[start : start + length])).view(
             length, 24, 3
         )
         trans = torch.from_numpy(np.ascontiguousarray(clip.trans[start : start + length]))
-        if rng is not None and rng.random() < self.mirror_prob:
+        if mirrored:
             aa, trans = mirror(aa, trans)
         rotmat = axis_angle_to_matrix(aa)
         if self.canonical:
@@ -96,10 +152,20 @@ class MotionDataset(Dataset):
             rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(angle))
         return {"rot6d": matrix_to_rot6d(rotmat), "trans": trans, **meta}
 
-    def _joints_item(self, joints: np.ndarray, rng: np.random.Generator | None) -> torch.Tensor:
+    def _label(self, label: int | np.ndarray, mirrored: bool) -> int | np.ndarray:
+        """The label of a crop: a mirrored crop of a sided class gets its twin's."""
+        if not mirrored or self.mirror_labels is None:
+            return label
+        if np.ndim(label):  # multi-hot: class c of the crop is class twin[c] of the clip
+            return np.asarray(label)[self.mirror_labels]
+        return self.mirror_labels[int(label)]
+
+    def _joints_item(
+        self, joints: np.ndarray, rng: np.random.Generator | None, mirrored: bool
+    ) -> torch.Tensor:
         """The crop of a joints-only clip, with the same transforms as a poses crop."""
         joints = torch.from_numpy(np.ascontiguousarray(joints))
-        if rng is not None and rng.random() < self.mirror_prob:
+        if mirrored:
             joints = mirror_joints(joints)
         if self.canonical:
             joints = canonicalize_joints(joints)
@@ -120,7 +186,8 @@ class MotionDataModule(L.LightningDataModule):
         min_frames: clips shorter than this (after resampling) are bad input.
         batch_size, eval_batch_size, num_workers: loader settings.
         canonicalize: turn each crop so its first frame faces +z above the origin.
-        augment: ``{"random_yaw": bool, "mirror_prob": float}`` for training crops.
+        augment: ``{"random_yaw": bool, "mirror_prob": float, "mirror_labels": {class:
+            class}}`` for training crops (see :func:`mirror_label_map`).
         multi_label: labels are multi-hot vectors (BABEL).
         on_bad: 'error' (stop with a message naming the clip) or 'skip' (count and go on).
         seed: the seed of shuffling, crops and augmentation.
@@ -163,10 +230,11 @@ class MotionDataModule(L.LightningDataModule):
             if value <= 0:
                 raise ConfigError(f"data.{key} must be positive, got {value}")
         augment = dict(augment or {})
-        unknown = set(augment) - {"random_yaw", "mirror_prob"}
+        unknown = set(augment) - {"random_yaw", "mirror_prob", "mirror_labels"}
         if unknown:
             raise ConfigError(
-                f"data.augment: unknown keys {sorted(unknown)} (known: random_yaw, mirror_prob)"
+                f"data.augment: unknown keys {sorted(unknown)} "
+                "(known: random_yaw, mirror_prob, mirror_labels)"
             )
         self.num_classes = num_classes
         self.class_names = list(class_names)
@@ -179,6 +247,9 @@ class MotionDataModule(L.LightningDataModule):
         self.canonicalize = canonicalize
         self.random_yaw = bool(augment.get("random_yaw", False))
         self.mirror_prob = float(augment.get("mirror_prob", 0.0))
+        self.mirror_labels = mirror_label_map(
+            augment.get("mirror_labels"), self.class_names, self.mirror_prob
+        )
         self.multi_label = multi_label
         self.on_bad = on_bad
         self.seed = seed
@@ -218,21 +289,17 @@ class MotionDataModule(L.LightningDataModule):
 
     def _resampled(self, clip: Clip) -> Clip:
         if np.isclose(clip.fps, self.fps):
-            return (
-                clip
-                if clip.fps == self.fps
-                else Clip(clip.name, clip.poses, clip.trans, clip.label, self.fps, clip.joints)
-            )
+            return clip if clip.fps == self.fps else replace(clip, fps=self.fps)
         if clip.joints_only:
             joints = resample_joints(torch.from_numpy(clip.joints), clip.fps, self.fps)
-            return Clip(clip.name, None, None, clip.label, self.fps, joints.numpy())
+            return replace(clip, fps=self.fps, joints=joints.numpy())
         aa, trans = resample(
             torch.from_numpy(clip.poses).view(-1, 24, 3),
             torch.from_numpy(clip.trans),
             clip.fps,
             self.fps,
         )
-        return Clip(clip.name, aa.reshape(-1, 72).numpy(), trans.numpy(), clip.label, self.fps)
+        return replace(clip, poses=aa.reshape(-1, 72).numpy(), trans=trans.numpy(), fps=self.fps)
 
     def dataset(self, split: str) -> MotionDataset:
         """The dataset of a split, built (validated and resampled) on first use."""
@@ -267,6 +334,7 @@ class MotionDataModule(L.LightningDataModule):
                 canonical=self.canonicalize,
                 random_yaw=self.random_yaw,
                 mirror_prob=self.mirror_prob,
+                mirror_labels=self.mirror_labels,
             )
         return self.datasets[split]
 

@@ -13,7 +13,8 @@ the publisher's files (:meth:`~PreparedDataModule.build`); the base does the res
   ``data.on_bad=skip`` is skipped and counted; input that is fine but gives no clip
   (BABEL segments without a known label, say) is dropped and counted in any case;
 - ``<cache_dir>/summary.json`` lists per split the clips kept and what was skipped or
-  dropped, by reason, with example names; long runs log their progress.
+  dropped, by reason, with example names, and clips per tag value (a mocap clip's
+  style); long runs log their progress.
 
 ``prepare_data`` runs it (Lightning calls it on rank 0); ``load_split`` reads the cache
 (and prepares first when it is missing or stale, for use outside a Trainer).
@@ -40,6 +41,7 @@ from posegpt.data.clips import (
     load_clips,
     read_cache_meta,
     save_clips,
+    tag_counts,
     validate_clips,
 )
 from posegpt.data.datamodule import SPLITS, MotionDataModule
@@ -209,10 +211,19 @@ class PreparedDataModule(MotionDataModule):
         return {
             "dataset": self.dataset_name,
             "version": CACHE_VERSION,
-            "code": _code_digest(sys.modules[type(self).__module__].__file__),
+            "code": _code_digest(tuple(self.code_files())),
             "root": str(self.root.resolve()),
             **self.settings(),
         }
+
+    def code_files(self) -> list[str]:
+        """The source files besides ``_CLIP_CODE`` whose output the clips hold: the
+        modules of this class and of the dataset classes it builds on."""
+        return [
+            sys.modules[cls.__module__].__file__
+            for cls in type(self).__mro__
+            if issubclass(cls, PreparedDataModule) and cls is not PreparedDataModule
+        ]
 
     def _cached_meta(self) -> dict | None:
         """The cache's meta when the cache exists and matches the settings and sources."""
@@ -266,6 +277,9 @@ class PreparedDataModule(MotionDataModule):
                 "skipped": dict(prep.reports[split].counts.most_common()),
                 "examples": prep.reports[split].examples,
             }
+            tags = tag_counts(kept)
+            if tags:
+                per_split[split]["tags"] = tags
         if not clips:
             raise BadInputError(
                 f"{self.dataset_name}: no usable clip under data.root={self.root} "
@@ -314,12 +328,12 @@ _CLIP_CODE = (
 
 
 @cache
-def _code_digest(module_file: str) -> str:
-    """Hash of the code that makes the clips (the dataset's module and ``_CLIP_CODE``), so
+def _code_digest(module_files: tuple[str, ...]) -> str:
+    """Hash of the code that makes the clips (the dataset's modules and ``_CLIP_CODE``), so
     a new version of it rebuilds the caches of the old one."""
     package_root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
-    for path in (Path(module_file), *(package_root / name for name in _CLIP_CODE)):
+    for path in (*map(Path, module_files), *(package_root / name for name in _CLIP_CODE)):
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 

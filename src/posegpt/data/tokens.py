@@ -4,7 +4,8 @@ A frozen VQ encoder turns each training clip into a (T/f, K) index grid; encodin
 every step of the prior's training would cost more than the prior itself. The cache
 holds ``copies`` encodings of every clip, each of its own random crop and augmentation
 (drawn the way training crops are), and an epoch serves one copy of every clip, chosen by
-the sampler's per-sample seed, so shuffling and resuming stay exact.
+the sampler's per-sample seed, so shuffling and resuming stay exact. Each copy keeps the
+label of its crop (a mirrored copy of a sided class has its twin's label).
 
 The cache file is named by a fingerprint of the VQ weights, the training clips and the
 crop / augmentation settings: changing the VQ checkpoint or the data builds a new one.
@@ -31,7 +32,7 @@ from posegpt.data.datamodule import MotionDataset
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 Encoder = Callable[[MotionBatch], tuple[torch.Tensor, torch.Tensor]]
 
 
@@ -76,7 +77,8 @@ class TokenDataset(Dataset):
     """``copies`` cached index grids per clip, keyed like :class:`MotionDataset`.
 
     Arrays are entry-major, entry = clip * copies + copy: indices (E, S, K) padded,
-    steps (E,) valid steps, lengths (E,) frames, and labels (clips,) or (clips, C).
+    steps (E,) valid steps, lengths (E,) frames, and labels (E,) or (E, C), each the
+    label of its entry's crop.
     """
 
     def __init__(
@@ -87,18 +89,18 @@ class TokenDataset(Dataset):
         labels: np.ndarray,
         copies: int,
     ) -> None:
-        if len(indices) != len(labels) * copies:
-            raise ValueError("TokenDataset: expected copies x clips index grids")
+        if len(indices) != len(labels) or len(indices) % copies:
+            raise ValueError("TokenDataset: expected copies x clips index grids and labels")
         self.indices, self.steps, self.lengths = indices, steps, lengths
         self.labels, self.copies = labels, copies
 
     def __len__(self) -> int:
-        return len(self.labels)
+        return len(self.labels) // self.copies
 
     def __getitem__(self, key: int | tuple[int, int | None]) -> dict:
         index, seed = key if isinstance(key, tuple) else (key, None)
         entry = index * self.copies + (seed % self.copies if seed is not None else 0)
-        label = self.labels[index]
+        label = self.labels[entry]
         return {
             "indices": torch.from_numpy(self.indices[entry, : self.steps[entry]].astype(np.int64)),
             "action": int(label) if np.ndim(label) == 0 else label.astype(np.float32),
@@ -178,6 +180,7 @@ def cache_key(vq: torch.nn.Module, dataset: MotionDataset, copies: int, seed: in
             "canonical": dataset.canonical,
             "random_yaw": dataset.random_yaw,
             "mirror_prob": dataset.mirror_prob,
+            "mirror_labels": dataset.mirror_labels,
             "copies": copies,
             "seed": seed,
         }
@@ -202,18 +205,20 @@ def encode_dataset(
     if len(dataset) == 0 or copies < 1:
         raise ValueError("encode_dataset: needs clips and at least one copy")
     keys = [(i, copy_seed(seed, c, i)) for i in range(len(dataset)) for c in range(copies)]
-    grids, steps, lengths = [], [], []
+    grids, steps, lengths, labels = [], [], [], []
     for start in range(0, len(keys), batch_size):
         batch = collate_motion([dataset[k] for k in keys[start : start + batch_size]])
         indices, mask = encode(batch.to(device))
         grids.extend(indices.cpu().numpy())
         steps.append(mask.sum(1).cpu().numpy())
         lengths.append(batch.length.numpy())
+        labels.append(batch.action.numpy())
     longest = max(len(g) for g in grids)
     top = max(int(g.max()) for g in grids)
     dtype = np.int16 if top < 2**15 else np.int32
     padded = np.zeros((len(grids), longest, grids[0].shape[1]), dtype=dtype)
     for row, grid in enumerate(grids):
         padded[row, : len(grid)] = grid
-    labels = np.stack([np.asarray(label) for label in dataset.labels()])
-    return TokenDataset(padded, np.concatenate(steps), np.concatenate(lengths), labels, copies)
+    return TokenDataset(
+        padded, np.concatenate(steps), np.concatenate(lengths), np.concatenate(labels), copies
+    )

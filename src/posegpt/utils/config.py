@@ -24,7 +24,9 @@ def register_resolvers() -> None:
     path, created if missing (for files that sweepers open before any run dir exists,
     such as Optuna's SQLite storage); ``${class_names:babel,${data.num_classes}}``: the
     class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
-    switches BABEL to BABEL-120); ``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``:
+    switches BABEL to BABEL-120; for ``bandai_namco`` the key is the subset, 1 or 2);
+    ``${len:${data.class_names}}``: the length of a list (the number of classes of a
+    dataset whose class names are configured); ``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``:
     the GPUs per node launcher=slurm requests (:func:`posegpt.sweeps.launch.slurm_gpus`)."""
     from posegpt.sweeps.launch import slurm_gpus
 
@@ -36,6 +38,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ensure_dir", _ensure_dir)
     if not OmegaConf.has_resolver("class_names"):
         OmegaConf.register_new_resolver("class_names", dataset_class_names)
+    if not OmegaConf.has_resolver("len"):
+        OmegaConf.register_new_resolver("len", len)
     if not OmegaConf.has_resolver("slurm_gpus"):
         OmegaConf.register_new_resolver("slurm_gpus", slurm_gpus)
 
