@@ -7,7 +7,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from posegpt.metrics.codebook import CodebookUsage, count_codes
-from posegpt.models.quantizer import ProductQuantizer, codebook_perplexity
+from posegpt.models.quantizer import ProductQuantizer, codebook_perplexity, codebook_stats
 
 
 def make(**kwargs):
@@ -171,9 +171,15 @@ def test_codebook_usage_metric():
     indices = torch.tensor([[[0, 1], [1, 1], [3, 2]]])
     valid = torch.tensor([[True, True, False]])
     metric.update(indices, valid)
-    usage, perplexity = metric.compute()
-    assert usage == pytest.approx((2 / 4 + 1 / 4) / 2)
-    assert perplexity == pytest.approx((2.0 + 1.0) / 2)
+    stats = metric.compute()
+    assert stats.usage == pytest.approx((2 / 4 + 1 / 4) / 2)
+    assert stats.perplexity == pytest.approx((2.0 + 1.0) / 2)
+    # the quantizer's batch statistics are the same pair, in the same order
+    direct = codebook_stats(metric.counts)
+    assert type(direct) is type(stats) and tuple(map(float, direct)) == tuple(map(float, stats))
+    out = ProductQuantizer(dim=4, num_codebooks=2, codebook_size=4).eval()(torch.randn(1, 5, 4))
+    from_counts = codebook_stats(out.counts)
+    assert (out.usage, out.perplexity) == (from_counts.usage, from_counts.perplexity)
 
 
 def test_codebook_perplexity_per_codebook():

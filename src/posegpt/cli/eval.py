@@ -199,12 +199,12 @@ def evaluate_reconstruction(
         skating[""].update(joints, batch.mask, batch.fps)
         skating["real_"].update(true, batch.mask, batch.fps)
     measured = errors.compute()
-    codebook_usage, perplexity = usage.compute()
+    codebook = usage.compute()
     clips = measured["clips"].tolist()
     results: dict[str, Any] = {
         **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
-        "codebook_usage": float(codebook_usage),
-        "perplexity": float(perplexity),
+        "codebook_usage": float(codebook.usage),
+        "perplexity": float(codebook.perplexity),
         **{
             f"{prefix}{key}": float(value)
             for prefix, metric in skating.items()

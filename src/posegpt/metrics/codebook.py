@@ -11,7 +11,7 @@ from torchmetrics import Metric
 
 from posegpt.data.batch import MotionBatch
 from posegpt.data.tokens import Encoder
-from posegpt.models.quantizer import perplexity_and_usage
+from posegpt.models.quantizer import CodebookStats, codebook_stats
 
 
 class CodebookUsage(Metric):
@@ -35,9 +35,9 @@ class CodebookUsage(Metric):
             flat, minlength=self.num_codebooks * self.codebook_size
         ).view_as(self.counts)
 
-    def compute(self) -> tuple[torch.Tensor, torch.Tensor]:
-        perplexity, usage = perplexity_and_usage(self.counts)
-        return usage, perplexity
+    def compute(self) -> CodebookStats:
+        """``usage`` and ``perplexity`` of the counts (read them by name)."""
+        return codebook_stats(self.counts)
 
 
 def count_codes(

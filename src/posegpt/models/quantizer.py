@@ -11,6 +11,7 @@ broadcast, so every rank holds the same codebooks.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 import torch.distributed as dist
@@ -57,9 +58,20 @@ def codebook_perplexity(counts: torch.Tensor) -> torch.Tensor:
     return entropy.exp()
 
 
-def perplexity_and_usage(counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean over codebooks of exp(entropy) of the code distribution and of the used fraction."""
-    return codebook_perplexity(counts).mean(), (counts > 0).float().mean()
+class CodebookStats(NamedTuple):
+    """Codebook statistics of code counts (K, V): ``usage``, the fraction of codes used,
+    and ``perplexity``, exp(entropy) of the code distribution, each averaged over the
+    codebooks. Read them by name; the quantizer and the usage metric return this one type."""
+
+    usage: torch.Tensor
+    perplexity: torch.Tensor
+
+
+def codebook_stats(counts: torch.Tensor) -> CodebookStats:
+    """The :class:`CodebookStats` of code counts (K, V)."""
+    return CodebookStats(
+        usage=(counts > 0).float().mean(), perplexity=codebook_perplexity(counts).mean()
+    )
 
 
 class ProductQuantizer(nn.Module):
@@ -227,5 +239,5 @@ class ProductQuantizer(nn.Module):
         if self.training:
             self._update(valid_chunks, flat_idx, counts)
         quantized = z if self.bypass else (chunks + (codes - chunks).detach()).view(b, t, -1)
-        perplexity, usage = perplexity_and_usage(counts)
-        return QuantizerOutput(quantized, indices, loss, counts, perplexity, usage)
+        stats = codebook_stats(counts)
+        return QuantizerOutput(quantized, indices, loss, counts, stats.perplexity, stats.usage)

@@ -222,9 +222,9 @@ class VQStage(FusedClipping, L.LightningModule):
         self.val_usage.update(out.indices, out.latent_valid)
 
     def on_validation_epoch_end(self) -> None:
-        usage, perplexity = self.val_usage.compute()
-        self.log("val/codebook_usage", usage, prog_bar=True)
-        self.log("val/perplexity", perplexity)
+        stats = self.val_usage.compute()
+        self.log("val/codebook_usage", stats.usage, prog_bar=True)
+        self.log("val/perplexity", stats.perplexity)
         self.val_usage.reset()
 
     @torch.no_grad()
