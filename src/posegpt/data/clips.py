@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.errors import BadInputError, ConfigError
 
 NUM_POSE_PARAMS = 72
-NUM_JOINTS = 24
 
 
 @dataclass

@@ -26,6 +26,7 @@ from posegpt.body.rotations import (
     matrix_to_rot6d,
     yaw_matrix,
 )
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.body.transforms import (
     canonicalize,
     canonicalize_joints,
@@ -139,7 +140,7 @@ class MotionDataset(Dataset):
             joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
             return {"joints": joints, **meta}
         aa = torch.from_numpy(np.ascontiguousarray(clip.poses[start : start + length])).view(
-            length, 24, 3
+            length, NUM_JOINTS, 3
         )
         trans = torch.from_numpy(np.ascontiguousarray(clip.trans[start : start + length]))
         if mirrored:
@@ -294,7 +295,7 @@ class MotionDataModule(L.LightningDataModule):
             joints = resample_joints(torch.from_numpy(clip.joints), clip.fps, self.fps)
             return replace(clip, fps=self.fps, joints=joints.numpy())
         aa, trans = resample(
-            torch.from_numpy(clip.poses).view(-1, 24, 3),
+            torch.from_numpy(clip.poses).view(-1, NUM_JOINTS, 3),
             torch.from_numpy(clip.trans),
             clip.fps,
             self.fps,

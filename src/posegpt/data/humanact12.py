@@ -32,7 +32,7 @@ import torch
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from posegpt.body.skeleton import smpl_skeleton
+from posegpt.body.skeleton import NUM_JOINTS, smpl_skeleton
 from posegpt.body.transforms import resample, resample_joints
 from posegpt.data.clips import Clip, check_split_fractions, stratified_splits
 from posegpt.data.preparation import Preparation, PreparedDataModule, SourceProblem
@@ -139,7 +139,7 @@ def upright_joints(joints: np.ndarray) -> np.ndarray:
 
 def upright_motion(poses: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """HumanAct12Poses poses (T, 72) and joints3D (T, 24, 3) -> our poses and root trans."""
-    aa = torch.from_numpy(np.ascontiguousarray(poses, dtype=np.float32)).view(-1, 24, 3)
+    aa = torch.from_numpy(np.ascontiguousarray(poses, dtype=np.float32)).view(-1, NUM_JOINTS, 3)
     root = torch.from_numpy(UPRIGHT.astype(np.float32)) @ axis_angle_to_matrix(aa[:, 0])
     aa = torch.cat([matrix_to_axis_angle(root)[:, None], aa[:, 1:]], dim=1)
     pelvis = upright_joints(joints)[:, 0]
@@ -150,7 +150,7 @@ def upright_motion(poses: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, n
 def fit_gap(poses: np.ndarray, trans: np.ndarray, joints: np.ndarray) -> float:
     """Mean distance (m) between FK joints of our poses and the upright joints3D, both
     relative to their pelvis: how well the SMPL fits and the joints agree."""
-    aa = torch.from_numpy(poses).view(-1, 24, 3)
+    aa = torch.from_numpy(poses).view(-1, NUM_JOINTS, 3)
     fk = forward_kinematics_matrix(axis_angle_to_matrix(aa), torch.from_numpy(trans)).numpy()
     target = upright_joints(joints)
     return float(np.linalg.norm((fk - fk[:, :1]) - (target - target[:, :1]), axis=-1).mean())
@@ -270,7 +270,7 @@ class HumanAct12DataModule(PreparedDataModule):
 
     def _resampled_motion(self, poses: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, ...]:
         aa, tr = resample(
-            torch.from_numpy(poses).view(-1, 24, 3),
+            torch.from_numpy(poses).view(-1, NUM_JOINTS, 3),
             torch.from_numpy(trans),
             self.source_fps,
             self.fps,
@@ -300,7 +300,7 @@ class HumanAct12DataModule(PreparedDataModule):
 
         def make(i: int) -> Clip:
             poses = _array(data["poses"][i], "poses", (None, 72))
-            joints = _array(data["joints3D"][i], "joints3D", (None, 24, 3))
+            joints = _array(data["joints3D"][i], "joints3D", (None, NUM_JOINTS, 3))
             if len(joints) != len(poses):
                 raise SourceProblem(
                     "wrong shape", f"{len(poses)} poses but {len(joints)} joints3D frames"
@@ -353,7 +353,7 @@ class HumanAct12DataModule(PreparedDataModule):
                 joints = np.load(path, allow_pickle=False)
             except (OSError, ValueError, EOFError) as err:
                 raise SourceProblem("unreadable file", f"truncated or not an npy ({err})") from None
-            joints = _array(joints, "joints", (None, 24, 3))
+            joints = _array(joints, "joints", (None, NUM_JOINTS, 3))
             if len(joints) == 0:
                 raise SourceProblem("zero-length", "zero-length clip")
             if not np.isfinite(joints).all():

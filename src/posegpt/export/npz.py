@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from posegpt.body.rotations import axis_angle_to_rot6d
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.errors import BadInputError
 
 
@@ -34,7 +35,7 @@ def write_samples(
     for name, arr, tail in (
         ("poses", poses, (72,)),
         ("trans", trans, (3,)),
-        ("joints", joints, (24, 3)),
+        ("joints", joints, (NUM_JOINTS, 3)),
     ):
         if arr.shape[0] != n or arr.shape[2:] != tail or arr.shape[1] != joints.shape[1]:
             raise ValueError(
@@ -80,13 +81,13 @@ def read_motion(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]
     frames = trans.shape[0] if trans.ndim == 2 else -1
     if "rot6d" in arrays:
         key, rot6d = "rot6d", np.asarray(arrays["rot6d"], dtype=np.float32)
-        ok = rot6d.shape in ((frames, 24, 6), (frames, 144))
-        rot6d = rot6d.reshape(frames, 24, 6) if ok else rot6d
+        ok = rot6d.shape in ((frames, NUM_JOINTS, 6), (frames, NUM_JOINTS * 6))
+        rot6d = rot6d.reshape(frames, NUM_JOINTS, 6) if ok else rot6d
     else:
         key, poses = "poses", np.asarray(arrays["poses"], dtype=np.float32)
-        ok = poses.shape in ((frames, 72), (frames, 24, 3))
+        ok = poses.shape in ((frames, 72), (frames, NUM_JOINTS, 3))
         rot6d = (
-            axis_angle_to_rot6d(torch.from_numpy(poses.reshape(frames, 24, 3))).numpy()
+            axis_angle_to_rot6d(torch.from_numpy(poses.reshape(frames, NUM_JOINTS, 3))).numpy()
             if ok
             else poses
         )

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import collate_motion
 from posegpt.data.datamodule import MotionDataset
 from posegpt.errors import BadInputError
@@ -84,8 +85,8 @@ def read_motion_set(
         raise BadInputError(f"{where}: needs 'joints' and 'action'; it has {sorted(arrays)}")
     joints = np.asarray(arrays["joints"])
     if joints.ndim == 3 and joints.shape[-1] == 72:
-        joints = joints.reshape(*joints.shape[:2], 24, 3)
-    if joints.ndim != 4 or joints.shape[2:] != (24, 3) or min(joints.shape[:2]) < 1:
+        joints = joints.reshape(*joints.shape[:2], NUM_JOINTS, 3)
+    if joints.ndim != 4 or joints.shape[2:] != (NUM_JOINTS, 3) or min(joints.shape[:2]) < 1:
         raise BadInputError(
             f"{where}: 'joints' has shape {joints.shape}, expected (N, T, 24, 3) or (N, T, 72)"
         )

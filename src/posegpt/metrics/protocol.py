@@ -34,6 +34,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import MotionDataset
 from posegpt.errors import BadInputError, ConfigError
@@ -244,7 +245,7 @@ def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSour
             if (
                 joints.ndim != 4
                 or joints.shape[0] != length.shape[0]
-                or joints.shape[2:] != (24, 3)
+                or joints.shape[2:] != (NUM_JOINTS, 3)
             ):
                 raise ValueError(
                     f"the generator returned joints of shape {tuple(joints.shape)} for "

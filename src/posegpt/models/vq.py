@@ -25,10 +25,10 @@ import torch
 from torch import nn
 
 from posegpt.body.rotations import rot6d_to_matrix
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.models.quantizer import ProductQuantizer, QuantizerOutput
 from posegpt.models.transformer import TransformerBlock
 
-NUM_JOINTS = 24
 FEATURES = NUM_JOINTS * 6 + 3 + 3  # rot6d, translation, root velocity
 OUTPUTS = NUM_JOINTS * 6 + 3
 

@@ -35,6 +35,7 @@ from hydra.utils import instantiate
 from lightning.pytorch.utilities.warnings import PossibleUserWarning
 
 from posegpt.body.kinematics import forward_kinematics_matrix
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.data.tokens import TokenBatch, TokenDataset, cache_key, collate_tokens, encode_dataset
@@ -457,7 +458,7 @@ class PriorStage(FusedClipping, L.LightningModule):
                     joints = forward_kinematics_matrix(motion.rotmat, motion.trans)
                 held = joints[:, -1:].expand(-1, frames - joints.shape[1], -1, -1)
                 parts.append(torch.cat([joints, held], 1))
-            return torch.cat(parts).view(observed.batch_size, num_samples, frames, 24, 3)
+            return torch.cat(parts).view(observed.batch_size, num_samples, frames, NUM_JOINTS, 3)
 
         return forecast
 
