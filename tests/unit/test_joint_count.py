@@ -7,9 +7,6 @@ from tests.conftest import ROOT
 
 SRC = ROOT / "src" / "posegpt"
 DEFINITION = SRC / "body" / "skeleton.py"
-# Written at the same time as the change that made NUM_JOINTS the one joint count; their
-# literals are converted by their authors.
-IN_PROGRESS = {SRC / "data" / "bvh_library.py", SRC / "metrics" / "foot_skating.py"}
 
 
 def _modules():
@@ -32,7 +29,7 @@ def test_no_literal_joint_count_in_code():
     literals = [
         f"{path.relative_to(ROOT)}:{node.lineno}"
         for path, tree in _modules()
-        if path != DEFINITION and path not in IN_PROGRESS
+        if path != DEFINITION
         for node in ast.walk(tree)
         if isinstance(node, ast.Constant) and type(node.value) is int and node.value == 24
     ]

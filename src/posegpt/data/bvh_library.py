@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.body.transforms import resample
 from posegpt.data import bvh, retarget
 from posegpt.data.bvh import BvhError, read_bvh
@@ -238,7 +239,7 @@ class BvhDataModule(PreparedDataModule):
         except BadInputError as err:
             raise _problem(err, path, "cannot retarget") from None
         aa, trans = resample(
-            torch.from_numpy(poses).view(-1, 24, 3),
+            torch.from_numpy(poses).view(-1, NUM_JOINTS, 3),
             torch.from_numpy(trans),
             source_fps(motion.frame_time),
             self.fps,

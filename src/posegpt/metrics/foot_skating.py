@@ -27,7 +27,7 @@ from typing import Any
 import torch
 from torchmetrics import Metric
 
-from posegpt.body import smpl_skeleton
+from posegpt.body import NUM_JOINTS, smpl_skeleton
 
 FOOT_JOINTS = ("left_ankle", "right_ankle", "left_foot", "right_foot")
 CONTACT_HEIGHT = 0.05  # metres above the joint's lowest height in the motion
@@ -56,7 +56,7 @@ def skating_sums(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Float64 scalars over a batch: the sum of contact samples' speeds (m/s), the number
     of contact samples and of all samples (see the module docstring)."""
-    if joints.ndim != 4 or joints.shape[2:] != (24, 3) or mask.shape != joints.shape[:2]:
+    if joints.ndim != 4 or joints.shape[2:] != (NUM_JOINTS, 3) or mask.shape != joints.shape[:2]:
         raise ValueError(
             f"foot skating: joints must be (B, T, 24, 3) with a (B, T) mask, got "
             f"{tuple(joints.shape)} and {tuple(mask.shape)}"
