@@ -1,0 +1,43 @@
+# @package _global_
+# The real-motion run: every stage on the full Bandai-Namco Dataset-2 (real motion capture,
+# 2,901 clips after preparation, retargeted to SMPL), into one folder with report.md, within
+# 60 minutes on 2 CPU cores (benchmarks/real_motion.py runs it and writes its figures):
+#   python train.py experiment=real_motion
+# The same as `python train.py stage=pipeline data=bandai_namco model=tiny` with the epochs
+# and codebook below. model=tiny, with 256 codes per codebook instead of 64: real motion
+# needs more codes than the synthetic set (usage stays high), at no cost in time.
+defaults:
+  - override /stage: pipeline
+  - override /data: bandai_namco
+  - override /model: tiny
+  - override /trainer: cpu
+  - override /logger: csv
+run_name: real_motion
+model:
+  vq:
+    quantizer:
+      codebook_size: 256
+pipeline:
+  classifier:
+    trainer:
+      max_epochs: 10
+  vq:
+    trainer:
+      max_epochs: 60
+    callbacks:
+      reconstruction_videos:
+        every_n_epochs: 0
+  prior:
+    trainer:
+      max_epochs: 60
+    stage:
+      module:
+        score_every_n_epochs: 20
+    callbacks:
+      sample_videos:
+        every_n_epochs: 0
+  evaluation:
+    eval:
+      num_samples: 500
+      repetitions: 5
+  samples_per_action: 2
