@@ -460,7 +460,10 @@ def write_report(
         skating_table(skating_rows(reconstruction)),
         "",
         f"The VQ's reconstructions of the {reconstruction['num_clips']} clips of the "
-        f"{reconstruction['split']} split (MPJPE {reconstruction['mpjpe_mm']:.1f} mm). "
+        f"{reconstruction['split']} split: MPJPE {reconstruction['mpjpe_mm']:.1f} mm, "
+        f"pelvis-aligned {reconstruction['mpjpe_aligned_mm']:.1f} mm, root "
+        f"{reconstruction['root_mm']:.1f} mm, codebook usage "
+        f"{reconstruction['codebook_usage']:.2f}. "
         "→ : closer to the real clips is better. Details: "
         "[reconstruction/metrics.md](reconstruction/metrics.md).",
         "",
