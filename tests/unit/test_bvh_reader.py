@@ -260,6 +260,7 @@ BAD = [
     ("frame-time-zero", RIG.replace("Time: 0.04", "Time: 0"), "Time: 0", "absurd"),
     ("frame-time-negative", RIG.replace("Time: 0.04", "Time: -0.04"), "Time: -", "absurd"),
     ("frame-time-slow", RIG.replace("Time: 0.04", "Time: 2.5"), "Time: 2.5", "absurd"),
+    ("frame-time-tiny", RIG.replace("Time: 0.04", "Time: 1e-9"), "Time: 1e-9", "absurd"),
     ("frame-time-nan", RIG.replace("Time: 0.04", "Time: nan"), "Time: nan", "finite"),
     ("frame-time-inf", RIG.replace("Time: 0.04", "Time: inf"), "Time: inf", "finite"),
     ("no-hierarchy", RIG.replace("HIERARCHY\n", ""), "ROOT", "HIERARCHY"),

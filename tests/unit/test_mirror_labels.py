@@ -40,6 +40,8 @@ def test_the_map_is_made_symmetric_and_checked():
         mirror_label_map({**PAIRS, "walk": "turn-left"}, NAMES, 0.0)
     with pytest.raises(ConfigError, match="must map class names to class names"):
         mirror_label_map(["turn-left"], NAMES, 0.0)
+    with pytest.raises(ConfigError, match=r"\['walk'\] is not a class name"):
+        mirror_label_map({"turn-left": ["walk"]}, NAMES, 0.0)
 
 
 def test_mirroring_a_sided_class_without_the_map_is_refused():

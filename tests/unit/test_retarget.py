@@ -144,6 +144,10 @@ def test_bandai_sides_and_turns(bandai_clips: list) -> None:
             assert heading[-1] - heading[0] > np.radians(45), name
         if "turn-right" in name:
             assert heading[-1] - heading[0] < -np.radians(45), name
+        if name.startswith(("dataset-2_walk_", "dataset-2_run_")):
+            step = np.diff(joints[:, 0], axis=0) * motion.fps
+            forward = (step[:, [0, 2]] * facing[1:, [0, 2]]).sum(-1)
+            assert forward.mean() > 0.5, name  # m/s along the facing direction
 
 
 def smpl_motion(frames: int = 40, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -188,7 +192,8 @@ def test_motion_calibration_on_the_smpl_rig(tmp_path: Path) -> None:
 
 
 class Turned:
-    """A motion seen in another frame and unit: world transforms turned and scaled."""
+    """The same motion as a file written in other axes and units: every joint's frame and
+    position expressed in them (what a z-up exporter of the same rig would write)."""
 
     def __init__(self, motion, turn: np.ndarray, scale: float) -> None:
         self.motion, self.turn, self.scale = motion, turn, scale
@@ -198,15 +203,17 @@ class Turned:
 
     def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         rot, pos = self.motion.world_transforms()
-        return np.einsum("ij,tkjl->tkil", self.turn, rot), pos @ self.turn.T * self.scale
+        turned = np.einsum("ij,tkjl,ml->tkim", self.turn, rot, self.turn)
+        return turned, pos @ self.turn.T * self.scale
 
 
-def test_rig_axes_and_units_change_the_frame(tmp_path: Path) -> None:
-    """A rig's up/forward axes and unit turn the file's frame into ours: the motion seen
+@pytest.mark.parametrize("calibrate", ["rest", "motion"])
+def test_rig_axes_and_units_change_the_frame(tmp_path: Path, calibrate: str) -> None:
+    """A rig's up/forward axes and unit turn the file's frame into ours: the motion written
     z-up, facing -y, in millimetres gives the same SMPL motion as y-up, facing +z, metres."""
     rotmat, trans = smpl_motion(frames=20, seed=2)
     motion = read_bvh(write_bvh(tmp_path / "m.bvh", rotmat, trans, fps=20.0))
-    rig = Rig.from_file(RIGS / "smpl.yaml")
+    rig = Rig.from_config({**Rig.from_file(RIGS / "smpl.yaml").__dict__, "calibrate": calibrate})
     to_zup = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # y -> z, z -> -y
     zup = Rig.from_config({**rig.__dict__, "up": "z", "forward": "-y", "unit_m": 0.001})
     poses_a, trans_a = retarget(motion, rig)
@@ -225,6 +232,10 @@ def test_rig_axes_and_units_change_the_frame(tmp_path: Path) -> None:
         ({"unit_m": -1}, "unit_m must be a positive number"),
         ({"calibrate": "guess"}, "calibrate='guess'"),
         ({"scale": 2}, "unknown keys ['scale']"),
+        ({"unit_m": "abc"}, "unit_m must be a positive number, got 'abc'"),
+        ({"unit_m": None}, "unit_m must be a positive number, got None"),
+        ({"joints": {"neck": ["Neck", "Head"]}}, "neck must name one BVH joint each"),
+        ({"joints": {"spine1": None}}, "joints must map spine1"),
     ],
 )
 def test_bad_rig_files_name_the_key(change: dict, message: str) -> None:

@@ -48,6 +48,7 @@ MAX_JOINTS = 1000
 MAX_FRAMES = 10_000_000
 MAX_FILE_BYTES = 1 << 30
 MAX_FRAME_TIME = 1.0  # seconds; a slower "frame rate" is a broken header
+MIN_FRAME_TIME = 1e-4  # seconds; a faster one (over 10 kHz) too
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
@@ -468,8 +469,10 @@ def _motion_header(header: _Header, path: str) -> tuple[int, float, int]:
     if tokens[2].lower().lstrip("+-") in _NOT_FINITE:
         raise _fail(path, line, f"Frame Time: {_show(tokens[2])} is not finite")
     frame_time = _number(tokens[2], path, line, "Frame Time")
-    if not 0 < frame_time <= MAX_FRAME_TIME:
-        raise _fail(path, line, f"Frame Time: {tokens[2]} s is absurd (needs 0 < t <= 1)")
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise _fail(
+            path, line, f"Frame Time: {tokens[2]} s is absurd (needs {MIN_FRAME_TIME:g} <= t <= 1)"
+        )
     return frames, frame_time, frames_line
 
 

@@ -67,6 +67,8 @@ def mirror_label_map(
     paired: set[int] = set()
     for a, b in (pairs or {}).items():
         for name in (a, b):
+            if not isinstance(name, str):
+                raise ConfigError(f"{key}: {name!r} is not a class name (map names to names)")
             if name not in index:
                 raise ConfigError(
                     f"{key}: unknown class {name!r} (classes: {', '.join(class_names)})"

@@ -314,13 +314,15 @@ class PreparedDataModule(MotionDataModule):
 
 # Besides the dataset's own module, the code whose output the prepared clips hold: the
 # AMASS conversion, this file, clip validation, the safe unpickler, and the body helpers
-# (rotations, resampling, the frame changes, the skeleton the root translation uses).
+# (rotations, forward kinematics, resampling, the frame changes, the skeleton the root
+# translation uses).
 _CLIP_CODE = (
     "posegpt/data/amass.py",
     "posegpt/data/preparation.py",
     "posegpt/data/clips.py",
     "posegpt/data/safe_pickle.py",
     "posegpt/body/rotations.py",
+    "posegpt/body/kinematics.py",
     "posegpt/body/transforms.py",
     "posegpt/body/skeleton.py",
     "posegpt/body/assets/smpl_skeleton.json",

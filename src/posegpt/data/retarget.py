@@ -63,7 +63,8 @@ SMPL_INDEX = {name: j for j, name in enumerate(smpl_skeleton().joint_names)}
 RIG_KEYS = ("joints", "unit_m", "up", "forward", "calibrate")
 CALIBRATIONS = ("motion", "rest")
 
-# Every rig must map these: the legs set the scale, the pelvis the root.
+# Every rig must map these: the legs set the scale, the pelvis the root (with
+# calibrate=motion also spine1, which with the hips fixes the pelvis' frame).
 REQUIRED = (
     "pelvis",
     "left_hip",
@@ -174,7 +175,8 @@ class Rig:
                 f"{where}: joints: unknown SMPL joints {unknown} (known: "
                 f"{', '.join(skeleton.joint_names)})"
             )
-        missing = [name for name in REQUIRED if name not in self.joints]
+        required = (*REQUIRED, "spine1") if self.calibrate == "motion" else REQUIRED
+        missing = [name for name in required if name not in self.joints]
         if missing:
             raise ConfigError(f"{where}: joints must map {', '.join(missing)}")
         used = list(self.joints.values())
@@ -209,10 +211,18 @@ class Rig:
         joints = cfg.get("joints")
         if not isinstance(joints, Mapping) or not joints:
             raise ConfigError(f"rig {name!r}: joints must map SMPL joint names to BVH joint names")
+        bad = {k: v for k, v in joints.items() if v is not None and not isinstance(v, str)}
+        if bad:
+            raise ConfigError(
+                f"rig {name!r}: joints: {', '.join(map(str, bad))} must name one BVH joint each"
+            )
+        unit_m = cfg.get("unit_m", 1.0)
+        if isinstance(unit_m, bool) or not isinstance(unit_m, int | float):
+            raise ConfigError(f"rig {name!r}: unit_m must be a positive number, got {unit_m!r}")
         return cls(
             name=name,
-            joints={str(k): str(v) for k, v in joints.items() if v is not None},
-            unit_m=float(cfg.get("unit_m", 1.0)),
+            joints={str(k): v for k, v in joints.items() if v is not None},
+            unit_m=float(unit_m),
             up=str(cfg.get("up", "y")),
             forward=str(cfg.get("forward", "z")),
             calibrate=str(cfg.get("calibrate", "motion")),
@@ -332,7 +342,8 @@ def world_rotations(posed: _Posed, rig: Rig) -> np.ndarray:
     does not define) keeps its parent's world rotation (identity local rotation).
     """
     if rig.calibrate == "rest":
-        constants = {name: np.eye(3) for name in posed.bvh}
+        # The file's rest frames are SMPL's, written in the file's axes: G = F R F^T.
+        constants = {name: rig.frame.T for name in posed.bvh}
     else:
         constants = calibrate(posed, SMPL_INDEX)
     skeleton = smpl_skeleton()
