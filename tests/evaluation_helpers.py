@@ -12,6 +12,7 @@ from posegpt.data.batch import MotionBatch
 from posegpt.data.clips import Clip
 from posegpt.data.datamodule import MotionDataset
 from posegpt.metrics.evaluator import MotionEvaluator
+from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.motion_set import MotionSet
 from posegpt.models.classifier import ActionClassifier
 
@@ -20,6 +21,20 @@ def tiny_evaluator(num_classes: int = 4, seed: int = 0) -> MotionEvaluator:
     """A randomly initialised GRU evaluator, deterministic (zeros start state)."""
     torch.manual_seed(seed)
     return MotionEvaluator(ActionClassifier(num_classes=num_classes, hidden_init="zeros"))
+
+
+def count_scored_motions(score: GeneratedMotionScore) -> list[tuple[int, int]]:
+    """A list that each later ``score.compute()`` appends its (real, generated) motion
+    counts to."""
+    counts = []
+    compute = score.compute
+
+    def counting_compute() -> dict[str, torch.Tensor]:
+        counts.append((int(score.fid.real_count), int(score.fid.gen_count)))
+        return compute()
+
+    score.compute = counting_compute
+    return counts
 
 
 def motion_set(num: int = 60, frames: int = 20, num_classes: int = 4, seed: int = 0) -> MotionSet:

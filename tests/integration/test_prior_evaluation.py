@@ -19,7 +19,7 @@ from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
-from tests.evaluation_helpers import tiny_evaluator
+from tests.evaluation_helpers import count_scored_motions, tiny_evaluator
 from tests.integration.test_eval_protocol import REAL_SKATING_CM_S, SCORES
 from tests.integration.test_prior_stage import TINY_PRIOR
 
@@ -164,15 +164,7 @@ def test_val_fid_scores_every_scored_clip_against_the_same_real_clips(tiny_vq_ck
         score_batches=score_batches,
     )
     stage.generated_score = GeneratedMotionScore(tiny_evaluator(num_classes=12))
-    counts = []
-    compute = stage.generated_score.compute
-
-    def counting_compute():
-        fid = stage.generated_score.fid
-        counts.append((int(fid.real_count), int(fid.gen_count)))
-        return compute()
-
-    stage.generated_score.compute = counting_compute
+    counts = count_scored_motions(stage.generated_score)
     _, config = load_stage(tiny_vq_ckpt)
     datamodule = build_datamodule(config["data"])
     datamodule.eval_batch_size = 4  # several batches, so the first alone would show

@@ -22,7 +22,6 @@ from __future__ import annotations
 import copy
 import json
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +32,13 @@ from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig
 from torchmetrics.classification import MulticlassConfusionMatrix
 
-from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
-from posegpt.metrics.codebook import CodebookUsage
 from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
 from posegpt.metrics.foot_skating import COLUMNS as SKATING
 from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
-from posegpt.metrics.foot_skating import FootSkating, skating_table
+from posegpt.metrics.foot_skating import skating_table
 from posegpt.metrics.motion_set import MotionSet, RealClips, read_motion_set
 from posegpt.metrics.protocol import (
     ForecastingStage,
@@ -54,7 +51,7 @@ from posegpt.metrics.protocol import (
     run_forecast_protocol,
     run_generation_protocol,
 )
-from posegpt.metrics.reconstruction import ERRORS, ReconstructionError, per_class_table
+from posegpt.metrics.reconstruction import per_class_table, reconstruction_scalars
 from posegpt.metrics.report import (
     FORECAST_COLUMNS,
     GENERATION_COLUMNS,
@@ -65,7 +62,7 @@ from posegpt.metrics.report import (
 )
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.prior import PriorStage
-from posegpt.stages.vq import VQStage, target_joints
+from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import flat_config, to_primitive
 from posegpt.utils.dashboards import finishing_wandb
@@ -174,54 +171,16 @@ def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str,
     return results
 
 
-@torch.no_grad()
 def evaluate_reconstruction(
     module: VQStage, loader: torch.utils.data.DataLoader, class_names: list[str]
 ) -> dict:
-    """The VQ's reconstruction errors (mm) over the clips of ``loader``, overall and per
-    class (a multi-hot clip counts under its lowest-index label), its codebook usage
-    and perplexity over their latent steps, and the foot skating (cm/s) and contact
-    fraction of the reconstructions (``foot_skating_cm_s``, ``contact_fraction``) and of
-    the clips (``real_...``)."""
-    quantizer = module.net.quantizer
-    device = module.device
-    errors = ReconstructionError(len(class_names)).to(device)
-    usage = CodebookUsage(quantizer.num_codebooks, quantizer.codebook_size).to(device)
-    skating = {"": FootSkating().to(device), "real_": FootSkating().to(device)}
+    """The VQ's :class:`~posegpt.metrics.reconstruction.ReconstructionScore` over the clips
+    of ``loader`` (the numbers its test step logs, ``train.py test=true``), and whether its
+    quantizer is bypassed (``bypass``)."""
+    score = module.reconstruction_score(class_names)
     for batch in loader:
-        batch = batch.to(device)
-        out = module(batch)
-        labels = batch.action.argmax(-1) if batch.action.ndim == 2 else batch.action
-        joints = forward_kinematics_matrix(out.rotmat, out.trans)
-        true = target_joints(batch)
-        errors.update(joints, true, batch.mask, labels)
-        usage.update(out.indices, out.latent_valid)
-        skating[""].update(joints, batch.mask, batch.fps)
-        skating["real_"].update(true, batch.mask, batch.fps)
-    measured = errors.compute()
-    codebook = usage.compute()
-    clips = measured["clips"].tolist()
-    results: dict[str, Any] = {
-        **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
-        "codebook_usage": float(codebook.usage),
-        "perplexity": float(codebook.perplexity),
-        **{
-            f"{prefix}{key}": float(value)
-            for prefix, metric in skating.items()
-            for key, value in metric.compute().items()
-        },
-        "num_clips": int(sum(clips)),
-        "num_frames": int(measured["frames"].sum()),
-        "bypass": bool(quantizer.bypass),
-        "per_class": {
-            name: {
-                "clips": clips[c],
-                **{f"{k}_mm": float(measured[f"{k}_mm_per_class"][c]) for k in ERRORS},
-            }
-            for c, name in enumerate(class_names)
-        },
-    }
-    return results
+        module.add_to_score(score, batch.to(module.device))
+    return {**score.compute(), "bypass": bool(module.net.quantizer.bypass)}
 
 
 def skating_rows(results: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -231,18 +190,6 @@ def skating_rows(results: dict[str, Any]) -> dict[str, dict[str, float]]:
         "Real clips": {k: results[f"real_{k}"] for k in SKATING},
         "Reconstructed": {k: results[k] for k in SKATING},
     }
-
-
-def reconstruction_scalars(results: dict[str, Any]) -> dict[str, float]:
-    """The scalars of :func:`evaluate_reconstruction`'s results (undefined ones left out)."""
-    keys = [
-        *(f"{k}_mm" for k in ERRORS),
-        "codebook_usage",
-        "perplexity",
-        *SKATING,
-        *(f"real_{k}" for k in SKATING),
-    ]
-    return {k: results[k] for k in keys if math.isfinite(results[k])}
 
 
 def score_vq(

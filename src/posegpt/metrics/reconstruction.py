@@ -5,6 +5,10 @@ trajectory (the mean distance of the 24 joints), ``mpjpe_aligned`` with each fra
 pelvis moved onto the true one (the pose alone), and ``root``, the distance of the pelvis
 itself (the trajectory alone). Means are over valid frames, so a long clip weighs more
 than a short one, as in the VQ stage's validation metrics.
+
+:class:`ReconstructionScore` gathers everything a VQ is scored on (these errors, its
+codebook usage, and the foot skating of the reconstructions and of the clips): eval.py's
+``ckpt=<vq ckpt>`` and the VQ stage's test step both report it.
 """
 
 from __future__ import annotations
@@ -14,7 +18,13 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
+from torch import nn
 from torchmetrics import Metric
+
+from posegpt.data.batch import MotionBatch
+from posegpt.metrics.codebook import CodebookUsage
+from posegpt.metrics.foot_skating import COLUMNS as SKATING
+from posegpt.metrics.foot_skating import FootSkating
 
 ERRORS = ("mpjpe", "mpjpe_aligned", "root")
 
@@ -82,6 +92,91 @@ class ReconstructionError(Metric):
             results[f"{key}_mm"] = overall[i]
             results[f"{key}_mm_per_class"] = per_class[i]
         return results
+
+
+class ReconstructionScore(nn.Module):
+    """A VQ's score over batches of clips and their reconstructions: the
+    :class:`ReconstructionError` overall and per class (a multi-hot clip counts under its
+    lowest-index label), the :class:`~posegpt.metrics.codebook.CodebookUsage` of its
+    latent steps, and the :class:`~posegpt.metrics.foot_skating.FootSkating` of the
+    reconstructions and of the clips. Every state is a sum, so the result under DDP is that
+    of all ranks' clips together.
+
+    Args:
+        class_names: the dataset's classes (their order is the label ids').
+        num_codebooks, codebook_size: the quantizer's.
+    """
+
+    def __init__(self, class_names: Sequence[str], num_codebooks: int, codebook_size: int) -> None:
+        super().__init__()
+        self.class_names = list(class_names)
+        self.errors = ReconstructionError(len(self.class_names))
+        self.usage = CodebookUsage(num_codebooks, codebook_size)
+        self.skating = FootSkating()
+        self.real_skating = FootSkating()
+
+    def update(
+        self,
+        batch: MotionBatch,
+        pred: torch.Tensor,
+        true: torch.Tensor,
+        indices: torch.Tensor,
+        latent_valid: torch.Tensor,
+    ) -> None:
+        """Reconstructed and true joints (B, T, 24, 3) in metres of ``batch``'s clips (its
+        mask, labels and frame rate), and the indices (B, T/f, K) with their validity (B, T/f)."""
+        labels = batch.action.argmax(-1) if batch.action.ndim == 2 else batch.action
+        self.errors.update(pred, true, batch.mask, labels)
+        self.usage.update(indices, latent_valid)
+        self.skating.update(pred, batch.mask, batch.fps)
+        self.real_skating.update(true, batch.mask, batch.fps)
+
+    def compute(self) -> dict[str, Any]:
+        """``{error}_mm`` (of :data:`ERRORS`), ``codebook_usage``, ``perplexity``, the foot
+        skating of the reconstructions (``foot_skating_cm_s``, ``contact_fraction``) and of
+        the clips (``real_...``) as floats, ``num_clips``, ``num_frames`` and ``per_class``
+        (class name -> ``clips`` and ``{error}_mm``)."""
+        measured = self.errors.compute()
+        codebook = self.usage.compute()
+        clips = measured["clips"].tolist()
+        skating = {"": self.skating.compute(), "real_": self.real_skating.compute()}
+        return {
+            **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
+            "codebook_usage": float(codebook.usage),
+            "perplexity": float(codebook.perplexity),
+            **{
+                f"{prefix}{key}": float(value)
+                for prefix, values in skating.items()
+                for key, value in values.items()
+            },
+            "num_clips": int(sum(clips)),
+            "num_frames": int(measured["frames"].sum()),
+            "per_class": {
+                name: {
+                    "clips": clips[c],
+                    **{f"{k}_mm": float(measured[f"{k}_mm_per_class"][c]) for k in ERRORS},
+                }
+                for c, name in enumerate(self.class_names)
+            },
+        }
+
+    def reset(self) -> None:
+        """Forget every batch added."""
+        for metric in (self.errors, self.usage, self.skating, self.real_skating):
+            metric.reset()
+
+
+def reconstruction_scalars(results: dict[str, Any]) -> dict[str, float]:
+    """The scalars of :meth:`ReconstructionScore.compute`'s results (undefined ones, e.g.
+    the foot skating of motions that never touch the ground, left out)."""
+    keys = [
+        *(f"{k}_mm" for k in ERRORS),
+        "codebook_usage",
+        "perplexity",
+        *SKATING,
+        *(f"real_{k}" for k in SKATING),
+    ]
+    return {k: results[k] for k in keys if math.isfinite(results[k])}
 
 
 def per_class_table(results: dict[str, Any], class_names: Sequence[str]) -> str:

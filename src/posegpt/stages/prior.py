@@ -15,6 +15,10 @@ their FID against the validation clips and the evaluator's accuracy on them
 (``val/fid``, ``val/accuracy_generated``), which checkpoint selection can monitor
 (``stage.monitor=val/fid stage.mode=min``).
 
+Its test step (``train.py test=true``) runs the same code on the test split: ``test/loss``,
+``test/token_accuracy``, ``test/perplexity`` and, with an evaluator, ``test/fid`` and
+``test/accuracy_generated`` of one motion generated per test clip against the test clips.
+
 For evaluation, :meth:`PriorStage.motion_generator` and :meth:`PriorStage.forecaster`
 are the seams of :mod:`posegpt.metrics.protocol` (``eval.py ckpt=<prior ckpt>``).
 """
@@ -93,11 +97,11 @@ class PriorStage(FusedClipping, L.LightningModule):
         evaluator: the config (with ``_target_``) of a
             :class:`~posegpt.metrics.evaluator.MotionEvaluator` that scores generated
             motions during training (``val/fid``, ``val/accuracy_generated``); None: off.
-            Built at fit start only, so a checkpoint loads without it.
+            Built at fit or test start only, so a checkpoint loads without it.
         score_every_n_epochs: how often that score is computed (besides the first
             validation of a fit and the last epoch).
-        score_batches: validation batches (per process) whose clips are generated for
-            and scored against; None: all.
+        score_batches: validation (and test) batches per process whose clips are
+            generated for and scored against; None: all.
         vq_net, vq_data: filled in from ``vq_ckpt`` on first construction (the VQ's model
             config, and the frame rate and canonicalisation of its data); a checkpoint of
             this stage rebuilds its VQ from them, without the VQ checkpoint.
@@ -151,8 +155,9 @@ class PriorStage(FusedClipping, L.LightningModule):
             codebook_size=q.codebook_size,
             num_actions=num_classes,
         )
-        self.val_tokens = TokenMetrics()
-        # built at fit start (setup) when an evaluator is configured
+        # of the validation or test epoch under way
+        self.token_metrics = TokenMetrics()
+        # built at fit or test start (setup) when an evaluator is configured
         self.generated_score: GeneratedMotionScore | None = None
         self._scoring = False
         self._scored_in_fit = False
@@ -227,15 +232,16 @@ class PriorStage(FusedClipping, L.LightningModule):
             )
 
     def setup(self, stage: str) -> None:
-        """At fit start: build the evaluator that scores generated motions, if configured,
-        and check that checkpoint selection only monitors what this stage logs."""
-        if stage != "fit":
+        """At fit or test start: build the evaluator that scores generated motions, if
+        configured; at fit start, check that checkpoint selection only monitors what this
+        stage logs."""
+        if stage not in ("fit", "test"):
             return
         hp = self.hparams
         monitors = {c.monitor for c in self.trainer.checkpoint_callbacks if c.monitor}
         if hp.evaluator is None:
             scored = {"val/fid", "val/accuracy_generated"} & monitors
-            if scored:
+            if scored and stage == "fit":
                 raise ConfigError(
                     f"stage.monitor={sorted(scored)[0]} needs an evaluator to score generated "
                     "motions: stage.module.evaluator (e.g. +evaluator@stage.module.evaluator="
@@ -354,9 +360,24 @@ class PriorStage(FusedClipping, L.LightningModule):
     def on_validation_epoch_start(self) -> None:
         self._scoring = self._score_due()
 
+    def on_test_epoch_start(self) -> None:
+        """Score generated motions whenever an evaluator is configured, against the test
+        clips (the validation clips kept from training are dropped)."""
+        self._scoring = self.generated_score is not None
+        if self._scoring:
+            self.generated_score.reset(real=True)
+
     def validation_step(self, batch: MotionBatch, batch_idx: int) -> None:
+        self._evaluate_batch(batch, batch_idx)
+
+    def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
+        self._evaluate_batch(batch, batch_idx)
+
+    def _evaluate_batch(self, batch: MotionBatch, batch_idx: int) -> None:
+        """A validation or test batch: its token metrics and, when scoring, a generated
+        motion per clip (the first ``score_batches`` batches)."""
         tokens = self.tokenize(batch)
-        self.val_tokens.update(self(tokens), tokens.indices, tokens.mask)
+        self.token_metrics.update(self(tokens), tokens.indices, tokens.mask)
         limit = self.hparams.score_batches
         if self._scoring and (limit is None or batch_idx < limit):
             self._score_batch(batch, batch_idx)
@@ -375,17 +396,27 @@ class PriorStage(FusedClipping, L.LightningModule):
         score.update(joints[:, : batch.num_frames], batch.length, batch.action)
 
     def on_validation_epoch_end(self) -> None:
-        metrics = self.val_tokens.compute()
-        self.log("val/loss", metrics["loss"], prog_bar=True)
-        self.log("val/token_accuracy", metrics["token_accuracy"])
-        self.log("val/perplexity", metrics["perplexity"])
-        self.val_tokens.reset()
+        if self._scoring:
+            self._scored_in_fit = True
+        self._log_epoch("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_epoch("test")
+
+    def _log_epoch(self, split: str) -> None:
+        """Log the epoch's token metrics and, when it scored, its generated motions'
+        (``{split}/fid``, ``{split}/accuracy_generated``); then reset them. The real clips
+        of validation are kept for the next one; those of a test are dropped."""
+        metrics = self.token_metrics.compute()
+        self.log(f"{split}/loss", metrics["loss"], prog_bar=True)
+        self.log(f"{split}/token_accuracy", metrics["token_accuracy"])
+        self.log(f"{split}/perplexity", metrics["perplexity"])
+        self.token_metrics.reset()
         if self._scoring:
             scores = self.generated_score.compute()
-            self.log("val/fid", scores["fid"], prog_bar=True)
-            self.log("val/accuracy_generated", scores["accuracy_generated"])
-            self.generated_score.reset()
-            self._scored_in_fit = True
+            self.log(f"{split}/fid", scores["fid"], prog_bar=True)
+            self.log(f"{split}/accuracy_generated", scores["accuracy_generated"])
+            self.generated_score.reset(real=split == "test")
             self._scoring = False
 
     def sample_motions(

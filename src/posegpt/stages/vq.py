@@ -4,9 +4,18 @@ Losses (weights configurable): L2 on rotations (rotation matrices or 6D); on the
 ground-relative translation over valid frames, on forward-kinematics joints for a random
 ``joint_frame_fraction`` of the valid frames (and on SMPL mesh vertices for the same frames
 when ``smpl_model`` names a model file) the squared error or, with
-``position_loss='euclidean'``, the distance; and the quantizer's commitment (and, when
+``position_loss='euclidean'``, the distance; optionally (``velocity_weight`` > 0) the
+squared error of every joint's frame-to-frame displacement over all valid frame pairs,
+which keeps planted feet still (decoded frames otherwise jitter: feet skate); and the
+quantizer's commitment (and, when
 codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
 and :meth:`VQStage.decode`.
+
+Its test step (``train.py test=true``) logs what ``eval.py ckpt=<vq ckpt> split=test``
+reports, through the same :meth:`VQStage.add_to_score`: ``test/mpjpe_mm``,
+``test/mpjpe_aligned_mm``, ``test/root_mm``, ``test/codebook_usage``, ``test/perplexity``
+and the foot skating of the reconstructions and of the clips (``test/foot_skating_cm_s``,
+``test/real_foot_skating_cm_s``, ...).
 """
 
 from __future__ import annotations
@@ -23,7 +32,11 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.reconstruction import joint_errors
+from posegpt.metrics.reconstruction import (
+    ReconstructionScore,
+    joint_errors,
+    reconstruction_scalars,
+)
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.utils.modes import evaluating
 from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
@@ -36,6 +49,7 @@ LOSS_KEYS = {
     "joint_frame_fraction",
     "rot_space",
     "position_loss",
+    "velocity_weight",
 }
 POSITION_LOSSES = ("squared", "euclidean")
 
@@ -59,6 +73,17 @@ def target_joints(batch: MotionBatch) -> torch.Tensor:
     """(B, T, 24, 3) joints of the batch with the translation the decoder predicts
     (ground-relative), the reference for MPJPE and the reconstruction videos."""
     return forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+
+
+def joint_velocity_error(
+    out: VQOutput, rot6d: torch.Tensor, target_trans: torch.Tensor, valid: torch.Tensor
+) -> torch.Tensor:
+    """Squared error of the joints' frame-to-frame displacement (metres per frame), summed
+    over joints and coordinates, averaged over the pairs of consecutive valid frames."""
+    pred = forward_kinematics_matrix(out.rotmat, out.trans)
+    true = forward_kinematics_matrix(rot6d_to_matrix(rot6d), target_trans)
+    step = (pred.diff(dim=1) - true.diff(dim=1)).pow(2).sum(-1)
+    return masked_mean(step, valid[:, 1:] & valid[:, :-1])
 
 
 def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -110,6 +135,7 @@ class VQStage(FusedClipping, L.LightningModule):
             "joint_frame_fraction": 0.15,
             "rot_space": "rotmat",
             "position_loss": "squared",
+            "velocity_weight": 0.0,
             **(loss or {}),
         }
         unknown = set(loss) - LOSS_KEYS
@@ -126,6 +152,10 @@ class VQStage(FusedClipping, L.LightningModule):
                 f"stage.module.loss.position_loss must be one of {', '.join(POSITION_LOSSES)}, "
                 f"got {loss['position_loss']!r}"
             )
+        if not loss["velocity_weight"] >= 0:
+            raise ConfigError(
+                f"stage.module.loss.velocity_weight must be >= 0, got {loss['velocity_weight']}"
+            )
         if not 0 < loss["joint_frame_fraction"] <= 1:
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
         self.loss_cfg = loss
@@ -133,10 +163,22 @@ class VQStage(FusedClipping, L.LightningModule):
         q = self.net.quantizer
         self.val_usage = CodebookUsage(q.num_codebooks, q.codebook_size)
         self.vertices: SMPLVertices | None = None
+        # built when testing starts, for the test data's classes
+        self.test_score: ReconstructionScore | None = None
 
     def setup(self, stage: str) -> None:
+        """At fit start, the SMPL vertices of the vertex loss (if configured); at test
+        start, the score of the test clips."""
         if stage == "fit" and self.hparams.smpl_model and self.vertices is None:
             self.vertices = SMPLVertices(self.hparams.smpl_model, self.hparams.vertex_stride)
+        if stage == "test":
+            class_names = getattr(self.trainer.datamodule, "class_names", None)
+            if class_names is None:
+                raise ConfigError(
+                    "stage=vq: testing needs a datamodule with class_names (a "
+                    "MotionDataModule) to report the score per class"
+                )
+            self.test_score = self.reconstruction_score(class_names)
 
     def on_fit_start(self) -> None:
         """Set the input normalisation from the training clips (once; checkpoints keep it).
@@ -184,6 +226,9 @@ class VQStage(FusedClipping, L.LightningModule):
             true = vertices(true_rotmat, target_trans[picked])
             terms["loss_vertices"] = position_error(pred, true, kind).mean()
             total = total + cfg["vertex_weight"] * terms["loss_vertices"]
+        if cfg["velocity_weight"] > 0:
+            terms["loss_velocity"] = joint_velocity_error(out, batch.rot6d, target_trans, valid)
+            total = total + cfg["velocity_weight"] * terms["loss_velocity"]
         total = total + out.quant.loss
         return {"loss": total, **terms, "loss_quant": out.quant.loss}
 
@@ -226,6 +271,28 @@ class VQStage(FusedClipping, L.LightningModule):
         self.log("val/codebook_usage", stats.usage, prog_bar=True)
         self.log("val/perplexity", stats.perplexity)
         self.val_usage.reset()
+
+    def reconstruction_score(self, class_names: list[str]) -> ReconstructionScore:
+        """An empty score for this VQ's codebooks and the data's classes."""
+        q = self.net.quantizer
+        return ReconstructionScore(class_names, q.num_codebooks, q.codebook_size).to(self.device)
+
+    @torch.no_grad()
+    def add_to_score(self, score: ReconstructionScore, batch: MotionBatch) -> None:
+        """Reconstruct ``batch`` (in eval mode) and add it to ``score``: the one
+        implementation of what eval.py reports for a VQ and the test step logs."""
+        with evaluating(self.net):
+            out = self(batch)
+        pred = forward_kinematics_matrix(out.rotmat, out.trans)
+        score.update(batch, pred, target_joints(batch), out.indices, out.latent_valid)
+
+    def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
+        self.add_to_score(self.test_score, batch)
+
+    def on_test_epoch_end(self) -> None:
+        results = self.test_score.compute()
+        self.log_dict({f"test/{k}": v for k, v in reconstruction_scalars(results).items()})
+        self.test_score.reset()
 
     @torch.no_grad()
     def reconstruct(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
