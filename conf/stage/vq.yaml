@@ -21,6 +21,9 @@ stage:
       # squared | euclidean: the error of translation, joints and vertices (euclidean keeps
       # pulling centimetre errors down where the squared error's gradient fades)
       position_loss: squared
+      # > 0: also the squared error of every joint's frame-to-frame displacement (all
+      # valid frames), against jitter of the decoded frames, which makes feet skate
+      velocity_weight: 0.0
     # an SMPL .npz model file (e.g. SMPL_NEUTRAL.npz) adds the vertex loss
     smpl_model: null
     vertex_stride: 1

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from posegpt.body import axis_angle_to_rot6d
+from posegpt.body import axis_angle_to_rot6d, forward_kinematics_matrix, rot6d_to_matrix
 from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
 from posegpt.models.vq import ground_relative
@@ -66,3 +66,41 @@ def test_euclidean_translation_loss_is_the_mean_root_distance() -> None:
     # the squared default: the squared root distance summed within a frame, as before
     squared = VQStage(NET).losses(batch, out)["loss_trans"]
     torch.testing.assert_close(squared, dist[valid].pow(2).mean())
+
+
+def test_velocity_loss_is_the_frame_to_frame_joint_error_over_valid_pairs() -> None:
+    """loss.velocity_weight adds the squared error of every joint's displacement between
+    consecutive valid frames (summed over joints and coordinates), against numpy; off by
+    default."""
+    torch.manual_seed(1)
+    b, t = 2, 7
+    valid = torch.ones(b, t, dtype=torch.bool)
+    valid[1, 4:] = False
+    batch = MotionBatch(
+        axis_angle_to_rot6d(0.3 * torch.randn(b, t, 24, 3)),
+        0.1 * torch.randn(b, t, 3).cumsum(1),
+        valid,
+        torch.zeros(b, dtype=torch.long),
+        valid.sum(1),
+        torch.arange(b),
+        20.0,
+    )
+    assert "loss_velocity" not in VQStage(NET).losses(batch, VQStage(NET)(batch))
+    stage = VQStage(NET, loss={"velocity_weight": 2.0})
+    with torch.no_grad():
+        out = stage(batch)
+        terms = stage.losses(batch, out)
+    pred = forward_kinematics_matrix(out.rotmat, out.trans).numpy()
+    true = forward_kinematics_matrix(
+        rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans)
+    ).numpy()
+    errors = []
+    for i in range(b):
+        for f in range(t - 1):
+            if valid[i, f] and valid[i, f + 1]:
+                step = (pred[i, f + 1] - pred[i, f]) - (true[i, f + 1] - true[i, f])
+                errors.append((step**2).sum())
+    assert len(errors) == 6 + 3
+    np.testing.assert_allclose(float(terms["loss_velocity"]), np.mean(errors), rtol=1e-5)
+    with pytest.raises(ConfigError, match="velocity_weight must be >= 0"):
+        VQStage(NET, loss={"velocity_weight": -1.0})
