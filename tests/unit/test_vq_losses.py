@@ -24,6 +24,20 @@ NET = {
 }
 
 
+def random_batch(valid: torch.Tensor) -> MotionBatch:
+    """A batch of random smooth-ish motions with the given (B, T) validity mask."""
+    b, t = valid.shape
+    return MotionBatch(
+        axis_angle_to_rot6d(0.3 * torch.randn(b, t, 24, 3)),
+        0.1 * torch.randn(b, t, 3).cumsum(1),
+        valid,
+        torch.zeros(b, dtype=torch.long),
+        valid.sum(1),
+        torch.arange(b),
+        20.0,
+    )
+
+
 def test_position_error_squared_and_euclidean_against_numpy() -> None:
     rng = np.random.default_rng(0)
     pred, true = rng.normal(size=(2, 5, 24, 3)), rng.normal(size=(2, 5, 24, 3))
@@ -44,15 +58,7 @@ def test_euclidean_translation_loss_is_the_mean_root_distance() -> None:
     b, t = 3, 8
     valid = torch.ones(b, t, dtype=torch.bool)
     valid[0, 6:] = False
-    batch = MotionBatch(
-        axis_angle_to_rot6d(0.3 * torch.randn(b, t, 24, 3)),
-        0.1 * torch.randn(b, t, 3).cumsum(1),
-        valid,
-        torch.zeros(b, dtype=torch.long),
-        valid.sum(1),
-        torch.arange(b),
-        20.0,
-    )
+    batch = random_batch(valid)
     stage = VQStage(NET, loss={"position_loss": "euclidean"})
     with torch.no_grad():
         out = stage(batch)
@@ -76,15 +82,7 @@ def test_velocity_loss_is_the_frame_to_frame_joint_error_over_valid_pairs() -> N
     b, t = 2, 7
     valid = torch.ones(b, t, dtype=torch.bool)
     valid[1, 4:] = False
-    batch = MotionBatch(
-        axis_angle_to_rot6d(0.3 * torch.randn(b, t, 24, 3)),
-        0.1 * torch.randn(b, t, 3).cumsum(1),
-        valid,
-        torch.zeros(b, dtype=torch.long),
-        valid.sum(1),
-        torch.arange(b),
-        20.0,
-    )
+    batch = random_batch(valid)
     assert "loss_velocity" not in VQStage(NET).losses(batch, VQStage(NET)(batch))
     stage = VQStage(NET, loss={"velocity_weight": 2.0})
     with torch.no_grad():
