@@ -11,10 +11,10 @@ import torch
 from posegpt.data.batch import MotionBatch
 from posegpt.data.clips import Clip
 from posegpt.data.datamodule import MotionDataset
-from posegpt.metrics.evaluator import MotionEvaluator
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.motion_set import MotionSet
 from posegpt.models.classifier import ActionClassifier
+from posegpt.models.evaluator import MotionEvaluator
 
 
 def tiny_evaluator(num_classes: int = 4, seed: int = 0) -> MotionEvaluator:

@@ -1,5 +1,5 @@
 model_checkpoint:
-  _target_: posegpt.utils.callbacks.RunCheckpoint
+  _target_: posegpt.tracking.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: best-epoch{epoch:03d}-step{step:06d}
   auto_insert_metric_name: false
@@ -9,7 +9,7 @@ model_checkpoint:
 # last.ckpt after every epoch (Lightning's save_last only refreshes it when the best
 # checkpoint changes), for resuming with ckpt_path=.../last.ckpt.
 last_checkpoint:
-  _target_: posegpt.utils.callbacks.RunCheckpoint
+  _target_: posegpt.tracking.callbacks.RunCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: last
   monitor: null
@@ -22,11 +22,11 @@ progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar
   leave: false
 epoch_seed:
-  _target_: posegpt.utils.callbacks.EpochSeed
+  _target_: posegpt.tracking.callbacks.EpochSeed
   seed: ${seed}
 stopwatch:
-  _target_: posegpt.utils.callbacks.Stopwatch
+  _target_: posegpt.tracking.callbacks.Stopwatch
 # per-codebook usage (every logger) and code-count histograms (wandb) at each validation;
 # best/<monitored metric>, best/epoch, best/step as every logger's last row (wandb: summary)
 dashboard:
-  _target_: posegpt.utils.dashboards.Dashboard
+  _target_: posegpt.tracking.dashboards.Dashboard

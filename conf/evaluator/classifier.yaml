@@ -2,7 +2,7 @@
 # evaluator of datasets without a published one (BABEL, GRAB, synthetic). Its data is the
 # default source of real clips.
 #   python eval.py evaluator=classifier evaluator.ckpt=<ckpt> motions=<npz>
-_target_: posegpt.metrics.evaluator.load_classifier_evaluator
+_target_: posegpt.models.evaluator.load_classifier_evaluator
 ckpt: ???
 # randn (the reference behaviour, default) | zeros (deterministic)
 hidden_init: randn

@@ -6,7 +6,7 @@
 defaults:
   - csv
 wandb:
-  _target_: posegpt.utils.dashboards.wandb_logger
+  _target_: posegpt.tracking.dashboards.wandb_logger
   _convert_: all
   mode: ${oc.env:WANDB_MODE,offline}
   save_dir: ${paths.output_dir}

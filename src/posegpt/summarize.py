@@ -3,8 +3,8 @@ summary.md, summary.csv and summary.png. :func:`collect_runs` reads the jobs of 
 multirun folder (notebooks/sweep_analysis.ipynb uses it)."""
 
 from posegpt.cli.summarize import main, summarize
+from posegpt.sweeps.plot import plot_sweep
 from posegpt.sweeps.runs import collect_runs, latest_multirun, swept_keys
-from posegpt.viz.sweep import plot_sweep
 
 __all__ = ["collect_runs", "latest_multirun", "main", "plot_sweep", "summarize", "swept_keys"]
 

@@ -21,10 +21,9 @@ from posegpt.body.transforms import resample
 from posegpt.cli.train import train
 from posegpt.data.bandai_namco import CONTENTS, STYLES
 from posegpt.data.clips import load_clips
-from posegpt.data.datamodule import MotionDataset
+from posegpt.data.datamodule import MotionDataset, build_datamodule
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
-from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, SHARED_DATA
 from tests.fixtures.datasets import motion, write_json
@@ -329,7 +328,7 @@ def test_prepare_command_stops_on_a_bad_file_with_one_line(tmp_path, library):
         [
             sys.executable,
             "-m",
-            "posegpt.data.prepare",
+            "posegpt.cli.prepare",
             "data=bvh",
             f"data.root={library}",
             CLASS_NAMES,

@@ -8,7 +8,7 @@ import pytest
 from hydra.utils import get_class
 from omegaconf import OmegaConf
 
-from posegpt.utils.checkpoints import build_datamodule
+from posegpt.data.datamodule import build_datamodule
 from posegpt.utils.config import build_group, build_module, to_primitive
 from tests.conftest import CONF, ROOT
 

@@ -17,8 +17,8 @@ from omegaconf import OmegaConf
 from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
+from posegpt.tracking.dashboards import wandb_logger
 from posegpt.utils.config import RUN_ID, build_group, flatten
-from posegpt.utils.dashboards import wandb_logger
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, compose_config
 from tests.integration.test_prior_stage import prior_fast

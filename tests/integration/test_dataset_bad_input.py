@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import BadInputError
-from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import to_primitive
 from tests.fixtures.datasets import (
     a2m_name,

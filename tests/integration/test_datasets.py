@@ -22,9 +22,9 @@ from posegpt.cli.prepare import main as prepare_main
 from posegpt.cli.train import train
 from posegpt.data import preparation
 from posegpt.data.babel import BABEL_CLASSES
+from posegpt.data.datamodule import build_datamodule
 from posegpt.data.humanact12 import COARSE_CLASSES, FINE_CLASSES, upright_joints
 from posegpt.errors import ConfigError
-from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT
 from tests.fixtures.datasets import (
@@ -322,7 +322,7 @@ def test_prepare_command_prints_the_summary_and_reports_bad_input(
         [
             sys.executable,
             "-m",
-            "posegpt.data.prepare",
+            "posegpt.cli.prepare",
             "data=grab",
             f"data.root={tmp_path / 'nowhere'}",
         ],

@@ -43,7 +43,7 @@ def test_score_logs_and_stays_out_of_checkpoints(tmp_path, recwarn):
     tar = tmp_path / "gru.tar"  # the published evaluator's format, random weights
     torch.save({"model": ActionClassifier(num_classes=12).state_dict(), "iteration": 0}, tar)
     evaluator = {
-        "_target_": "posegpt.metrics.evaluator.load_a2m_evaluator",
+        "_target_": "posegpt.models.evaluator.load_a2m_evaluator",
         "ckpt": str(tar),
         "hidden_init": "zeros",
     }

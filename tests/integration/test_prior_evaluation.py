@@ -11,12 +11,14 @@ import torch
 from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
 from posegpt.stages import prior as prior_module
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
+from posegpt.utils.checkpoints import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator

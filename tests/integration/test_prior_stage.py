@@ -10,12 +10,13 @@ from omegaconf import OmegaConf
 from posegpt.body import canonical_frame, matrix_to_rot6d, rot6d_to_matrix, rotate_global
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.data.datamodule import build_datamodule
 from posegpt.data.tokens import TokenDataset, cache_key, copy_seed, encode_dataset
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.tokens import masked_nll
 from posegpt.models.gpt import MotionGPT
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, TINY_DATA
 

@@ -10,10 +10,11 @@ import pytest
 
 from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
+from posegpt.data.datamodule import build_datamodule
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.reconstruction import reconstruction_scalars
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import build_datamodule, load_stage
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator

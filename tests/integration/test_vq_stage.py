@@ -16,9 +16,9 @@ from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.reconstruction import ReconstructionError
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage, target_joints
-from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.config import build_module
 from tests.conftest import TINY_DATA
 from tests.fixtures.smpl import write_fake_smpl

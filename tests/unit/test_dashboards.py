@@ -14,7 +14,7 @@ from lightning.pytorch.loggers import WandbLogger
 
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.quantizer import codebook_perplexity
-from posegpt.utils.dashboards import Dashboard, code_histogram
+from posegpt.tracking.dashboards import Dashboard, code_histogram
 from tests.unit.test_metrics_ddp import _free_port
 
 

@@ -3,11 +3,11 @@ padding it reach the encoder masked, as padding is in training."""
 
 import pytest
 import torch
+from hydra.utils import instantiate
 
 from posegpt.body import axis_angle_to_rot6d
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling import generate
-from posegpt.stages.vq import VQStage
 
 NET = {
     "_target_": "posegpt.models.vq.MotionVQ",
@@ -28,16 +28,16 @@ NET = {
 @pytest.mark.parametrize("observed", [9, 10, 11, 12])
 def test_observed_frames_padding_the_last_step_reach_the_encoder_masked(observed):
     torch.manual_seed(0)
-    vq = VQStage(NET).eval()
+    vq = instantiate(NET).eval()
     gpt = MotionGPT(2, 16, 3, width=32, num_layers=1, heads=2, head_dim=8, ff_dim=64).eval()
     seen = []
-    encode = vq.net.encode
+    encode = vq.encode
 
     def spying(rot6d, trans, valid):
         seen.append(valid.clone())
         return encode(rot6d, trans, valid)
 
-    vq.net.encode = spying
+    vq.encode = spying
     g = torch.Generator().manual_seed(0)
     rot6d = axis_angle_to_rot6d(0.3 * torch.randn(2, observed, 24, 3, generator=g))
     trans = 0.1 * torch.randn(2, observed, 3, generator=g).cumsum(1)
@@ -46,7 +46,6 @@ def test_observed_frames_padding_the_last_step_reach_the_encoder_masked(observed
         vq,
         torch.tensor([0, 2]),
         torch.tensor([24, 24]),
-        fps=20.0,
         observed=(rot6d, trans),
         generator=torch.Generator().manual_seed(0),
     )

@@ -279,7 +279,7 @@ def test_python_dash_m_entry_point(multirun):
 
 
 def test_plot_of_a_categorical_grid(tmp_path):
-    from posegpt.viz.sweep import plot_sweep
+    from posegpt.sweeps.plot import plot_sweep
 
     runs = [
         {

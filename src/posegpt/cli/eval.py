@@ -32,10 +32,9 @@ from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig
 from torchmetrics.classification import MulticlassConfusionMatrix
 
-from posegpt.data.datamodule import MotionDataModule
+from posegpt.data.datamodule import MotionDataModule, build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
-from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
 from posegpt.metrics.foot_skating import COLUMNS as SKATING
 from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
 from posegpt.metrics.foot_skating import skating_table
@@ -60,12 +59,13 @@ from posegpt.metrics.report import (
     markdown_table,
     write_results,
 )
+from posegpt.models.evaluator import FRAMES, MotionEvaluator
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
-from posegpt.utils.checkpoints import build_datamodule, load_stage
+from posegpt.tracking.dashboards import finishing_wandb
 from posegpt.utils.config import flat_config, to_primitive
-from posegpt.utils.dashboards import finishing_wandb
 
 log = logging.getLogger(__name__)
 

@@ -47,14 +47,14 @@ from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
-from posegpt.metrics.evaluator import load_classifier_evaluator
 from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
 from posegpt.metrics.foot_skating import skating_table
 from posegpt.metrics.report import GENERATION_COLUMNS, flat_scalars, json_safe, markdown_table
+from posegpt.models.evaluator import load_classifier_evaluator
 from posegpt.sweeps.launch import trainer_devices, trainer_nodes
+from posegpt.tracking.dashboards import sweep_job
 from posegpt.utils.checkpoints import read_checkpoint
 from posegpt.utils.config import to_primitive
-from posegpt.utils.dashboards import sweep_job
 from posegpt.utils.filenames import slug
 from posegpt.viz.curves import epoch_values, plot_curves, read_metrics_csv
 

@@ -1,4 +1,4 @@
-"""The body of ``python -m posegpt.data.prepare data=<name> data.root=...``.
+"""The body of ``python -m posegpt.cli.prepare data=<name> data.root=...``.
 
 Composes ``conf/train.yaml`` with the command line's overrides (any ``data.*`` key,
 ``paths.cache_dir=...``), builds the datamodule and prepares its cache, then prints
@@ -17,12 +17,12 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
+from posegpt.data.datamodule import build_datamodule
 from posegpt.data.preparation import PreparedDataModule
 from posegpt.errors import ConfigError, report_user_errors
-from posegpt.utils.checkpoints import build_datamodule
 from posegpt.utils.config import register_resolvers, to_primitive
 
-USAGE = """usage: python -m posegpt.data.prepare data=<humanact12|babel|grab|bandai_namco|bvh> data.root=<folder> [key=value ...]
+USAGE = """usage: python -m posegpt.cli.prepare data=<humanact12|babel|grab|bandai_namco|bvh> data.root=<folder> [key=value ...]
 
 Prepares a dataset's clip cache once (it is also done on first use by train.py) and
 prints the clips kept and skipped per split. Any data.* key can be set, e.g.
@@ -81,7 +81,7 @@ def prepare(cfg: DictConfig) -> dict | None:
 
 @report_user_errors
 def main(argv: list[str] | None = None) -> None:
-    """Entry of ``python -m posegpt.data.prepare``."""
+    """Entry of ``python -m posegpt.cli.prepare``."""
     args = sys.argv[1:] if argv is None else argv
     if any(a in ("-h", "--help") for a in args):
         print(USAGE)
@@ -89,3 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     cfg = compose_config(args)
     prepare(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -15,10 +15,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
+from typing import Any
 
 import lightning as L
 import numpy as np
 import torch
+from hydra.utils import instantiate
 from torch.utils.data import DataLoader, Dataset
 
 from posegpt.body.rotations import (
@@ -37,7 +39,7 @@ from posegpt.body.transforms import (
     rotate_global,
     rotate_joints,
 )
-from posegpt.data.batch import collate_motion
+from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.clips import Clip, SkipReport, validate_clips
 from posegpt.data.sampler import SeededSampler
 from posegpt.errors import BadInputError, ConfigError
@@ -304,6 +306,24 @@ class MotionDataModule(L.LightningDataModule):
         )
         return replace(clip, poses=aa.reshape(-1, 72).numpy(), trans=trans.numpy(), fps=self.fps)
 
+    def draw_clips(self, split: str, num: int, action: int | None, seed: int) -> MotionBatch:
+        """``num`` clips of ``split`` (of one action if given), drawn with ``seed``, as a batch."""
+        dataset = self.dataset(split)
+        labels = dataset.labels()
+        pool = [
+            i
+            for i, label in enumerate(labels)
+            if action is None
+            or (np.asarray(label)[action] > 0 if np.ndim(label) else label == action)
+        ]
+        if not pool:
+            raise ConfigError(
+                f"no clips of action {self.class_names[action]!r} in the {split} split"
+            )
+        rng = np.random.default_rng(seed)
+        chosen = rng.choice(pool, size=num, replace=num > len(pool))
+        return collate_motion([dataset[int(i)] for i in chosen])
+
     def dataset(self, split: str) -> MotionDataset:
         """The dataset of a split, built (validated and resampled) on first use."""
         if split not in SPLITS:
@@ -402,3 +422,13 @@ class MotionDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return self.eval_dataloader("test")
+
+
+def build_datamodule(data_cfg: dict[str, Any]) -> MotionDataModule:
+    """Instantiate a datamodule from a (stored or composed) data config."""
+    datamodule = instantiate(data_cfg)
+    if not isinstance(datamodule, MotionDataModule):
+        raise TypeError(
+            f"data._target_ must build a MotionDataModule, got {type(datamodule).__name__}"
+        )
+    return datamodule

@@ -31,8 +31,8 @@ from hydra.utils import instantiate
 from torch import nn
 
 from posegpt.metrics.classification import label_accuracy
-from posegpt.metrics.evaluator import MotionEvaluator
 from posegpt.metrics.fid import FrechetDistance
+from posegpt.models.evaluator import MotionEvaluator
 
 
 class GeneratedMotionScore(nn.Module):

@@ -19,7 +19,7 @@ from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import collate_motion
 from posegpt.data.datamodule import MotionDataset
 from posegpt.errors import BadInputError
-from posegpt.metrics.evaluator import to_frame
+from posegpt.models.evaluator import to_frame
 
 Seed = int | Sequence[int]
 

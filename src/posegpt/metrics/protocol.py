@@ -40,11 +40,11 @@ from posegpt.data.datamodule import MotionDataset
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
-from posegpt.metrics.evaluator import MotionEvaluator
 from posegpt.metrics.fid import FrechetDistance
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.forecast import ForecastMetrics
 from posegpt.metrics.motion_set import MotionSet, Seed, pad_after_length
+from posegpt.models.evaluator import MotionEvaluator
 
 log = logging.getLogger(__name__)
 

@@ -136,6 +136,7 @@ class MotionVQ(nn.Module):
                 f"model.vq.downsample={downsample} needs at least {self.num_down} blocks, got {num_blocks}"
             )
         self.downsample = downsample
+        self.causal = causal
 
         def block(n: int, is_causal: bool) -> TransformerBlock:
             return TransformerBlock(n, width, heads, head_dim, ff_dim, dropout, is_causal)

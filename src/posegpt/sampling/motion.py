@@ -25,11 +25,11 @@ import torch
 
 from posegpt.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from posegpt.body.transforms import canonical_frame, rotate_global, uncanonicalize
-from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
+from posegpt.models.vq import MotionVQ
 from posegpt.sampling.indices import sample_indices
-from posegpt.stages.vq import VQStage
+from posegpt.utils.modes import evaluating
 
 log = logging.getLogger(__name__)
 
@@ -52,26 +52,25 @@ def latent_steps(frames: int, factor: int) -> int:
     return -(-frames // factor)
 
 
-def _check_lengths(length: torch.Tensor, gpt: MotionGPT, vq: VQStage) -> None:
+def _check_lengths(length: torch.Tensor, gpt: MotionGPT, vq: MotionVQ) -> None:
     if length.ndim != 1 or (length < 1).any():
         raise ConfigError("generate: lengths must be a (B,) tensor of positive frame counts")
     longest = int(length.max())
-    limit = min(gpt.max_frames, vq.net.max_frames)
+    limit = min(gpt.max_frames, vq.max_frames)
     if longest > limit:
         raise ConfigError(
             f"generate: length {longest} exceeds what the models cover ({limit} frames: "
-            f"model.prior.max_frames={gpt.max_frames}, model.vq.max_frames={vq.net.max_frames})"
+            f"model.prior.max_frames={gpt.max_frames}, model.vq.max_frames={vq.max_frames})"
         )
 
 
 @torch.inference_mode()
 def generate(
     gpt: MotionGPT,
-    vq: VQStage,
+    vq: MotionVQ,
     action: torch.Tensor | None,
     length: torch.Tensor,
     *,
-    fps: float,
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     canonical: bool = True,
     temperature: float = 1.0,
@@ -92,7 +91,7 @@ def generate(
     device = gpt.start.device
     length = length.to(device)
     _check_lengths(length, gpt, vq)
-    factor = vq.net.downsample
+    factor = vq.downsample
     frames = int(length.max())
     steps = latent_steps(frames, factor)
     prefix = frame = None
@@ -107,12 +106,12 @@ def generate(
                 f"generate: {rot6d.shape[1]} observed frames exceed the shortest length "
                 f"({int(length.min())})"
             )
-        if not vq.hparams.net.get("causal", False):
+        if not vq.causal:
             log.warning(
                 "the VQ encoder is not causal (model.vq.causal=false): the indices of the "
                 "observed frames differ from those it produced for whole clips in training"
             )
-        prefix, frame = _encode_observed(vq, rot6d, trans, action, fps, canonical)
+        prefix, frame = _encode_observed(vq, rot6d, trans, canonical)
     indices = sample_indices(
         gpt,
         steps,
@@ -128,7 +127,8 @@ def generate(
         precision=precision,
     )
     valid = torch.arange(steps, device=device)[None] < -(-length[:, None] // factor)
-    rotmat, trans_out = vq.decode(indices, valid, frames)
+    with evaluating(vq):
+        rotmat, trans_out = vq.decode(indices, valid, frames)
     if observed is not None:
         rotmat, trans_out = _place_after(rotmat, trans_out, frame, canonical)
         n = observed[0].shape[1]
@@ -141,11 +141,9 @@ def generate(
 
 
 def _encode_observed(
-    vq: VQStage,
+    vq: MotionVQ,
     rot6d: torch.Tensor,
     trans: torch.Tensor,
-    action: torch.Tensor | None,
-    fps: float,
     canonical: bool,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The index prefix (B, ceil(N / f), K) of observed frames, and the frame they were
@@ -159,23 +157,15 @@ def _encode_observed(
         trans = trans - shift[:, None]
         frame.update(rot=rot, shift=shift)
     frame["start"] = trans[:, 0] * trans.new_tensor(GROUND)
-    padded = latent_steps(n, vq.net.downsample) * vq.net.downsample
+    padded = latent_steps(n, vq.downsample) * vq.downsample
     extra = padded - n
     rotmat = torch.cat([rotmat, rotmat[:, -1:].expand(b, extra, -1, -1, -1)], 1)
     trans = torch.cat([trans, trans[:, -1:].expand(b, extra, -1)], 1)
     # the frames filling the last step are padding, masked as in training (marked valid,
     # the last step would encode a pose frozen for them)
     mask = (torch.arange(padded, device=trans.device) < n).repeat(b, 1)
-    batch = MotionBatch(
-        rot6d=matrix_to_rot6d(rotmat),
-        trans=trans,
-        mask=mask,
-        action=action if action is not None else torch.zeros(b, dtype=torch.long),
-        length=torch.full((b,), n, device=trans.device),
-        index=torch.arange(b),
-        fps=fps,
-    )
-    prefix, _ = vq.encode(batch)
+    with evaluating(vq):
+        prefix, _ = vq.encode(matrix_to_rot6d(rotmat), trans, mask)
     return prefix, frame
 
 

@@ -50,8 +50,8 @@ from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import check_settings
 from posegpt.sampling.motion import Generated, generate, latent_steps
+from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.vq import VQStage
-from posegpt.utils.checkpoints import load_stage
 from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 log = logging.getLogger(__name__)
@@ -95,7 +95,7 @@ class PriorStage(FusedClipping, L.LightningModule):
             warmup_steps and schedule ('constant' or 'cosine') shape the learning rate.
         token_cache_dir: where ``data.tokens=cache`` keeps the encoded training set.
         evaluator: the config (with ``_target_``) of a
-            :class:`~posegpt.metrics.evaluator.MotionEvaluator` that scores generated
+            :class:`~posegpt.models.evaluator.MotionEvaluator` that scores generated
             motions during training (``val/fid``, ``val/accuracy_generated``); None: off.
             Built at fit or test start only, so a checkpoint loads without it.
         score_every_n_epochs: how often that score is computed (besides the first
@@ -428,10 +428,9 @@ class PriorStage(FusedClipping, L.LightningModule):
         self._check_length(int(length.max()))
         return generate(
             self.gpt,
-            self.vq,
+            self.vq.net,
             action,
             length,
-            fps=self.fps,
             canonical=self.hparams.vq_data.get("canonicalize", True),
             **kwargs,
         )

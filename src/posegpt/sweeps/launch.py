@@ -96,6 +96,13 @@ def slurm_gpus(accelerator: str, devices: Any) -> int | None:
     return None if str(accelerator) == "cpu" else devices
 
 
+def register_slurm_resolver() -> None:
+    """``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``: the GPUs per node
+    ``launcher=slurm`` requests (:func:`slurm_gpus`)."""
+    if not OmegaConf.has_resolver("slurm_gpus"):
+        OmegaConf.register_new_resolver("slurm_gpus", slurm_gpus)
+
+
 def check_slurm_devices(trainer: DictConfig) -> None:
     """Under launcher=slurm, tasks (and GPUs) per node and nodes are sbatch numbers given
     before the job runs: ``trainer.devices`` and ``trainer.num_nodes`` must be integers."""

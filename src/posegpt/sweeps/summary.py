@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from posegpt.sweeps.plot import plot_sweep
 from posegpt.sweeps.runs import (
     COMPLETED,
     FAILED,
@@ -19,7 +20,6 @@ from posegpt.sweeps.runs import (
     scored_runs,
     swept_keys,
 )
-from posegpt.viz.sweep import plot_sweep
 
 # Metric families shown in summary.md (summary.csv has every metric).
 SHOWN_PREFIXES = ("val/", "test/", "eval/")

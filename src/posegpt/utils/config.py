@@ -26,10 +26,8 @@ def register_resolvers() -> None:
     class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
     switches BABEL to BABEL-120; for ``bandai_namco`` the key is the subset, 1 or 2);
     ``${len:${data.class_names}}``: the length of a list (the number of classes of a
-    dataset whose class names are configured); ``${slurm_gpus:${trainer.accelerator},${trainer.devices}}``:
-    the GPUs per node launcher=slurm requests (:func:`posegpt.sweeps.launch.slurm_gpus`)."""
-    from posegpt.sweeps.launch import slurm_gpus
-
+    dataset whose class names are configured). The sweeps' own resolver is registered by
+    :func:`posegpt.sweeps.launch.register_slurm_resolver`."""
     if not OmegaConf.has_resolver("run_id"):
         OmegaConf.register_new_resolver("run_id", lambda: RUN_ID, use_cache=True)
     if not OmegaConf.has_resolver("cwd"):
@@ -40,8 +38,6 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("class_names", dataset_class_names)
     if not OmegaConf.has_resolver("len"):
         OmegaConf.register_new_resolver("len", len)
-    if not OmegaConf.has_resolver("slurm_gpus"):
-        OmegaConf.register_new_resolver("slurm_gpus", slurm_gpus)
 
 
 def _ensure_dir(path: str) -> str:

@@ -10,7 +10,7 @@ import torch
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.data.batch import collate_motion
-from posegpt.utils.dashboards import log_videos
+from posegpt.tracking.dashboards import log_videos
 from posegpt.utils.filenames import unique_slugs
 from posegpt.viz.skeleton import render_animation, render_comparison
 

@@ -26,14 +26,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from hydra.utils import instantiate
 from torch import nn
 
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.humanact12 import UPRIGHT
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.models.classifier import ActionClassifier
-from posegpt.stages.classifier import ClassifierStage
-from posegpt.utils.checkpoints import load_stage, read_checkpoint
+from posegpt.utils.checkpoints import read_checkpoint, stored_config
 
 HIDDEN_INITS = ("randn", "zeros")
 
@@ -198,22 +198,31 @@ def load_a2m_evaluator(
 
 def load_classifier_evaluator(ckpt: str, hidden_init: str = "randn") -> MotionEvaluator:
     """The classifier of one of our ``stage=classifier`` checkpoints, with its data's
-    classes, frame rate and config."""
+    classes, frame rate and config.
+
+    Rebuilt from the checkpoint's own data (the net config and label set the stage saved
+    as hyperparameters, and the ``net.`` weights), so scoring needs no training stage."""
     _check_hidden_init(hidden_init)
-    module, config = load_stage(ckpt, key="evaluator.ckpt")
-    if not isinstance(module, ClassifierStage):
+    data = read_checkpoint(ckpt, key="evaluator.ckpt")
+    config = stored_config(data, ckpt, key="evaluator.ckpt")
+    if config["stage"].get("name") != "classifier":
+        stage = str(config["stage"].get("module", {}).get("_target_", "?")).rsplit(".", 1)[-1]
         raise CheckpointError(
-            f"evaluator.ckpt={ckpt}: a {type(module).__name__} checkpoint; the evaluator is a "
+            f"evaluator.ckpt={ckpt}: a {stage} checkpoint; the evaluator is a "
             "classifier checkpoint (python train.py stage=classifier ...)"
         )
-    module.net.hidden_init = hidden_init
-    data = config["data"]
+    hparams = data["hyper_parameters"]
+    net = instantiate(hparams["net"], num_classes=hparams["num_classes"])
+    weights = {k[len("net.") :]: v for k, v in data["state_dict"].items() if k.startswith("net.")}
+    net.load_state_dict(weights)
+    net.hidden_init = hidden_init
+    data_config = config["data"]
     return MotionEvaluator(
-        module.net,
+        net.eval(),
         input_frame="posegpt",
-        class_names=module.hparams.class_names,
-        fps=float(data["fps"]) if data.get("fps") else None,
-        multi_label=bool(module.hparams.multi_label),
+        class_names=hparams.get("class_names"),
+        fps=float(data_config["fps"]) if data_config.get("fps") else None,
+        multi_label=bool(hparams.get("multi_label", False)),
         description=f"classifier ({ckpt})",
-        data_config=data,
+        data_config=data_config,
     )

@@ -1,0 +1,1 @@
+"""Experiment tracking: the wandb logger, the dashboard and run-bookkeeping callbacks."""
