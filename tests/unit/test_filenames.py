@@ -11,11 +11,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from posegpt.cli.sample import Motions, write_motions
 from posegpt.data.babel import BABEL_CLASSES
 from posegpt.utils.filenames import MAX_SLUG_LENGTH, slug, unique_slugs
 from posegpt.viz import callbacks
 from posegpt.viz.callbacks import SampleVideos
+from posegpt.viz.samples import Motions, write_motions
 
 BABEL_60 = list(BABEL_CLASSES[:60])
 SLASHED = "interact with/use object"
@@ -53,7 +53,7 @@ def test_sample_files_are_named_by_slugs_in_the_output_folder(tmp_path):
         class_names=BABEL_60,
     )
     cfg = OmegaConf.create({"out": str(tmp_path), "render": "none", "format": "bvh"})
-    write_motions(motions, cfg)
+    write_motions(motions, cfg.out, cfg.render, cfg.format)
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
     assert written == [
         "sample_000_interact-with-use-object.bvh",

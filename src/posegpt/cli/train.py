@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import lightning as L
@@ -18,10 +19,10 @@ from omegaconf.errors import OmegaConfBaseException
 from posegpt.errors import ConfigError, find_user_error, report_user_errors
 from posegpt.sweeps.launch import check_launch, check_train_config
 from posegpt.sweeps.runs import read_json_object
-from posegpt.utils.callbacks import ConfigInCheckpoint
+from posegpt.tracking.callbacks import ConfigInCheckpoint
+from posegpt.tracking.dashboards import best_values, finishing_wandb
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
-from posegpt.utils.dashboards import best_values, finishing_wandb
 from posegpt.utils.precision import training_precision
 
 log = logging.getLogger(__name__)
@@ -83,13 +84,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     Writes to ``cfg.paths.output_dir``: ``checkpoints/last.ckpt`` and the best
     checkpoint, ``metrics.csv`` (and wandb), ``config.yaml`` and ``summary.json`` (with
     the best values).
-    ``stage=pipeline`` runs every stage instead (:mod:`posegpt.cli.pipeline`).
     """
-    if cfg.stage.get("name") == "pipeline":
-        # imported here: the pipeline module imports this one
-        from posegpt.cli.pipeline import run_pipeline
-
-        return run_pipeline(cfg)
     resume = check_resume(cfg)
     L.seed_everything(cfg.seed, workers=True)
     out = Path(cfg.paths.output_dir)
@@ -186,9 +181,12 @@ def sweep_value(cfg: DictConfig, metrics: dict[str, float]) -> float | None:
 
 
 @report_user_errors
-def train_main(cfg: DictConfig) -> float | None:
-    """Entry for ``train.py``: train, then return ``cfg.optimized_metric`` for sweepers
-    (:func:`sweep_value`).
+def train_main(
+    cfg: DictConfig, run: Callable[[DictConfig], dict[str, float]] = train
+) -> float | None:
+    """Entry for ``train.py``: ``run`` the config (:func:`train`, or for ``stage=pipeline``
+    :func:`posegpt.cli.pipeline.run_pipeline`), then return ``cfg.optimized_metric`` for
+    sweepers (:func:`sweep_value`).
 
     A sweep whose jobs would each re-run the sweep, and a metric this run cannot log, are
     refused first (:mod:`posegpt.sweeps.launch`); a run that fails, an optimized metric
@@ -196,7 +194,7 @@ def train_main(cfg: DictConfig) -> float | None:
     check_launch(cfg)
     try:
         check_train_config(cfg)
-        return sweep_value(cfg, train(cfg))
+        return sweep_value(cfg, run(cfg))
     except Exception as err:
         record_failure(cfg, err)
         raise

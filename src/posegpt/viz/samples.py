@@ -1,0 +1,77 @@
+"""Writing generated or reference motions to a folder: samples.npz, a rendering and a BVH
+file per motion, named after their labels."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from posegpt.body.kinematics import forward_kinematics_matrix
+from posegpt.body.rotations import matrix_to_axis_angle
+from posegpt.export.bvh import write_bvh
+from posegpt.export.npz import write_samples
+from posegpt.utils.filenames import slug
+from posegpt.viz.skeleton import render_animation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Motions:
+    """Motions to write: rotmat (N, T, 24, 3, 3), trans (N, T, 3), action (N,) or (N, C),
+    length (N,) valid frames (later frames repeat the last), fps, the label names."""
+
+    rotmat: torch.Tensor
+    trans: torch.Tensor
+    action: torch.Tensor
+    length: torch.Tensor
+    fps: float
+    class_names: list[str]
+
+
+def label_name(label: torch.Tensor, class_names: list[str]) -> str:
+    """The name of one clip's label: a class id () or a multi-hot (C,) row, whose names
+    are joined with '+'."""
+    ids = label.nonzero().flatten().tolist() if label.ndim else [int(label)]
+    return "+".join(class_names[j] for j in ids)
+
+
+def sample_stem(index: int, name: str) -> str:
+    """The file name, without suffix, of sample ``index`` with label ``name``:
+    ``sample_<index>_<slug of name>`` (:func:`posegpt.utils.filenames.slug`)."""
+    return f"sample_{index:03d}_{slug(name)}"
+
+
+def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: str = "npz") -> Path:
+    """``out``/samples.npz, plus a rendering per motion (``render``: gif, mp4 or none) and
+    with ``fmt="bvh"`` a BVH file, named :func:`sample_stem` (the label names themselves
+    are in samples.npz and the renderings' titles)."""
+    m = motions
+    n, t = m.rotmat.shape[:2]
+    joints = forward_kinematics_matrix(m.rotmat, m.trans)
+    out = Path(out)
+    path = write_samples(
+        out / "samples.npz",
+        joints=joints.numpy(),
+        poses=matrix_to_axis_angle(m.rotmat).reshape(n, t, 72).numpy(),
+        trans=m.trans.numpy(),
+        action=m.action.numpy(),
+        length=m.length.numpy(),
+        fps=m.fps,
+        class_names=m.class_names,
+    )
+    for i in range(n):
+        name = label_name(m.action[i], m.class_names)
+        frames = int(m.length[i])
+        stem = sample_stem(i, name)
+        if render != "none":
+            render_animation(
+                joints[i, :frames].numpy(), out / f"{stem}.{render}", m.fps, title=name
+            )
+        if fmt == "bvh":
+            write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
+    log.info("wrote %d motions to %s", n, path)
+    return path
