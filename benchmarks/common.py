@@ -39,7 +39,7 @@ def matmul_gflops(dtype: torch.dtype = torch.float32) -> float:
 
 def bf16_skipped() -> str | None:
     """Why this machine's bfloat16 timings are skipped, for the JSON (None: they run). A
-    CPU that only emulates bf16 takes about a minute per 2048 x 2048 product, so its bf16
+    CPU that only emulates bf16 is far slower per product than in float32, so its bf16
     runs would take hours and time nothing a user should run there."""
     if not bf16_emulated("cpu"):
         return None

@@ -33,7 +33,7 @@ top_k: null
 top_p: null
 guidance: 1.0
 # Precision of the KV-cached decoding steps: "32" (the model's own) | bf16 (faster on CPUs
-# with AVX512-BF16; the logits move by about 1e-2, so a seed's draws differ).
+# with AVX512-BF16; the logits move slightly, so a seed's draws differ).
 precision: "32"
 # auto (cuda when available) | cpu | cuda
 device: auto

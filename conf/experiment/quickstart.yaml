@@ -1,8 +1,8 @@
 # @package _global_
 # make quickstart: the whole pipeline (classifier, VQ, prior, evaluation, samples) on the
-# synthetic data with model=tiny, into one folder with report.md, in about 5 minutes on
-# 2 CPU cores. A smoke run of every piece, sized for time: not the paper's recipe, and
-# its numbers are not the paper's.
+# synthetic data with model=tiny, into one folder with report.md, in minutes on a CPU
+# (timings: benchmarks/RESULTS.md). A smoke run of every piece, sized for time: not the
+# paper's recipe, and its numbers are not the paper's.
 defaults:
   - override /stage: pipeline
   - override /data: synthetic

@@ -6,8 +6,8 @@
 # The same as `python train.py stage=pipeline data=bandai_namco model=tiny` with the epochs,
 # codebook and loss below. model=tiny, with 256 codes per codebook instead of 64: real
 # motion needs more codes than the synthetic set (usage stays high), at no cost in time;
-# and the VQ's velocity loss, which keeps decoded feet from jittering (foot skating of the
-# reconstructions 55 -> 39 cm/s, real clips 17).
+# and the VQ's velocity loss, which keeps decoded feet from jittering (less foot skating:
+# benchmarks/RESULTS.md).
 defaults:
   - override /stage: pipeline
   - override /data: bandai_namco

@@ -37,7 +37,7 @@ vq_optim:
   warmup_steps: 100
   schedule: cosine
   batch_size: 32
-  max_epochs: 52  # about 4.5 minutes on 2 CPU cores
+  max_epochs: 52
 # The GPT prior: K, V come from the VQ checkpoint, the number of actions from the data.
 prior:
   _target_: posegpt.models.gpt.MotionGPT

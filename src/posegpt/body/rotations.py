@@ -33,7 +33,7 @@ def rot6d_to_matrix(rot6d: torch.Tensor) -> torch.Tensor:
     columns are neither zero nor parallel (degenerate ones give zero columns, not NaN).
 
     :func:`roma.special_gramschmidt` of the (..., 3, 2) reshape, written with sums over
-    the strided columns instead of vector norms, which is several times faster on the
+    the strided columns instead of vector norms, which is faster on the
     CPU (the VQ converts every frame of every clip at every step).
     """
     first, second = rot6d[..., 0::2], rot6d[..., 1::2]  # the two columns

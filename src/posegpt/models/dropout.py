@@ -2,9 +2,9 @@
 
 torch's CPU dropout draws one Bernoulli number per element from the Mersenne Twister,
 which made dropout the largest cost after the matrix products in the prior's training
-step (about an eighth of it at the reference recipe). Here each 64-bit draw gives four
+step (figures: benchmarks/RESULTS.md). Here each 64-bit draw gives four
 16-bit uniform numbers, and an element is kept when its number reaches
-``round(p * 65536)``: the mask is as random, about 4x cheaper to draw. The probability is
+``round(p * 65536)``: the mask is as random, and cheaper to draw. The probability is
 thereby rounded to a multiple of 1 / 65536 (0.2 becomes 0.199997) and the kept elements
 are scaled by the inverse of the rounded keep probability, so the expectation is exact.
 Off the CPU, torch's own dropout is used (its GPU generator is already fast).

@@ -200,8 +200,8 @@ class MotionGPT(nn.Module):
 
     def new_cache(self, steps: int, dtype: torch.dtype | None = None) -> KVCache:
         """A KV cache for decoding ``steps`` latent steps, the transformer's layers of each
-        step in ``dtype`` (None: the model's; bfloat16: faster on the CPU, the logits of
-        the official-size prior within about 1e-2 of float32's)."""
+        step in ``dtype`` (None: the model's; bfloat16: faster on the CPU, the logits close
+        to float32's but not equal)."""
         return self.blocks.new_cache(steps * self.tokens_per_step, dtype)
 
     def next_indices(

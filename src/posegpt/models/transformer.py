@@ -38,7 +38,7 @@ def attention_mask(
 
 
 # Up to this many float32 rows, the plain product (MKL's) is faster than oneDNN's packed
-# one on the CPU: a oneDNN call costs about 30 us more around a product of a few us.
+# one on the CPU: a oneDNN call's fixed cost outweighs so small a product.
 MKL_ROWS = 8
 
 

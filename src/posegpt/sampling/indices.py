@@ -37,9 +37,9 @@ def sample_indices(
     generator makes the draws reproducible. use_cache=False recomputes every position at
     every step (the reference cost the KV cache removes; same results). precision: '32'
     (the model's own precision) or 'bf16': the cached steps' layers and KV cache in
-    bfloat16 (faster on CPUs with AVX512-BF16: about 1.5x end to end for the official
-    prior at batch 32 on ours, slower at batch 1; the logits move by about 1e-2, so the
-    draws of a seed differ from float32's; float32, with a warning, on a CPU that only
+    bfloat16 (faster on CPUs with AVX512-BF16 at large batches, slower at batch 1; the
+    logits move slightly, so the draws of a seed differ from float32's; figures:
+    benchmarks/RESULTS.md; float32, with a warning, on a CPU that only
     emulates bfloat16: see :mod:`posegpt.utils.precision`). An enclosing autocast is
     switched off.
     """

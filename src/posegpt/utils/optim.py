@@ -56,7 +56,7 @@ def parameter_groups(module: torch.nn.Module, weight_decay: float) -> list[dict]
 
 
 def _fused_supported(groups: list[dict], trainer: L.Trainer | None) -> bool:
-    """The fused Adam kernel (one pass over each parameter: several times faster than the
+    """The fused Adam kernel (one pass over each parameter: faster than the
     foreach form on CPU) takes float parameters on CPU or CUDA; fp16 with a grad scaler
     unscales inside the fused step, which Lightning's gradient clipping cannot follow."""
     if trainer is not None and str(trainer.precision).startswith("16"):

@@ -1,9 +1,9 @@
 """bfloat16 on the CPU: native (AVX512-BF16, AMX) or emulated (AVX2 only).
 
 Where oneDNN has no native bfloat16 kernels (``torch.ops.mkldnn._is_mkldnn_bf16_supported()``
-is False, e.g. an AVX2-only AMD EPYC host), torch emulates bf16 products: one 2048x2048
-product took 61 s there against 0.1 s in float32. ``trainer.precision=bf16-*`` and
-sampling's ``precision=bf16`` would run hundreds of times slower, so on such a CPU both
+is False, e.g. an AVX2-only AMD EPYC host), torch emulates bf16 products, far slower
+than float32's (benchmarks/RESULTS.md). ``trainer.precision=bf16-*`` and
+sampling's ``precision=bf16`` would crawl, so on such a CPU both
 run in float32 instead, with a warning that says why.
 """
 
