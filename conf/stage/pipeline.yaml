@@ -3,14 +3,15 @@
 #   python train.py stage=pipeline data=synthetic model=tiny
 # classifier (the evaluator) -> VQ -> prior (over the VQ's best checkpoint, scored during
 # training by the classifier) -> evaluation (eval.py's protocol) -> samples (sample.py's
-# GIFs, per action). pipeline.<stage> holds that stage's own config (conf/stage/<stage>.yaml,
-# merged over the rest of this config, so data, model, trainer and logger are shared):
-#   pipeline.classifier.trainer.max_epochs=5 pipeline.vq.trainer.max_epochs=20
-#   pipeline.prior.stage.module.lr=3e-4 pipeline.prior.data.token_copies=4
+# GIFs, per action). Each stage's config is composed like python train.py stage=<stage>
+# with this run's command line (so data, model, trainer and logger are shared:
+# trainer.max_epochs=1 reaches every stage) over pipeline.<stage>: that stage's own
+# overrides, keys of its config. A pipeline.<stage>.<key> on the command line wins over
+# the rest for that stage; keys pipeline.<stage> does not list yet take a + (++ sets a key
+# whether or not it is listed):
+#   +pipeline.classifier.trainer.max_epochs=5 +pipeline.vq.trainer.max_epochs=20
+#   +pipeline.prior.stage.module.lr=3e-4 +pipeline.prior.data.token_copies=4
 defaults:
-  - /stage@pipeline.classifier: classifier
-  - /stage@pipeline.vq: vq
-  - /stage@pipeline.prior: prior
   - /evaluator@pipeline.evaluator: classifier
   - _self_
 
@@ -18,14 +19,14 @@ stage:
   name: pipeline
   monitor: null
   mode: null
-# The prior's vq_ckpt: set by the pipeline to the VQ stage's best checkpoint.
-vq_ckpt: null
 pipeline:
   classifier:
     test: true  # the classifier's test accuracy goes into the report
     data:
       # crops as long as the motions it will score (the prior's, and the protocol's draws)
       seq_len: ${model.prior_optim.seq_len}
+  vq: {}
+  prior: {}
   evaluator:
     ckpt: null  # the classifier stage's best checkpoint (set by the pipeline)
   # Score the prior's generated motions during training with the classifier (val/fid,

@@ -11,16 +11,13 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
-from posegpt.cli.pipeline import (
-    eval_step_config,
-    reconstruction_step_config,
-    stage_config,
-    step_loggers,
-)
+from posegpt.cli.pipeline import eval_step_config, reconstruction_step_config, stage_config
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
+from posegpt.metrics.evaluator import load_classifier_evaluator
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.vq import VQStage
+from posegpt.sweeps.launch import PIPELINE_EVALUATOR
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_module
 from tests.conftest import ROOT, TINY_DATA
@@ -31,23 +28,23 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 @pytest.mark.parametrize("model", ["tiny", "paper"])
 def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
-    cfg = compose_cfg(
-        "train",
-        [
-            "experiment=quickstart",
-            f"model={model}",
-            "pipeline.vq.trainer.max_epochs=7",
-            "pipeline.prior.stage.module.lr=3e-4",
-        ],
-    )
+    overrides = [
+        "experiment=quickstart",
+        f"model={model}",
+        "pipeline.vq.trainer.max_epochs=7",
+        "+pipeline.prior.stage.module.lr=3e-4",  # a key the quickstart does not list
+    ]
+    cfg = compose_cfg("train", overrides)
     assert cfg.stage.name == "pipeline" and cfg.optimized_metric is None
     configs = {}
     for name in ("classifier", "vq", "prior"):
-        values = {"vq_ckpt": "vq.ckpt"} if name == "prior" else {}
-        stage = stage_config(cfg, name, tmp_path / name, **values)
+        stage = stage_config(cfg, name, tmp_path / name, overrides)
+        if name == "prior":
+            stage.vq_ckpt = "vq.ckpt"
         OmegaConf.resolve(stage)
         assert "pipeline" not in stage and stage.stage.name == name
         assert stage.paths.output_dir == str(tmp_path / name)
+        assert stage.paths.cache_dir == cfg.paths.cache_dir  # the pipeline's paths
         assert stage.callbacks.model_checkpoint.monitor == stage.stage.monitor
         assert stage.callbacks.model_checkpoint.dirpath == str(tmp_path / name / "checkpoints")
         configs[name] = stage
@@ -64,30 +61,39 @@ def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
     assert isinstance(build_module(configs["vq"].stage.module), VQStage)
     assert isinstance(build_module(configs["classifier"].stage.module), ClassifierStage)
     resolved = OmegaConf.to_container(cfg, resolve=True)
-    assert resolved["pipeline"]["evaluator"]["_target_"].endswith("load_classifier_evaluator")
+    assert resolved["pipeline"]["evaluator"]["_target_"] == PIPELINE_EVALUATOR
+    assert (
+        f"{load_classifier_evaluator.__module__}.{load_classifier_evaluator.__qualname__}"
+    ) == PIPELINE_EVALUATOR
 
 
 def test_command_line_overrides_reach_every_stage(compose_cfg, tmp_path):
-    cfg = compose_cfg(
-        "train",
-        [
-            "experiment=quickstart",
-            "trainer.max_epochs=1",
-            "data.batch_size=8",
-            "data.seq_len=48",
-            "pipeline.vq.trainer.max_epochs=3",
-        ],
-    )
+    overrides = [
+        "experiment=quickstart",
+        "trainer.max_epochs=1",
+        "data.batch_size=8",
+        "data.seq_len=48",
+        "pipeline.vq.trainer.max_epochs=3",
+        "+pipeline.prior.trainer.limit_train_batches=2",
+        "+pipeline.prior.callbacks.sample_videos.top_k=5",
+    ]
+    cfg = compose_cfg("train", overrides)
     stages = {}
     for name in ("classifier", "vq", "prior"):
-        stages[name] = stage_config(cfg, name, tmp_path / name, vq_ckpt="vq.ckpt")
-        OmegaConf.resolve(stages[name])
+        stages[name] = stage_config(cfg, name, tmp_path / name, overrides)
+    stages["prior"].vq_ckpt = "vq.ckpt"
+    for stage in stages.values():
+        OmegaConf.resolve(stage)
     # the quickstart's own per-stage epochs (6, 25, 25) and the stage files' batch sizes
     # and crop lengths give way to the command line; a pipeline.<stage> key wins over it
     assert [stages[n].trainer.max_epochs for n in stages] == [1, 3, 1]
     assert {stages[n].data.batch_size for n in stages} == {8}
     assert {stages[n].data.seq_len for n in stages} == {48}
-    untouched = stage_config(cfg, "classifier", tmp_path / "classifier", keep=[])
+    assert [stages[n].trainer.limit_train_batches for n in stages] == [None, None, 2]
+    videos = stages["prior"].callbacks.sample_videos
+    assert videos.top_k == 5 and videos.max_actions == 12  # merged into the stage file's
+    # composed again from the overrides alone: the experiment's epochs
+    untouched = stage_config(cfg, "classifier", tmp_path / "classifier", overrides[:1])
     assert OmegaConf.to_container(untouched, resolve=True)["trainer"]["max_epochs"] == 6
 
 
@@ -115,9 +121,10 @@ def test_pipeline_refuses_bad_settings_before_training(compose_cfg, tmp_path, ov
 
 
 def test_pipeline_names_its_wandb_runs_after_its_steps(compose_cfg, tmp_path):
-    cfg = compose_cfg("train", ["stage=pipeline", "logger=wandb", "run_name=demo"])
+    overrides = ["stage=pipeline", "logger=wandb", "run_name=demo"]
+    cfg = compose_cfg("train", overrides)
     out = tmp_path / "run"
-    vq = stage_config(cfg, "vq", out / "vq", logger=step_loggers(cfg, "vq", out))
+    vq = stage_config(cfg, "vq", out / "vq", overrides)
     wandb = OmegaConf.to_container(vq.logger.wandb, resolve=True)
     assert (wandb["name"], wandb["group"], wandb["job_type"]) == ("demo-vq", "run", "vq")
     assert wandb["save_dir"] == str(out / "vq")
@@ -166,7 +173,7 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
         "pipeline.evaluation.eval.num_samples=16",
         "pipeline.evaluation.eval.repetitions=2",
         "pipeline.samples.length=8",
-        f"pipeline.prior.stage.module.token_cache_dir={tmp_path / 'tokens'}",
+        f"+pipeline.prior.stage.module.token_cache_dir={tmp_path / 'tokens'}",
     ]
     proc = subprocess.run(
         [sys.executable, "train.py", "experiment=quickstart", *tiny, f"hydra.run.dir={run}"],

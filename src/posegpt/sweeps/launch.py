@@ -29,6 +29,8 @@ SLURM_LAUNCHER = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmL
 # What stage=pipeline returns (posegpt.cli.pipeline.run_pipeline): the protocol's
 # eval/<metric> and each stage's <stage>/<metric>.
 PIPELINE_PREFIXES = ("eval/", "classifier/", "vq/", "prior/")
+# The evaluator stage=pipeline loads from the checkpoint of the classifier it trains.
+PIPELINE_EVALUATOR = "posegpt.metrics.evaluator.load_classifier_evaluator"
 # What a prior logs only with an evaluator (stage.module.evaluator).
 GENERATED_SCORES = ("val/fid", "val/accuracy_generated")
 # Strategies whose ranks are started from inside the job's process (no command re-run).
@@ -188,6 +190,40 @@ def check_train_config(cfg: DictConfig) -> None:
             f"optimized_metric={name} needs an evaluator to score generated motions: "
             "stage.module.evaluator (e.g. +evaluator@stage.module.evaluator=classifier "
             "stage.module.evaluator.ckpt=<classifier ckpt>)"
+        )
+
+
+def check_pipeline_config(cfg: DictConfig) -> None:
+    """stage=pipeline's checks before anything runs: it neither resumes nor spreads over
+    devices, it reports the generation protocol, and an evaluator other than the
+    classifier it trains needs its checkpoint."""
+    if cfg.get("ckpt_path"):
+        raise ConfigError(
+            "ckpt_path: the pipeline does not resume; resume the stage that stopped alone "
+            "(python train.py stage=<stage> <its overrides> ckpt_path=...) and feed it on by hand"
+        )
+    processes = trainer_devices(cfg.trainer) * trainer_nodes(cfg.trainer)
+    if processes > 1:
+        raise ConfigError(
+            f"trainer.devices x trainer.num_nodes = {processes}: the pipeline runs in one "
+            "process on one device (trainer=cpu or trainer=gpu); for multi-device training "
+            "run the stages one by one (python train.py stage=<stage> trainer=ddp ...)"
+        )
+    if int(cfg.pipeline.samples_per_action) < 0:
+        raise ConfigError(
+            f"pipeline.samples_per_action must be 0 or more, got {cfg.pipeline.samples_per_action}"
+        )
+    if cfg.pipeline.evaluation.get("eval", {}).get("task", "generation") != "generation":
+        raise ConfigError(
+            "pipeline.evaluation.eval.task: the pipeline reports the generation protocol; "
+            "score forecasting on the prior's checkpoint afterwards (python eval.py "
+            "ckpt=<pipeline dir>/prior/checkpoints/... eval.task=forecast)"
+        )
+    evaluator = cfg.pipeline.evaluator
+    if not evaluator.get("ckpt") and evaluator.get("_target_") != PIPELINE_EVALUATOR:
+        raise ConfigError(
+            f"pipeline.evaluator.ckpt: {evaluator.get('_target_')} needs its checkpoint (only "
+            "the classifier evaluator defaults to the classifier stage's)"
         )
 
 

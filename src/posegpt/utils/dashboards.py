@@ -32,6 +32,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import Logger, WandbLogger
+from omegaconf import DictConfig, OmegaConf
 
 from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
@@ -102,6 +103,19 @@ def wandb_logger(
     return WandbLogger(
         name=name, group=group, notes=notes, mode=mode, log_model=log_model, **kwargs
     )
+
+
+def step_loggers(cfg: DictConfig, step: str, out: Path) -> dict[str, Any]:
+    """The pipeline's logger config for ``step`` (unresolved: paths resolve in the step's
+    own config); a wandb run is named ``<run_name>-<step>`` and, outside a sweep (where the
+    sweep folder groups them), grouped by the pipeline's folder."""
+    if not cfg.get("logger"):
+        return {}
+    loggers = OmegaConf.to_container(cfg.logger, resolve=False)
+    if "wandb" in loggers:
+        group = cfg.logger.wandb.get("group") or (None if sweep_job() else out.name)
+        loggers["wandb"].update(name=f"{cfg.run_name}-{step}", group=group, job_type=step)
+    return loggers
 
 
 def wandb_loggers(trainer: L.Trainer) -> list[WandbLogger]:
