@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, flag_override, open_dict
 from omegaconf.errors import ConfigKeyError
 
 from posegpt.errors import ConfigError
@@ -69,9 +69,8 @@ def split_overrides(
 
 def merged(base: DictConfig, *values: Mapping[str, Any] | DictConfig) -> DictConfig:
     """``values`` merged over ``base`` in turn, new keys allowed; the result is struct."""
-    base = base.copy()
-    OmegaConf.set_struct(base, False)
-    out = OmegaConf.merge(base, *values)
+    with open_dict(base):
+        out = OmegaConf.merge(base, *values)
     OmegaConf.set_struct(out, True)
     return out
 
@@ -82,10 +81,9 @@ def merged_known(
     """``values`` (the config section ``name``) merged over ``base``, which must have
     every key of them: a misspelt key is a ConfigError ``<name>.<key>: <unknown>``, not a
     new key."""
-    base = base.copy()
-    OmegaConf.set_struct(base, True)
     try:
-        return OmegaConf.merge(base, values)
+        with flag_override(base, "struct", True):
+            return OmegaConf.merge(base, values)
     except ConfigKeyError as err:
         key = f"{name}.{err.full_key}" if err.full_key else name
         raise ConfigError(f"{key}: {unknown}") from err
