@@ -80,13 +80,16 @@ def generate(
     generator: torch.Generator | None = None,
     use_cache: bool = True,
     precision: str = "32",
+    keep_observed: bool = True,
 ) -> Generated:
     """Sample motions of the given actions (B,) or (B, C) and lengths (B,) in frames.
 
     observed: (rot6d (B, N, 24, 6), trans (B, N, 3)), the first N frames of every sample
     (N = 1: an initial pose). canonical: the VQ's training data was canonicalised
     (``data.canonicalize``). The sampling settings are those of
-    :func:`posegpt.sampling.sample_indices`.
+    :func:`posegpt.sampling.sample_indices`. ``keep_observed``: the first N frames are the
+    observed ones as given (False: the VQ's decoding of them, which the sliding windows of
+    :mod:`posegpt.sampling.long` blend with the motion they continue).
     """
     device = gpt.start.device
     length = length.to(device)
@@ -131,6 +134,7 @@ def generate(
         rotmat, trans_out = vq.decode(indices, valid, frames)
     if observed is not None:
         rotmat, trans_out = _place_after(rotmat, trans_out, frame, canonical)
+    if observed is not None and keep_observed:
         n = observed[0].shape[1]
         rotmat[:, :n] = rot6d_to_matrix(observed[0].to(device))
         trans_out[:, :n] = observed[1].to(device)

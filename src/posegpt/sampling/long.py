@@ -1,0 +1,151 @@
+"""Motion of any length, and sequences of actions, from a prior trained on short crops.
+
+The prior and the VQ cover ``window`` frames (the prior's training crops). Past that,
+generation goes on in sliding windows, each one a forecast of the motion so far:
+
+1. the first window is generated as usual (or continues the ``observed`` frames);
+2. each later window takes the last ``context`` frames made so far as observed frames:
+   they are put in the VQ's canonical frame (first frame at the origin facing +z, as every
+   training crop was), encoded into an index prefix, and the prior samples the window's
+   remaining steps after it; the decoded window is placed back where the context was;
+3. over the last ``blend`` context frames the motion so far fades into the new window's
+   decoding of them (6D rotations and translations interpolated, then re-orthonormalised),
+   so the shift leaves no seam: the two agree up to the VQ's reconstruction error, which is
+   spread over ``blend`` frames instead of one.
+
+What is recomputed at a shift: the context's indices (encoded anew in the window's frame)
+and the prior's keys and values for them (a prefill of ``context / f`` steps); within a
+window every step reuses the KV cache. Re-anchoring is what keeps the windows in the
+prior's training distribution: with learned absolute positions and a trajectory measured
+from each crop's first frame, indices kept from an earlier window would carry positions and
+displacements no training crop began with.
+
+Action sequences: ``frame_action`` gives the label of every frame (``(B, T)`` ids or
+``(B, T, C)`` multi-hot). A window begins at every switch (one shared by the whole batch:
+the switches of all samples are used), conditioned on the new action with the previous
+action's last ``context`` frames as its start, so the prior makes the transition from real
+context whatever its conditioning strategy (``token`` included: the window's start token
+carries the new action).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from posegpt.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from posegpt.body.skeleton import NUM_JOINTS
+from posegpt.errors import ConfigError
+from posegpt.models.gpt import MotionGPT
+from posegpt.models.vq import MotionVQ
+from posegpt.sampling.motion import Generated, generate
+
+DEFAULT_BLEND = 8  # frames over which a window fades into the next
+
+
+def window_plan(
+    total: int, window: int, context: int, switches: list[int], start: int = 0
+) -> list[tuple[int, int]]:
+    """The frames [begin, end) each window adds to a motion of ``total`` frames that has
+    ``start`` frames already: the first window (``start = 0``) adds up to ``window``
+    frames, each later one up to ``window - context`` after its context, and a window
+    begins at every switch."""
+    if not 0 < context < window:
+        raise ConfigError(f"the context ({context} frames) must be within the window ({window})")
+    cuts = sorted({s for s in switches if start < s < total})
+    plan = []
+    begin = start
+    while begin < total:
+        end = min(begin + (window if begin == 0 else window - context), total)
+        later = [c for c in cuts if c > begin]
+        if later:
+            end = min(end, later[0])
+        plan.append((begin, end))
+        begin = end
+    return plan
+
+
+def switch_frames(frame_action: torch.Tensor) -> list[int]:
+    """The frames where any sample's label changes (for ``(B, T)`` or ``(B, T, C)``)."""
+    changed = frame_action[:, 1:] != frame_action[:, :-1]
+    if changed.ndim == 3:
+        changed = changed.any(-1)
+    return (changed.any(0).nonzero().flatten() + 1).tolist()
+
+
+def _fade(
+    rotmat: torch.Tensor,
+    trans: torch.Tensor,
+    new_rotmat: torch.Tensor,
+    new_trans: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, n, ...) frames of two versions of the same stretch, the first fading into the
+    second (weights 1/(n+1) .. n/(n+1) of the second)."""
+    n = rotmat.shape[1]
+    w = torch.arange(1, n + 1, device=rotmat.device, dtype=trans.dtype) / (n + 1)
+    six = torch.lerp(matrix_to_rot6d(rotmat), matrix_to_rot6d(new_rotmat), w[None, :, None, None])
+    return rot6d_to_matrix(six), torch.lerp(trans, new_trans, w[None, :, None])
+
+
+@torch.inference_mode()
+def generate_long(
+    gpt: MotionGPT,
+    vq: MotionVQ,
+    frame_action: torch.Tensor | None,
+    total: int,
+    *,
+    window: int,
+    context: int,
+    batch: int | None = None,
+    blend: int = DEFAULT_BLEND,
+    observed: tuple[torch.Tensor, torch.Tensor] | None = None,
+    **sampling,
+) -> Generated:
+    """Motions (B, total frames) in sliding windows (see the module docstring).
+
+    frame_action: (B, total) ids, (B, total, C) multi-hot, or None for an unconditioned
+    prior (then ``batch`` gives B); window: frames a window covers (the prior's trained
+    length); context: frames of the motion so far each later window starts from; blend:
+    frames faded at each shift (at most ``context``); observed: (rot6d (B, N, 24, 6),
+    trans (B, N, 3)) frames the motion starts with. Other keywords go to
+    :func:`posegpt.sampling.generate` (canonical, temperature, top_k, top_p, guidance,
+    generator, use_cache, precision). The returned indices are the windows' grids, each in
+    its own window's frame, one after the other.
+    """
+    if frame_action is not None and frame_action.shape[1] != total:
+        raise ConfigError(f"frame_action covers {frame_action.shape[1]} frames, not {total}")
+    b = frame_action.shape[0] if frame_action is not None else batch
+    if b is None:
+        raise ConfigError("generate_long: give frame_action or batch")
+    device = gpt.start.device
+    switches = switch_frames(frame_action) if frame_action is not None else []
+    rotmat = torch.zeros(b, 0, NUM_JOINTS, 3, 3, device=device)
+    trans = torch.zeros(b, 0, 3, device=device)
+    if observed is not None:
+        rotmat = rot6d_to_matrix(observed[0].to(device))
+        trans = observed[1].to(device).float()
+    grids = []
+    for begin, end in window_plan(total, window, context, switches, start=rotmat.shape[1]):
+        action = None if frame_action is None else frame_action[:, begin].to(device)
+        c = min(context, begin)
+        start = None
+        if c:
+            start = (
+                matrix_to_rot6d(rotmat[:, begin - c : begin]),
+                trans[:, begin - c : begin].clone(),
+            )
+        length = torch.full((b,), c + end - begin, device=device)
+        out = generate(gpt, vq, action, length, observed=start, keep_observed=False, **sampling)
+        grids.append(out.indices)
+        if c:
+            k = min(blend, c)
+            faded = _fade(
+                rotmat[:, begin - k : begin],
+                trans[:, begin - k : begin],
+                out.rotmat[:, c - k : c],
+                out.trans[:, c - k : c],
+            )
+            rotmat[:, begin - k : begin], trans[:, begin - k : begin] = faded
+        rotmat = torch.cat([rotmat, out.rotmat[:, c:]], 1)
+        trans = torch.cat([trans, out.trans[:, c:]], 1)
+    length = torch.full((b,), total, device=device)
+    return Generated(rotmat, trans, length, torch.cat(grids, 1))

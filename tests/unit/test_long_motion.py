@@ -1,0 +1,79 @@
+"""Sliding-window generation (posegpt.sampling.long): the window plan, the fade at a
+shift, and a long motion from tiny random models, window by window."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hydra.utils import instantiate
+
+from posegpt.body.rotations import matrix_to_rot6d
+from posegpt.errors import ConfigError
+from posegpt.models.gpt import MotionGPT
+from posegpt.sampling import long as long_motion
+from posegpt.sampling.long import _fade, generate_long, switch_frames, window_plan
+from tests.unit.test_generate import NET
+
+
+def test_windows_cover_the_motion_within_their_length_and_begin_at_every_switch():
+    assert window_plan(100, 64, 32, []) == [(0, 64), (64, 96), (96, 100)]
+    assert window_plan(100, 64, 32, [40, 41]) == [(0, 40), (40, 41), (41, 73), (73, 100)]
+    assert window_plan(50, 64, 32, [], start=10) == [(10, 42), (42, 50)]
+    for begin, end in window_plan(1200, 64, 16, [300, 333]):
+        assert end - begin <= (64 if begin == 0 else 48)
+    with pytest.raises(ConfigError, match="within the window"):
+        window_plan(100, 64, 64, [])
+    labels = torch.tensor([[0, 0, 1, 1, 1], [2, 2, 2, 0, 0]])
+    assert switch_frames(labels) == [2, 3]
+    hot = torch.nn.functional.one_hot(labels, 3)
+    assert switch_frames(hot) == [2, 3]
+
+
+def test_the_fade_moves_from_the_old_frames_to_the_new_ones():
+    eye = torch.eye(3).expand(1, 4, 24, 3, 3)
+    turn = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).expand_as(eye)
+    old_t, new_t = torch.zeros(1, 4, 3), torch.ones(1, 4, 3)
+    rot, trans = _fade(eye, old_t, turn, new_t)
+    assert torch.allclose(trans[0, :, 0], torch.tensor([0.2, 0.4, 0.6, 0.8]))
+    assert torch.allclose(rot @ rot.transpose(-1, -2), torch.eye(3).expand_as(rot), atol=1e-5)
+    # the rotation moves monotonically from the old one towards the new one
+    angle = torch.atan2(rot[0, :, 0, 1, 0], rot[0, :, 0, 0, 0])
+    assert (angle.diff() > 0).all() and 0 < angle[0] < angle[-1] < torch.pi / 2
+
+
+def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
+    torch.manual_seed(0)
+    vq = instantiate(NET).eval()
+    gpt = MotionGPT(2, 16, 3, width=32, num_layers=1, heads=2, head_dim=8, ff_dim=64).eval()
+    calls, outputs = [], []
+    generate = long_motion.generate
+
+    def spying(gpt, vq, action, length, observed=None, **kwargs):
+        calls.append((action.tolist(), length.tolist(), None if observed is None else observed))
+        outputs.append(generate(gpt, vq, action, length, observed=observed, **kwargs))
+        return outputs[-1]
+
+    monkeypatch.setattr(long_motion, "generate", spying)
+    labels = torch.tensor([0] * 30 + [2] * 50 + [1] * 20).expand(2, -1)
+    motion = generate_long(
+        gpt, vq, labels, 100, window=32, context=8, generator=torch.Generator().manual_seed(0)
+    )
+    assert motion.rotmat.shape == (2, 100, 24, 3, 3) and motion.trans.shape == (2, 100, 3)
+    assert motion.length.tolist() == [100, 100]
+    # windows: 0-30 (walk to the switch), 30-54, 54-78, 78-80 (to the switch), 80-100
+    assert [c[1][0] for c in calls] == [30, 32, 32, 10, 28]
+    assert [c[0][0] for c in calls] == [0, 2, 2, 2, 1]
+    assert calls[0][2] is None and all(c[2][0].shape[1] == 8 for c in calls[1:])
+    # the second window starts from the first one's last 8 frames, in the world frame
+    rot6d, trans = calls[1][2]
+    assert torch.allclose(rot6d, matrix_to_rot6d(outputs[0].rotmat[:, 22:30]), atol=1e-6)
+    assert torch.allclose(trans, outputs[0].trans[:, 22:30])
+    # past the faded context, the motion is each window's own decoding
+    assert torch.allclose(motion.trans[:, 30:46], outputs[1].trans[:, 8:24])
+    assert torch.isfinite(motion.rotmat).all() and torch.isfinite(motion.trans).all()
+    again = generate_long(
+        gpt, vq, labels, 100, window=32, context=8, generator=torch.Generator().manual_seed(0)
+    )
+    assert torch.equal(again.rotmat, motion.rotmat)  # seeded
+    with pytest.raises(ConfigError, match="covers 100 frames, not 90"):
+        generate_long(gpt, vq, labels, 90, window=32, context=8)
