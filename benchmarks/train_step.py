@@ -142,7 +142,7 @@ def main() -> None:
         return
     args.batch = args.batch or 64
     net = conf["vq"]
-    stage = VQStage(net, lr=5e-5)
+    stage = VQStage(net, optim={"lr": 5e-5})
     stage.log = stage.log_dict = lambda *a, **k: None  # no trainer in a micro-benchmark
     optimizer = stage.configure_optimizers()["optimizer"]
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.precision != "32")

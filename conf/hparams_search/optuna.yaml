@@ -6,7 +6,7 @@
 # The search space is hydra.sweeper.params below; a key on the command line replaces its
 # entry (a range, or one value, which takes the key out of the search):
 #   python train.py -m hparams_search=optuna stage=vq hydra.sweeper.n_trials=50 \
-#     'stage.module.lr=tag(log, interval(1e-5, 1e-3))' data.batch_size=32 'model.vq.downsample=choice(2, 4)'
+#     'stage.module.optim.lr=tag(log, interval(1e-5, 1e-3))' data.batch_size=32 'model.vq.downsample=choice(2, 4)'
 # Each search is its own study: an SQLite file in the sweep's folder,
 # <multirun dir>/optuna.db, study name <run_name>, read with
 # optuna.load_study(study_name=<run_name>, storage="sqlite:///<multirun dir>/optuna.db").
@@ -38,5 +38,5 @@ hydra:
       seed: ${seed}
       n_startup_trials: 5
     params:
-      stage.module.lr: tag(log, interval(1e-4, 1e-2))
+      stage.module.optim.lr: tag(log, interval(1e-4, 1e-2))
       data.batch_size: choice(16, 32, 64)

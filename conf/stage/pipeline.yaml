@@ -6,7 +6,7 @@
 # GIFs, per action). pipeline.<stage> holds that stage's own config (conf/stage/<stage>.yaml,
 # merged over the rest of this config, so data, model, trainer and logger are shared):
 #   pipeline.classifier.trainer.max_epochs=5 pipeline.vq.trainer.max_epochs=20
-#   pipeline.prior.stage.module.lr=3e-4 pipeline.prior.data.token_copies=4
+#   pipeline.prior.stage.module.optim.lr=3e-4 pipeline.prior.data.token_copies=4
 defaults:
   - /stage@pipeline.classifier: classifier
   - /stage@pipeline.vq: vq

@@ -12,11 +12,14 @@ stage:
     num_classes: ${data.num_classes}
     class_names: ${data.class_names}
     multi_label: ${data.multi_label}
-    lr: ${model.prior_optim.lr}
-    betas: ${model.prior_optim.betas}
-    weight_decay: ${model.prior_optim.weight_decay}
-    warmup_steps: ${model.prior_optim.warmup_steps}
-    schedule: ${model.prior_optim.schedule}
+    # the GPT's optimizer and schedule (as conf/stage/classifier.yaml's), from the model
+    # size's budget (model.prior_optim); e.g. stage.module.optim.lr=3e-4
+    optim:
+      lr: ${model.prior_optim.lr}
+      betas: ${model.prior_optim.betas}
+      weight_decay: ${model.prior_optim.weight_decay}
+      warmup_steps: ${model.prior_optim.warmup_steps}
+      schedule: ${model.prior_optim.schedule}
     token_cache_dir: ${paths.cache_dir}/tokens
     # FID and accuracy of generated motions during training (val/fid, val/accuracy_generated):
     # an evaluator config, e.g. from the evaluator group:

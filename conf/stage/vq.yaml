@@ -7,10 +7,14 @@ stage:
   module:
     _target_: posegpt.stages.vq.VQStage
     net: ${model.vq}
-    lr: ${model.vq_optim.lr}
-    warmup_steps: ${model.vq_optim.warmup_steps}
-    schedule: ${model.vq_optim.schedule}
-    weight_decay: 0.0
+    # the optimizer and schedule (as conf/stage/classifier.yaml's), from the model size's
+    # budget (model.vq_optim); e.g. stage.module.optim.lr=3e-4
+    optim:
+      lr: ${model.vq_optim.lr}
+      betas: [0.9, 0.999]
+      weight_decay: 0.0
+      warmup_steps: ${model.vq_optim.warmup_steps}
+      schedule: ${model.vq_optim.schedule}
     loss:
       rot_weight: 1.0
       trans_weight: 1.0

@@ -37,7 +37,7 @@ def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
             "experiment=quickstart",
             f"model={model}",
             "pipeline.vq.trainer.max_epochs=7",
-            "pipeline.prior.stage.module.lr=3e-4",
+            "pipeline.prior.stage.module.optim.lr=3e-4",
         ],
     )
     assert cfg.stage.name == "pipeline" and cfg.optimized_metric is None
@@ -57,7 +57,7 @@ def test_pipeline_config_holds_every_stage(compose_cfg, tmp_path, model):
     assert configs["vq"].trainer.max_epochs == 7  # the command line over the experiment
     assert configs["vq"].data.seq_len == configs["vq"].model.vq_optim.seq_len
     prior = configs["prior"]
-    assert prior.stage.module.vq_ckpt == "vq.ckpt" and prior.stage.module.lr == 3e-4
+    assert prior.stage.module.vq_ckpt == "vq.ckpt" and prior.stage.module.optim.lr == 3e-4
     assert prior.data.batch_size == prior.model.prior_optim.batch_size
     assert "sample_videos" in prior.callbacks and "sample_videos" not in configs["vq"].callbacks
     assert "reconstruction_videos" not in configs["classifier"].callbacks

@@ -238,7 +238,7 @@ def test_paper_and_official_priors_take_a_training_step(compose_cfg, model):
     assert torch.isfinite(loss) and gpt.tok_emb.weight.grad is not None
     expected_head = {"paper": "AutoregressiveHead", "official": "IndependentHeads"}[model]
     assert type(gpt.head).__name__ == expected_head
-    assert cfg.stage.module.lr == {"paper": 5e-5, "official": 1e-5}[model]
+    assert cfg.stage.module.optim.lr == {"paper": 5e-5, "official": 1e-5}[model]
     assert (ROOT / "conf" / "model" / f"{model}.yaml").is_file()
 
 

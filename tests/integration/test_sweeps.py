@@ -115,7 +115,7 @@ def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
         "logger=none",
         "trainer.max_steps=3",
         "hydra.sweeper.n_trials=2",
-        "stage.module.lr=tag(log, interval(1e-4, 1e-3))",  # replaces the config's range
+        "stage.module.optim.lr=tag(log, interval(1e-4, 1e-3))",  # replaces the config's range
         "data.batch_size=16",  # one value: out of the search
     ]
     proc = run_train(args, tmp_path / "logs", cache_dir)
@@ -129,7 +129,8 @@ def test_optuna_search_of_two_trials_in_sqlite(tmp_path, cache_dir):
     assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] * 2
     assert all(0.0 <= t.value <= 1.0 for t in trials)
     assert all(
-        set(t.params) == {"stage.module.lr"} and 1e-4 <= t.params["stage.module.lr"] <= 1e-3
+        set(t.params) == {"stage.module.optim.lr"}
+        and 1e-4 <= t.params["stage.module.optim.lr"] <= 1e-3
         for t in trials
     )
     assert (multirun / "optimization_results.yaml").is_file()

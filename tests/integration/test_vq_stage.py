@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 
 from posegpt.body import axis_angle_to_rot6d
 from posegpt.body.kinematics import forward_kinematics_matrix
-from posegpt.cli.eval import evaluate, evaluate_reconstruction
+from posegpt.cli.eval import evaluate, run_test
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
@@ -217,7 +217,8 @@ def test_reconstruction_scoring_files_a_multi_hot_clip_under_its_lowest_label(co
     batch = MotionBatch(
         rot6d, 0.1 * torch.randn(3, 16, 3), mask, multi_hot, length, torch.arange(3), 20.0
     )
-    results = evaluate_reconstruction(stage, [batch], ["a", "b", "c"])
+    loader = torch.utils.data.DataLoader([batch], batch_size=None)
+    results = run_test(stage, loader, ["a", "b", "c"], torch.device("cpu"))
     assert [results["per_class"][n]["clips"] for n in "abc"] == [1, 1, 1]
     with torch.no_grad():
         out = stage(batch)

@@ -72,7 +72,7 @@ def _batch(action, multi=False):
 @pytest.mark.parametrize("multi_label", [False, True])
 def test_stage_learns_a_batch_single_and_multi_label(multi_label):
     torch.manual_seed(0)
-    stage = ClassifierStage(NET, num_classes=3, multi_label=multi_label, lr=1e-2)
+    stage = ClassifierStage(NET, num_classes=3, multi_label=multi_label, optim={"lr": 1e-2})
     action = (
         torch.tensor([[1.0, 0, 1], [0, 1, 0], [1, 0, 0], [0, 0, 1]])
         if multi_label

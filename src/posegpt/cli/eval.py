@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +31,9 @@ import torch
 from hydra.utils import instantiate
 from lightning.pytorch.loggers import Logger
 from omegaconf import DictConfig
-from torchmetrics.classification import MulticlassConfusionMatrix
 
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
-from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.evaluator import FRAMES, MotionEvaluator
 from posegpt.metrics.foot_skating import COLUMNS as SKATING
 from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
@@ -60,6 +59,7 @@ from posegpt.metrics.report import (
     markdown_table,
     write_results,
 )
+from posegpt.stages.base import EvalSplit, Stage
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
@@ -72,43 +72,22 @@ log = logging.getLogger(__name__)
 TASKS = ("generation", "forecast")
 
 
-@torch.no_grad()
-def evaluate_classifier(
-    module: ClassifierStage, loader: torch.utils.data.DataLoader, class_names: list[str]
+def run_test(
+    module: Stage, batches: Iterable, class_names: list[str], device: torch.device
 ) -> dict:
-    """Accuracy overall and per class, the confusion matrix (rows: true class; a
-    multi-hot clip counts under its first label) and, for multi-hot labels, mean average
-    precision."""
-    num_classes = len(class_names)
-    multi_label = bool(module.hparams.multi_label)
-    accuracy = label_accuracy(num_classes, multi_label)
-    confusion = MulticlassConfusionMatrix(num_classes=num_classes)
-    average_precision = MeanAveragePrecision(num_labels=num_classes) if multi_label else None
-    total = 0
-    for batch in loader:
-        logits = module(batch)
-        accuracy.update(logits, batch.action)
-        confusion.update(
-            logits.argmax(-1), batch.action.argmax(-1) if multi_label else batch.action
-        )
-        if average_precision is not None:
-            average_precision.update(logits, batch.action)
-        total += batch.batch_size
-    matrix = confusion.compute()
-    support = matrix.sum(1)
-    per_class = {
-        name: (float(matrix[c, c] / support[c]) if support[c] else None)
-        for c, name in enumerate(class_names)
-    }
-    results = {
-        "accuracy": float(accuracy.compute()),
-        "num_clips": total,
-        "per_class_accuracy": per_class,
-        "confusion": matrix.tolist(),
-    }
-    if average_precision is not None:
-        results["map"] = float(average_precision.compute())
-    return results
+    """The stage's own test step (``trainer.test``, as ``train.py test=true`` runs it) over
+    ``batches`` of clips of ``class_names``, on ``device``: its full results
+    (:attr:`~posegpt.stages.base.Stage.test_results`)."""
+    trainer = L.Trainer(
+        accelerator="gpu" if device.type == "cuda" else "cpu",
+        devices=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
+    trainer.test(module, datamodule=EvalSplit(batches, class_names), verbose=False)
+    return dict(module.test_results)
 
 
 def _loggers(cfg: DictConfig, out: Path) -> list[Logger]:
@@ -140,7 +119,9 @@ def _device(cfg: DictConfig) -> torch.device:
     return torch.device(name)
 
 
-def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str, Any]) -> dict:
+def score_classifier(
+    cfg: DictConfig, module: ClassifierStage, stored: dict[str, Any], device: torch.device
+) -> dict:
     """``ckpt=<classifier ckpt>``: accuracy on ``split`` of its data (or ``data=...``)."""
     if cfg.get("hidden_init"):
         if cfg.hidden_init not in ("randn", "zeros"):
@@ -149,8 +130,8 @@ def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str,
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else stored["data"]
     datamodule = build_datamodule(data_cfg)
     datamodule.prepare_data()
-    results = evaluate_classifier(
-        module, datamodule.eval_dataloader(cfg.split), datamodule.class_names
+    results = run_test(
+        module, datamodule.eval_dataloader(cfg.split), datamodule.class_names, device
     )
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
     out = Path(cfg.out)
@@ -171,20 +152,8 @@ def score_classifier(cfg: DictConfig, module: ClassifierStage, stored: dict[str,
     return results
 
 
-def evaluate_reconstruction(
-    module: VQStage, loader: torch.utils.data.DataLoader, class_names: list[str]
-) -> dict:
-    """The VQ's :class:`~posegpt.metrics.reconstruction.ReconstructionScore` over the clips
-    of ``loader`` (the numbers its test step logs, ``train.py test=true``), and whether its
-    quantizer is bypassed (``bypass``)."""
-    score = module.reconstruction_score(class_names)
-    for batch in loader:
-        module.add_to_score(score, batch.to(module.device))
-    return {**score.compute(), "bypass": bool(module.net.quantizer.bypass)}
-
-
 def skating_rows(results: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """The foot skating of :func:`evaluate_reconstruction`'s results, real clips and
+    """The foot skating of a VQ's :func:`run_test` results, real clips and
     reconstructions, as rows of :func:`~posegpt.metrics.foot_skating.skating_table`."""
     return {
         "Real clips": {k: results[f"real_{k}"] for k in SKATING},
@@ -216,9 +185,8 @@ def score_vq(
             int(trained["seq_len"]),
         )
     datamodule.prepare_data()
-    module = module.to(device).eval()
-    results = evaluate_reconstruction(
-        module, datamodule.eval_dataloader(cfg.split), datamodule.class_names
+    results = run_test(
+        module, datamodule.eval_dataloader(cfg.split), datamodule.class_names, device
     )
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
     markdown = per_class_table(results, datamodule.class_names) + (
@@ -473,7 +441,7 @@ def evaluate(cfg: DictConfig) -> dict:
                 "(eval.task=forecast needs a prior)"
             )
         if isinstance(module, ClassifierStage):
-            return score_classifier(cfg, module, stored)
+            return score_classifier(cfg, module, stored, device)
         if isinstance(module, VQStage):
             return score_vq(cfg, module, stored, device)
         name = cfg.get("name") or Path(cfg.ckpt).stem

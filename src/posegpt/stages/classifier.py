@@ -2,32 +2,37 @@
 
 Input: joints from forward kinematics with the first-frame root at the origin (the
 evaluator protocol); cross-entropy for single labels, BCE for multi-hot labels.
+
+Its test step (``train.py test=true``, and ``eval.py ckpt=<classifier ckpt>``) logs
+``test/loss``, ``test/accuracy`` (and ``test/map`` for multi-hot labels) and keeps in
+:attr:`~posegpt.stages.base.Stage.test_results` what eval.py reports: the accuracy overall
+and per class, the confusion matrix and the number of clips.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import lightning as L
 import torch
 import torch.nn.functional as F
 from hydra.utils import instantiate
 from torchmetrics import MetricCollection
+from torchmetrics.classification import MulticlassConfusionMatrix
 
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
-from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
+from posegpt.stages.base import Stage
 
 
-class ClassifierStage(FusedClipping, L.LightningModule):
+class ClassifierStage(Stage):
     """Lightning wrapper of :class:`posegpt.models.classifier.ActionClassifier`.
 
     Args:
         net: the model config (a plain dict with ``_target_``), kept in hparams so a
             checkpoint rebuilds its own model.
         num_classes, class_names, multi_label: the dataset's label set.
-        lr, weight_decay, betas: Adam settings.
+        optim: the optimizer and schedule (:class:`~posegpt.stages.base.Stage`).
     """
 
     # It reads joint positions only, so joints-only datasets (data.format=a2m_joints) serve it.
@@ -39,11 +44,9 @@ class ClassifierStage(FusedClipping, L.LightningModule):
         num_classes: int,
         class_names: list[str] | None = None,
         multi_label: bool = False,
-        lr: float = 1e-3,
-        weight_decay: float = 0.0,
-        betas: tuple[float, float] = (0.9, 0.999),
+        optim: dict[str, Any] | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(optim)
         self.save_hyperparameters()
         self.net = instantiate(net, num_classes=num_classes)
         self.metrics = torch.nn.ModuleDict(
@@ -52,6 +55,8 @@ class ClassifierStage(FusedClipping, L.LightningModule):
                 for s in ("train", "val", "test")
             }
         )
+        # rows: true class (a multi-hot clip's first label), columns: predicted
+        self.test_confusion = MulticlassConfusionMatrix(num_classes=num_classes)
 
     @staticmethod
     def _make_metrics(num_classes: int, multi_label: bool, split: str) -> MetricCollection:
@@ -72,9 +77,13 @@ class ClassifierStage(FusedClipping, L.LightningModule):
         if self.hparams.multi_label:
             loss = F.binary_cross_entropy_with_logits(logits, batch.action)
             self.metrics[f"{split}_metrics"].update(logits.detach(), batch.action.long())
+            first_label = batch.action.argmax(-1)
         else:
             loss = F.cross_entropy(logits, batch.action)
             self.metrics[f"{split}_metrics"].update(logits.detach(), batch.action)
+            first_label = batch.action
+        if split == "test":
+            self.test_confusion.update(logits.detach().argmax(-1), first_label)
         train = split == "train"
         self.log(
             f"{split}/loss",
@@ -103,14 +112,22 @@ class ClassifierStage(FusedClipping, L.LightningModule):
     def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
         self._step(batch, "test")
 
-    def configure_optimizers(self) -> dict:
-        hp = self.hparams
-        return adam_with_schedule(
-            parameter_groups(self, hp.weight_decay),
-            self._trainer,
-            lr=hp.lr,
-            betas=hp.betas,
-            weight_decay=hp.weight_decay,
-            warmup_steps=0,
-            schedule="constant",
-        )
+    def on_test_epoch_end(self) -> None:
+        """Keep the split's results (:attr:`test_results`) for eval.py: ``accuracy``
+        (and ``map``), ``num_clips``, ``per_class_accuracy`` (class name -> the fraction of
+        its clips classified as it, None without clips) and ``confusion``."""
+        scores = {k: float(v) for k, v in self.metrics["test_metrics"].compute().items()}
+        matrix = self.test_confusion.compute()
+        support = matrix.sum(1)
+        self.test_results = {
+            "accuracy": scores["test/accuracy"],
+            "num_clips": int(support.sum()),
+            "per_class_accuracy": {
+                name: (float(matrix[c, c] / support[c]) if support[c] else None)
+                for c, name in enumerate(self.data_class_names())
+            },
+            "confusion": matrix.tolist(),
+        }
+        if "test/map" in scores:
+            self.test_results["map"] = scores["test/map"]
+        self.test_confusion.reset()

@@ -32,7 +32,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
@@ -50,9 +49,9 @@ from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import check_settings
 from posegpt.sampling.motion import Generated, generate, latent_steps
+from posegpt.stages.base import Stage
 from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoints import load_stage
-from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +82,7 @@ def sampling_settings(sampling: Mapping[str, Any]) -> dict[str, Any]:
     return settings
 
 
-class PriorStage(FusedClipping, L.LightningModule):
+class PriorStage(Stage):
     """Lightning wrapper of :class:`posegpt.models.gpt.MotionGPT` over a frozen VQ.
 
     Args:
@@ -91,8 +90,8 @@ class PriorStage(FusedClipping, L.LightningModule):
             actions are filled in from the VQ and the data.
         vq_ckpt: the stage=vq checkpoint to encode and decode with.
         num_classes, class_names, multi_label: the dataset's label set.
-        lr, betas, weight_decay: AdamW settings (decay on weight matrices only);
-            warmup_steps and schedule ('constant' or 'cosine') shape the learning rate.
+        optim: the optimizer and schedule of the GPT (:class:`~posegpt.stages.base.Stage`;
+            weight decay on its weight matrices only).
         token_cache_dir: where ``data.tokens=cache`` keeps the encoded training set.
         evaluator: the config (with ``_target_``) of a
             :class:`~posegpt.metrics.evaluator.MotionEvaluator` that scores generated
@@ -118,11 +117,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         num_classes: int,
         class_names: list[str] | None = None,
         multi_label: bool = False,
-        lr: float = 5e-5,
-        betas: tuple[float, float] = (0.9, 0.999),
-        weight_decay: float = 0.0,
-        warmup_steps: int = 0,
-        schedule: str = "constant",
+        optim: dict[str, Any] | None = None,
         token_cache_dir: str = ".cache/tokens",
         evaluator: dict[str, Any] | None = None,
         score_every_n_epochs: int = 5,
@@ -131,7 +126,7 @@ class PriorStage(FusedClipping, L.LightningModule):
         vq_data: dict[str, Any] | None = None,
         trained_frames: int | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(optim)
         if evaluator is not None and score_every_n_epochs < 1:
             raise ConfigError(
                 f"stage.module.score_every_n_epochs must be at least 1, got {score_every_n_epochs}"
@@ -162,6 +157,10 @@ class PriorStage(FusedClipping, L.LightningModule):
         self._scoring = False
         self._scored_in_fit = False
         self._eval_mode_filter: tuple | None = None
+
+    def trained_module(self) -> torch.nn.Module:
+        """The GPT: the VQ stays frozen."""
+        return self.gpt
 
     @staticmethod
     def _rebuild_vq(vq_net: dict[str, Any]) -> VQStage:
@@ -492,15 +491,3 @@ class PriorStage(FusedClipping, L.LightningModule):
             return torch.cat(parts).view(observed.batch_size, num_samples, frames, NUM_JOINTS, 3)
 
         return forecast
-
-    def configure_optimizers(self) -> dict:
-        hp = self.hparams
-        return adam_with_schedule(
-            parameter_groups(self.gpt, hp.weight_decay),
-            self._trainer,
-            lr=hp.lr,
-            betas=hp.betas,
-            weight_decay=hp.weight_decay,
-            warmup_steps=hp.warmup_steps,
-            schedule=hp.schedule,
-        )

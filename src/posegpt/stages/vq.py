@@ -11,18 +11,20 @@ quantizer's commitment (and, when
 codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
 and :meth:`VQStage.decode`.
 
-Its test step (``train.py test=true``) logs what ``eval.py ckpt=<vq ckpt> split=test``
-reports, through the same :meth:`VQStage.add_to_score`: ``test/mpjpe_mm``,
-``test/mpjpe_aligned_mm``, ``test/root_mm``, ``test/codebook_usage``, ``test/perplexity``
-and the foot skating of the reconstructions and of the clips (``test/foot_skating_cm_s``,
-``test/real_foot_skating_cm_s``, ...).
+Validation and test score the reconstructions with one
+:class:`~posegpt.metrics.reconstruction.ReconstructionScore` (:attr:`VQStage.score`) and
+log its scalars: ``{split}/mpjpe_mm`` (the checkpoint monitor), ``{split}/mpjpe_aligned_mm``,
+``{split}/root_mm``, ``{split}/codebook_usage``, ``{split}/perplexity`` and the foot
+skating of the reconstructions and of the clips (``{split}/foot_skating_cm_s``,
+``{split}/real_foot_skating_cm_s``, ...). The test step (``train.py test=true``, and
+``eval.py ckpt=<vq ckpt>``) also keeps the whole score, per class included, in
+:attr:`~posegpt.stages.base.Stage.test_results`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import lightning as L
 import torch
 from hydra.utils import instantiate
 
@@ -31,15 +33,10 @@ from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
-from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.reconstruction import (
-    ReconstructionScore,
-    joint_errors,
-    reconstruction_scalars,
-)
+from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
+from posegpt.stages.base import Stage
 from posegpt.utils.modes import evaluating
-from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
 
 LOSS_KEYS = {
     "rot_weight",
@@ -96,13 +93,12 @@ def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return (err * weight).sum() / weight.sum().clamp(min=1)
 
 
-class VQStage(FusedClipping, L.LightningModule):
+class VQStage(Stage):
     """Lightning wrapper of :class:`posegpt.models.vq.MotionVQ`.
 
     Args:
         net: the model config (plain dict with ``_target_``), saved in hparams.
-        lr, betas, weight_decay: Adam settings; warmup_steps and schedule
-            ('constant' or 'cosine', over the trainer's total steps) shape the learning rate.
+        optim: the optimizer and schedule (:class:`~posegpt.stages.base.Stage`).
         loss: weights ``rot_weight``, ``trans_weight``, ``joint_weight``, ``vertex_weight``;
             ``rot_space`` ('rotmat' or 'rot6d'); ``joint_frame_fraction`` of valid frames
             that get the joint (and vertex) loss; ``position_loss`` ('squared' or
@@ -116,16 +112,12 @@ class VQStage(FusedClipping, L.LightningModule):
     def __init__(
         self,
         net: dict[str, Any],
-        lr: float = 5e-5,
-        betas: tuple[float, float] = (0.9, 0.999),
-        weight_decay: float = 0.0,
-        warmup_steps: int = 0,
-        schedule: str = "constant",
+        optim: dict[str, Any] | None = None,
         loss: dict[str, Any] | None = None,
         smpl_model: str | None = None,
         vertex_stride: int = 1,
     ) -> None:
-        super().__init__()
+        super().__init__(optim)
         self.save_hyperparameters()
         loss = {
             "rot_weight": 1.0,
@@ -160,25 +152,17 @@ class VQStage(FusedClipping, L.LightningModule):
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
         self.loss_cfg = loss
         self.net: MotionVQ = instantiate(net)
-        q = self.net.quantizer
-        self.val_usage = CodebookUsage(q.num_codebooks, q.codebook_size)
         self.vertices: SMPLVertices | None = None
-        # built when testing starts, for the test data's classes
-        self.test_score: ReconstructionScore | None = None
+        # the validation or test score, built when either starts, for the data's classes
+        self.score: ReconstructionScore | None = None
 
     def setup(self, stage: str) -> None:
-        """At fit start, the SMPL vertices of the vertex loss (if configured); at test
-        start, the score of the test clips."""
+        """At fit start, the SMPL vertices of the vertex loss (if configured); at fit,
+        validation or test start, the score of the data's clips."""
         if stage == "fit" and self.hparams.smpl_model and self.vertices is None:
             self.vertices = SMPLVertices(self.hparams.smpl_model, self.hparams.vertex_stride)
-        if stage == "test":
-            class_names = getattr(self.trainer.datamodule, "class_names", None)
-            if class_names is None:
-                raise ConfigError(
-                    "stage=vq: testing needs a datamodule with class_names (a "
-                    "MotionDataModule) to report the score per class"
-                )
-            self.test_score = self.reconstruction_score(class_names)
+        if stage in ("fit", "validate", "test"):
+            self.score = self.reconstruction_score(self.data_class_names())
 
     def on_fit_start(self) -> None:
         """Set the input normalisation from the training clips (once; checkpoints keep it).
@@ -244,33 +228,16 @@ class VQStage(FusedClipping, L.LightningModule):
         )
         return loss
 
-    @torch.no_grad()
-    def errors_mm(self, batch: MotionBatch, out: VQOutput) -> dict[str, torch.Tensor]:
-        """The :func:`~posegpt.metrics.reconstruction.joint_errors` of the reconstruction
-        (mm), averaged over valid frames: mean per-joint position error with the trajectory
-        (``mpjpe``), with each frame's pelvis aligned (``mpjpe_aligned``, the pose alone),
-        and of the pelvis (``root``, the trajectory alone)."""
-        joints = forward_kinematics_matrix(out.rotmat, out.trans)
-        errors = joint_errors(joints, target_joints(batch))
-        return {k: masked_mean(v, batch.mask) * 1000.0 for k, v in errors.items()}
-
     def validation_step(self, batch: MotionBatch, batch_idx: int) -> None:
         out = self(batch)
         terms = self.losses(batch, out)
-        b = batch.batch_size
-        self.log("val/loss", terms["loss"], prog_bar=True, batch_size=b, sync_dist=True)
-        errors = self.errors_mm(batch, out)
-        frames = int(batch.mask.sum())  # the epoch value is a mean over frames, not clips
-        self.log("val/mpjpe_mm", errors["mpjpe"], prog_bar=True, batch_size=frames, sync_dist=True)
-        self.log("val/mpjpe_aligned_mm", errors["mpjpe_aligned"], batch_size=frames, sync_dist=True)
-        self.log("val/root_mm", errors["root"], batch_size=frames, sync_dist=True)
-        self.val_usage.update(out.indices, out.latent_valid)
+        self.log(
+            "val/loss", terms["loss"], prog_bar=True, batch_size=batch.batch_size, sync_dist=True
+        )
+        self._score_batch(batch, out)
 
     def on_validation_epoch_end(self) -> None:
-        stats = self.val_usage.compute()
-        self.log("val/codebook_usage", stats.usage, prog_bar=True)
-        self.log("val/perplexity", stats.perplexity)
-        self.val_usage.reset()
+        self._log_score("val")
 
     def reconstruction_score(self, class_names: list[str]) -> ReconstructionScore:
         """An empty score for this VQ's codebooks and the data's classes."""
@@ -278,21 +245,31 @@ class VQStage(FusedClipping, L.LightningModule):
         return ReconstructionScore(class_names, q.num_codebooks, q.codebook_size).to(self.device)
 
     @torch.no_grad()
-    def add_to_score(self, score: ReconstructionScore, batch: MotionBatch) -> None:
-        """Reconstruct ``batch`` (in eval mode) and add it to ``score``: the one
-        implementation of what eval.py reports for a VQ and the test step logs."""
-        with evaluating(self.net):
-            out = self(batch)
+    def _score_batch(self, batch: MotionBatch, out: VQOutput) -> None:
+        """Add a batch and its reconstruction to :attr:`score`."""
         pred = forward_kinematics_matrix(out.rotmat, out.trans)
-        score.update(batch, pred, target_joints(batch), out.indices, out.latent_valid)
+        self.score.update(batch, pred, target_joints(batch), out.indices, out.latent_valid)
 
     def test_step(self, batch: MotionBatch, batch_idx: int) -> None:
-        self.add_to_score(self.test_score, batch)
+        self._score_batch(batch, self(batch))
 
     def on_test_epoch_end(self) -> None:
-        results = self.test_score.compute()
-        self.log_dict({f"test/{k}": v for k, v in reconstruction_scalars(results).items()})
-        self.test_score.reset()
+        """Log the score's scalars and keep the whole score (:attr:`test_results`), with
+        whether the quantizer is bypassed (``bypass``)."""
+        self.test_results = {
+            **self._log_score("test"),
+            "bypass": bool(self.net.quantizer.bypass),
+        }
+
+    def _log_score(self, split: str) -> dict[str, Any]:
+        """Log the epoch's score as ``{split}/...`` scalars, reset it; the results."""
+        results = self.score.compute()
+        scalars = reconstruction_scalars(results)
+        shown = {"mpjpe_mm", "codebook_usage"}
+        for key, value in scalars.items():
+            self.log(f"{split}/{key}", value, prog_bar=key in shown and split == "val")
+        self.score.reset()
+        return results
 
     @torch.no_grad()
     def reconstruct(self, batch: MotionBatch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -317,15 +294,3 @@ class VQStage(FusedClipping, L.LightningModule):
         """Indices (B, T/f, K) with their mask -> rotation matrices (B, T, 24, 3, 3), trans (B, T, 3)."""
         with evaluating(self.net):
             return self.net.decode(indices, mask, num_frames)
-
-    def configure_optimizers(self) -> dict:
-        hp = self.hparams
-        return adam_with_schedule(
-            parameter_groups(self, hp.weight_decay),
-            self._trainer,
-            lr=hp.lr,
-            betas=hp.betas,
-            weight_decay=hp.weight_decay,
-            warmup_steps=hp.warmup_steps,
-            schedule=hp.schedule,
-        )

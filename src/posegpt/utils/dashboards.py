@@ -195,12 +195,23 @@ def log_final(loggers: Sequence[Logger], values: dict[str, float], step: int) ->
         logger.save()
 
 
+def codebook_metrics(module: torch.nn.Module) -> list[CodebookUsage]:
+    """The :class:`~posegpt.metrics.codebook.CodebookUsage` metrics among ``module``'s
+    submodules, not looking into other LightningModules (a frozen VQ inside the prior)."""
+    found = []
+    for child in module.children():
+        if isinstance(child, CodebookUsage):
+            found.append(child)
+        elif not isinstance(child, L.LightningModule):
+            found.extend(codebook_metrics(child))
+    return found
+
+
 class Dashboard(L.Callback):
     """Per-codebook usage at every validation, best values at the end of training.
 
     Codebooks: for each :class:`~posegpt.metrics.codebook.CodebookUsage` the stage holds
-    as an attribute (the VQ stage's ``val_usage``; a frozen VQ inside the prior is not
-    looked into), the epoch's counts summed over ranks give ``val/codebook_usage/<k>``
+    (:func:`codebook_metrics`: the VQ stage's, in its score), the epoch's counts summed over ranks give ``val/codebook_usage/<k>``
     (the fraction of codebook k's codes used) and ``val/codebook_perplexity/<k>`` (every
     logger; their means are the stage's ``val/codebook_usage`` and ``val/perplexity``), and
     ``val/codebook_counts/<k>`` (a histogram of the counts; wandb, rank 0). Read before the stage resets the metric
@@ -213,7 +224,7 @@ class Dashboard(L.Callback):
         if trainer.sanity_checking:
             return
         to_wandb = trainer.is_global_zero and bool(wandb_loggers(trainer))
-        metrics = [m for m in pl_module.children() if isinstance(m, CodebookUsage)]
+        metrics = codebook_metrics(pl_module)
         histograms = {}
         for metric in metrics:
             with metric.sync_context():  # a collective: every rank runs it

@@ -1,20 +1,76 @@
-"""Optimizer and learning-rate schedule shared by the stages."""
+"""Optimizer and learning-rate schedule shared by the stages.
+
+A stage's optimizer is config data, ``stage.module.optim`` (:class:`OptimSettings`):
+Adam (AdamW with weight decay, on weight matrices only) and a per-step schedule, built by
+:func:`adam_with_schedule` over :func:`parameter_groups`.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import lightning as L
 import torch
 
 from posegpt.errors import ConfigError
 
+SCHEDULES = ("constant", "cosine")
+
+
+@dataclass(frozen=True)
+class OptimSettings:
+    """The optimizer and schedule of a stage (``stage.module.optim``).
+
+    lr: the peak learning rate; betas: Adam's; weight_decay: AdamW's decoupled decay of
+    weight matrices (0: plain Adam); warmup_steps: linear warm-up from lr / warmup_steps;
+    schedule: 'constant' or 'cosine' (decay to zero over the trainer's total steps).
+    """
+
+    lr: float = 1e-3
+    betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.0
+    warmup_steps: int = 0
+    schedule: str = "constant"
+
+    @classmethod
+    def from_config(
+        cls, node: Mapping[str, Any] | None, key: str = "stage.module.optim"
+    ) -> OptimSettings:
+        """Settings from a config node (None: the defaults), checked; a bad value is a
+        :class:`~posegpt.errors.ConfigError` naming ``key.<field>``."""
+        node = dict(node or {})
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(node) - set(known))
+        if unknown:
+            raise ConfigError(f"{key}: unknown keys {unknown} (known: {known})")
+        settings = cls(**{**asdict(cls()), **node})
+        betas = tuple(settings.betas)
+        if not (isinstance(settings.lr, int | float) and settings.lr > 0):
+            raise ConfigError(f"{key}.lr must be a positive number, got {settings.lr!r}")
+        if len(betas) != 2 or not all(isinstance(b, int | float) and 0 <= b < 1 for b in betas):
+            raise ConfigError(f"{key}.betas must be two numbers in [0, 1), got {settings.betas!r}")
+        if not (isinstance(settings.weight_decay, int | float) and settings.weight_decay >= 0):
+            raise ConfigError(f"{key}.weight_decay must be >= 0, got {settings.weight_decay!r}")
+        if not (isinstance(settings.warmup_steps, int) and settings.warmup_steps >= 0):
+            raise ConfigError(
+                f"{key}.warmup_steps must be an integer >= 0, got {settings.warmup_steps!r}"
+            )
+        if settings.schedule not in SCHEDULES:
+            raise ConfigError(
+                f"{key}.schedule must be one of {', '.join(SCHEDULES)}, got {settings.schedule!r}"
+            )
+        return cls(**{**asdict(settings), "betas": betas})
+
 
 def lr_lambda(warmup_steps: int, total_steps: int, schedule: str) -> Callable[[int], float]:
     """Linear warm-up, then constant or cosine decay to zero at ``total_steps``."""
-    if schedule not in ("constant", "cosine"):
-        raise ConfigError(f"stage.module.schedule must be 'constant' or 'cosine', got {schedule!r}")
+    if schedule not in SCHEDULES:
+        raise ConfigError(
+            f"stage.module.optim.schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}"
+        )
 
     def factor(step: int) -> float:
         if warmup_steps and step < warmup_steps:

@@ -1,0 +1,76 @@
+"""What every stage shares: the optimizer as config data, and testing on named classes.
+
+:class:`Stage` builds its optimizer and schedule once, from ``stage.module.optim`` (see
+:class:`~posegpt.utils.optim.OptimSettings`), with the fused-Adam gradient clipping of
+:class:`~posegpt.utils.optim.FusedClipping`. A stage's test step (``trainer.test``) keeps
+its full results in :attr:`Stage.test_results` besides logging their scalars: eval.py
+reports those of a checkpoint; :class:`EvalSplit` gives it batches of any split with
+their class names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+
+from posegpt.errors import ConfigError
+from posegpt.utils.optim import FusedClipping, OptimSettings, adam_with_schedule, parameter_groups
+
+
+class Stage(FusedClipping, L.LightningModule):
+    """A LightningModule whose optimizer and schedule are config data.
+
+    Args:
+        optim: ``stage.module.optim`` (lr, betas, weight_decay, warmup_steps, schedule);
+            None: the defaults of :class:`~posegpt.utils.optim.OptimSettings`, as for a
+            checkpoint saved before the node existed (it loads for evaluation and
+            sampling; its old top-level optimizer keys are not arguments any more).
+    """
+
+    def __init__(self, optim: Mapping[str, Any] | None = None) -> None:
+        super().__init__()
+        self.optim_settings = OptimSettings.from_config(optim)
+        # the full results of the last trainer.test (set by a stage's test epoch end)
+        self.test_results: dict[str, Any] | None = None
+
+    def trained_module(self) -> torch.nn.Module:
+        """The module whose parameters the optimizer trains: the whole stage."""
+        return self
+
+    def configure_optimizers(self) -> dict:
+        s = self.optim_settings
+        return adam_with_schedule(
+            parameter_groups(self.trained_module(), s.weight_decay),
+            self._trainer,
+            lr=s.lr,
+            betas=s.betas,
+            weight_decay=s.weight_decay,
+            warmup_steps=s.warmup_steps,
+            schedule=s.schedule,
+        )
+
+    def data_class_names(self) -> list[str]:
+        """The class names of the trainer's datamodule (a per-class score names them)."""
+        names = getattr(self.trainer.datamodule, "class_names", None)
+        if names is None:
+            raise ConfigError(
+                f"{type(self).__name__}: scoring needs a datamodule with class_names (a "
+                "MotionDataModule, or a EvalSplit) to report the score per class"
+            )
+        return list(names)
+
+
+class EvalSplit(L.LightningDataModule):
+    """Batches to test a stage on (``trainer.test(stage, datamodule=EvalSplit(...))``), with
+    the class names their labels index: eval.py scores any split of a dataset this way."""
+
+    def __init__(self, batches: Iterable, class_names: Sequence[str]) -> None:
+        super().__init__()
+        self.batches = batches
+        self.class_names = list(class_names)
+
+    def test_dataloader(self) -> Iterable:
+        return self.batches
