@@ -7,13 +7,16 @@ import math
 
 import lightning as L
 import pytest
+import torch
 
 from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.reconstruction import reconstruction_scalars
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import build_datamodule, load_stage
+from posegpt.stages.vq import VQStage
+from posegpt.utils.checkpoints import build_datamodule, load_stage, read_checkpoint
+from posegpt.utils.optim import OptimSettings
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator
@@ -64,6 +67,30 @@ def test_vq_test_step_logs_what_eval_py_reports(compose_cfg, tmp_path):
     assert {f"test/{k}" for k in scalars} == {k for k in metrics if k.startswith("test/")}
     for key, value in scalars.items():
         assert metrics[f"test/{key}"] == pytest.approx(value, rel=1e-5), key
+
+
+def test_a_checkpoint_with_the_old_optimizer_hparams_still_loads(
+    compose_cfg, tmp_path, tiny_vq_ckpt
+):
+    """Checkpoints from before ``stage.module.optim`` hold lr, betas, weight_decay,
+    warmup_steps and schedule as hparams of their own: Lightning passes a stage only the
+    hparams its ``__init__`` takes, so they load (the optimizer settings are only read to
+    train) for eval.py and as a prior's VQ."""
+    ckpt = read_checkpoint(tiny_vq_ckpt)
+    hparams = ckpt["hyper_parameters"]
+    hparams.update(hparams.pop("optim"))
+    assert {"lr", "betas", "weight_decay", "warmup_steps", "schedule"} <= set(hparams)
+    old = tmp_path / "old.ckpt"
+    torch.save(ckpt, old)
+    stage, _ = load_stage(old)
+    assert isinstance(stage, VQStage) and stage.optim_settings == OptimSettings()
+    for key, value in ckpt["state_dict"].items():
+        assert torch.equal(stage.state_dict()[key], value), key
+    results = evaluate(compose_cfg("eval", [f"ckpt={old}", "split=val"], run="eval"))
+    assert results["mpjpe_mm"] > 0 and results["num_clips"] > 0
+    prior = PriorStage(TINY_PRIOR, str(old), num_classes=12)
+    for key, value in stage.state_dict().items():
+        assert torch.equal(prior.vq.state_dict()[key], value), key
 
 
 def _test_prior(compose_cfg, tmp_path, vq_ckpt, classifier_ckpt=None) -> dict[str, float]:
