@@ -10,7 +10,7 @@
 # the rest for that stage; keys pipeline.<stage> does not list yet take a + (++ sets a key
 # whether or not it is listed):
 #   +pipeline.classifier.trainer.max_epochs=5 +pipeline.vq.trainer.max_epochs=20
-#   +pipeline.prior.stage.module.lr=3e-4 +pipeline.prior.data.token_copies=4
+#   +pipeline.prior.stage.module.optim.lr=3e-4 +pipeline.prior.data.token_copies=4
 defaults:
   - /evaluator@pipeline.evaluator: classifier
   - _self_
