@@ -7,7 +7,12 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from posegpt.metrics.codebook import CodebookUsage, count_codes
-from posegpt.models.quantizer import ProductQuantizer, codebook_perplexity, codebook_stats
+from posegpt.models.quantizer import (
+    ProductQuantizer,
+    code_counts,
+    codebook_perplexity,
+    codebook_stats,
+)
 
 
 def make(**kwargs):
@@ -25,15 +30,33 @@ def test_nearest_code_assignment_matches_brute_force():
     for k in range(3):
         brute = torch.cdist(chunks[:, :, k].reshape(-1, 4), q.codebook[k]).argmin(-1).view(2, 5)
         assert torch.equal(out.indices[..., k], brute)
-    assert torch.allclose(out.quantized, q.lookup(out.indices))
+    assert torch.allclose(out.quantized, q.decode(out.indices))
     assert out.indices.shape == (2, 5, 3)
+    assert torch.equal(q.encode(z), out.indices)  # forward's search is encode's
+
+
+def test_encode_under_autocast_masks_padding_and_decode_inverts_it():
+    torch.manual_seed(0)
+    q = make(dim=8, num_codebooks=2, codebook_size=5).eval()
+    z = torch.randn(3, 4, 8)
+    valid = torch.ones(3, 4, dtype=torch.bool)
+    valid[2, 1:] = False
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        masked = q.encode(z, valid)
+    plain = q.encode(z)
+    assert torch.equal(masked[valid], plain[valid]) and (masked[~valid] == 0).all()
+    assert torch.equal(q.encode(q.decode(plain)), plain)  # a code's nearest code is itself
+    assert q.decode(plain).shape == (3, 4, 8) and q.decode(plain).dtype == torch.float32
+    assert torch.equal(q.code_vectors()[0, plain[0, 0, 0]], q.decode(plain)[0, 0, :4])
+    with pytest.raises(ValueError, match="indices"):
+        q.decode(torch.full((1, 2), 5))
 
 
 def test_straight_through_gradient_and_commitment_loss():
     q = make(dim=4, num_codebooks=2, codebook_size=3, beta=0.5).eval()
     z = torch.randn(1, 3, 4, requires_grad=True)
     out = q(z)
-    expected = 0.5 * (z - q.lookup(out.indices)).pow(2).mean()
+    expected = 0.5 * (z - q.decode(out.indices)).pow(2).mean()
     assert torch.allclose(out.loss, expected)
     out.quantized.sum().backward()
     assert torch.allclose(z.grad, torch.ones_like(z))
@@ -50,6 +73,8 @@ def test_ema_update_on_a_hand_made_case():
     assert torch.allclose(q.ema_sum, torch.tensor([[[1.5], [9.5]]]))
     assert torch.allclose(q.codebook, torch.tensor([[[1.0], [9.5]]]), atol=1e-6)
     assert torch.allclose(q.usage, torch.tensor([[1.5, 1.0]]))
+    q.dead_threshold = 1.2
+    assert q.dead_codes().tolist() == [[False, True]]
 
 
 def test_bypass_passes_the_latent_on_and_still_counts_and_updates():
@@ -73,7 +98,7 @@ def test_bypass_keeps_the_codebook_term_of_a_loss_updated_codebook():
     q = make(dim=4, num_codebooks=2, codebook_size=3, update="loss", bypass=True).train()
     z = torch.randn(2, 5, 4, requires_grad=True)
     out = q(z)
-    codes = q.lookup(out.indices).detach()
+    codes = q.decode(out.indices).detach()
     expected = (z.detach() - codes).pow(2).mean()  # the codebook term alone, no commitment
     assert out.quantized is z and out.loss.item() == pytest.approx(expected.item(), rel=1e-6)
     out.loss.backward()
@@ -180,6 +205,19 @@ def test_codebook_usage_metric():
     out = ProductQuantizer(dim=4, num_codebooks=2, codebook_size=4).eval()(torch.randn(1, 5, 4))
     from_counts = codebook_stats(out.counts)
     assert (out.usage, out.perplexity) == (from_counts.usage, from_counts.perplexity)
+
+
+def test_code_counts_and_per_codebook_stats():
+    indices = torch.tensor([[[0, 1], [1, 1], [3, 2]]])
+    valid = torch.tensor([[True, True, False]])
+    counts = code_counts(indices, 4, valid)
+    assert counts.dtype == torch.float32
+    assert counts.tolist() == [[1, 1, 0, 0], [0, 2, 0, 0]]
+    assert code_counts(indices, 4).tolist() == [[1, 1, 0, 1], [0, 2, 1, 0]]
+    per = codebook_stats(counts, per_codebook=True)
+    assert per.usage.tolist() == [0.5, 0.25] and per.perplexity.tolist() == [2.0, 1.0]
+    mean = codebook_stats(counts)
+    assert (float(mean.usage), float(mean.perplexity)) == (0.375, 1.5)
 
 
 def test_codebook_perplexity_per_codebook():

@@ -154,7 +154,7 @@ def test_quantizer_and_outputs_stay_float32_under_autocast():
     assert torch.isfinite(out.quant.loss) and out.quant.loss.dtype == torch.float32
     assert out.rotmat.dtype == torch.float32 and out.trans.dtype == torch.float32
     with pytest.raises(ValueError, match="indices"):
-        model.quantizer.lookup(torch.full((1, 2, 2), -1))
+        model.quantizer.decode(torch.full((1, 2, 2), -1))
 
 
 def test_encoding_under_bf16_autocast_gives_the_float32_indices():

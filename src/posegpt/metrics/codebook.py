@@ -11,7 +11,7 @@ from torchmetrics import Metric
 
 from posegpt.data.batch import MotionBatch
 from posegpt.data.tokens import Encoder
-from posegpt.models.quantizer import CodebookStats, codebook_stats
+from posegpt.models.quantizer import CodebookStats, code_counts, codebook_stats
 
 
 class CodebookUsage(Metric):
@@ -28,12 +28,7 @@ class CodebookUsage(Metric):
 
     def update(self, indices: torch.Tensor, valid: torch.Tensor) -> None:
         """indices (B, T, K), valid (B, T)."""
-        picked = indices[valid.bool()]  # (N, K)
-        offsets = torch.arange(self.num_codebooks, device=picked.device) * self.codebook_size
-        flat = (picked + offsets).flatten()
-        self.counts += torch.bincount(
-            flat, minlength=self.num_codebooks * self.codebook_size
-        ).view_as(self.counts)
+        self.counts += code_counts(indices, self.codebook_size, valid)
 
     def compute(self) -> CodebookStats:
         """``usage`` and ``perplexity`` of the counts (read them by name)."""

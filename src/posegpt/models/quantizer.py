@@ -50,6 +50,19 @@ class QuantizerOutput:
     usage: torch.Tensor
 
 
+def code_counts(
+    indices: torch.Tensor, codebook_size: int, valid: torch.Tensor | None = None
+) -> torch.Tensor:
+    """How often each code is picked: indices (..., K), valid (...) marking the positions
+    that count (None: all) -> float counts (K, V). The one code count of the quantizer's
+    statistics, the usage metric and the dashboards."""
+    picked = indices.reshape(-1, indices.shape[-1]) if valid is None else indices[valid.bool()]
+    k = indices.shape[-1]
+    offsets = torch.arange(k, device=indices.device) * codebook_size
+    flat = (picked + offsets).flatten()
+    return torch.bincount(flat, minlength=k * codebook_size).view(k, codebook_size).float()
+
+
 def codebook_perplexity(counts: torch.Tensor) -> torch.Tensor:
     """exp(entropy) of each codebook's code distribution: counts (..., V) -> (...); it is V
     when every code is used equally, 1 when one code takes everything."""
@@ -60,18 +73,21 @@ def codebook_perplexity(counts: torch.Tensor) -> torch.Tensor:
 
 class CodebookStats(NamedTuple):
     """Codebook statistics of code counts (K, V): ``usage``, the fraction of codes used,
-    and ``perplexity``, exp(entropy) of the code distribution, each averaged over the
-    codebooks. Read them by name; the quantizer and the usage metric return this one type."""
+    and ``perplexity``, exp(entropy) of the code distribution, per codebook (K,) or
+    averaged over the codebooks. Read them by name; the quantizer, the usage metric and
+    the dashboards return this one type."""
 
     usage: torch.Tensor
     perplexity: torch.Tensor
 
 
-def codebook_stats(counts: torch.Tensor) -> CodebookStats:
-    """The :class:`CodebookStats` of code counts (K, V)."""
-    return CodebookStats(
-        usage=(counts > 0).float().mean(), perplexity=codebook_perplexity(counts).mean()
+def codebook_stats(counts: torch.Tensor, per_codebook: bool = False) -> CodebookStats:
+    """The :class:`CodebookStats` of code counts (K, V), averaged over the codebooks
+    unless ``per_codebook``."""
+    stats = CodebookStats(
+        usage=(counts > 0).float().mean(-1), perplexity=codebook_perplexity(counts)
     )
+    return stats if per_codebook else CodebookStats(*(s.mean() for s in stats))
 
 
 class ProductQuantizer(nn.Module):
@@ -135,29 +151,42 @@ class ProductQuantizer(nn.Module):
         self.register_buffer("usage", torch.ones(num_codebooks, codebook_size))
         self.register_buffer("initialized", torch.tensor(not init_from_data))
 
-    def distances(self, chunks: torch.Tensor) -> torch.Tensor:
+    def _distances(self, chunks: torch.Tensor) -> torch.Tensor:
         """Squared distances (..., K, V) from chunks (..., K, d) to every code."""
-        book = self.codebook.detach() if self.update == "ema" else self.codebook
+        book = self.codebook.detach()
         return (
             chunks.pow(2).sum(-1, keepdim=True)
             - 2 * torch.einsum("...kd,kvd->...kv", chunks, book)
             + book.pow(2).sum(-1)
         )
 
-    def nearest(self, z: torch.Tensor) -> torch.Tensor:
-        """Indices (..., K) of the nearest codes to latents (..., D): the one code search
-        of :meth:`forward` and of encoding, in float32 whatever the autocast context (bf16
-        distances lose near ties, so tokens would depend on the precision)."""
-        with torch.autocast(z.device.type, enabled=False):
-            chunks = z.detach().float().unflatten(-1, (self.num_codebooks, self.code_dim))
-            return self.distances(chunks).argmin(-1)
+    @torch.no_grad()
+    def encode(self, latents: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+        """Indices (..., K) of the nearest codes to latents (..., D); positions where
+        ``valid`` (...) is False get code 0, so indices never depend on padding. The one
+        code search (of :meth:`forward` too), in float32 whatever the autocast context
+        (bf16 distances lose near ties, so tokens would depend on the precision)."""
+        with torch.autocast(latents.device.type, enabled=False):
+            chunks = latents.float().unflatten(-1, (self.num_codebooks, self.code_dim))
+            indices = self._distances(chunks).argmin(-1)
+        return indices if valid is None else indices.masked_fill(~valid.bool()[..., None], 0)
 
-    def lookup(self, indices: torch.Tensor) -> torch.Tensor:
-        """Codes for indices (..., K) -> (..., D); indices outside [0, V) are an error."""
+    def decode(self, indices: torch.Tensor) -> torch.Tensor:
+        """Latents (..., D) of indices (..., K): their codes, concatenated; indices outside
+        [0, V) are an error. Gradients reach a codebook learned by loss."""
         if indices.numel() and (indices.min() < 0 or indices.max() >= self.codebook_size):
-            raise ValueError(f"quantizer.lookup: indices must be in [0, {self.codebook_size})")
+            raise ValueError(f"quantizer.decode: indices must be in [0, {self.codebook_size})")
         k = torch.arange(self.num_codebooks, device=indices.device)
         return self.codebook[k, indices].flatten(-2)
+
+    def code_vectors(self) -> torch.Tensor:
+        """A detached copy of the codebooks (K, V, D / K)."""
+        return self.codebook.detach().clone()
+
+    def dead_codes(self) -> torch.Tensor:
+        """(K, V) True where a code's usage (moving average of its per-step counts) is
+        under ``dead_threshold``: the codes a training step would reset."""
+        return self.usage < self.dead_threshold
 
     def _sample_vectors(self, chunks: torch.Tensor, count: int) -> torch.Tensor:
         """(K, count, d) encoder outputs drawn with replacement on rank 0 and broadcast."""
@@ -190,7 +219,7 @@ class ProductQuantizer(nn.Module):
             self.codebook.copy_(self.ema_sum / smoothed.unsqueeze(-1))
         self.usage.mul_(self.decay).add_(counts, alpha=1 - self.decay)
         if self.reset_dead:
-            dead = self.usage < self.dead_threshold
+            dead = self.dead_codes()
             if dead.any():
                 fresh = self._sample_vectors(chunks, self.codebook_size)
                 self.codebook.data[dead] = fresh[dead]
@@ -216,19 +245,14 @@ class ProductQuantizer(nn.Module):
             torch.ones(b, t, dtype=torch.bool, device=z.device) if valid is None else valid.bool()
         )
         chunks = z.view(b, t, self.num_codebooks, self.code_dim)
-        valid_chunks = chunks[valid].detach().float()
+        valid_chunks = chunks[valid].detach()
         if self.training and not bool(self.initialized):
             self._initialize(valid_chunks)
-        indices = self.nearest(z)
-        flat_idx = indices[valid]
-        counts = (
-            F.one_hot(flat_idx, self.codebook_size).sum(0).float()
-            if flat_idx.numel()
-            else torch.zeros(self.num_codebooks, self.codebook_size, device=z.device)
-        )
+        indices = self.encode(z, valid)
+        counts = code_counts(indices, self.codebook_size, valid)
         if self.training:  # every rank takes every training step; evaluation may be uneven
             counts = _all_reduce(counts)
-        codes = self.lookup(indices).view_as(chunks)
+        codes = self.decode(indices).view_as(chunks)
         weight = valid[..., None, None].to(z.dtype)
         denom = weight.sum().clamp(min=1) * self.dim
         loss = z.new_zeros(())
@@ -237,7 +261,7 @@ class ProductQuantizer(nn.Module):
         if self.update == "loss":
             loss = loss + ((chunks.detach() - codes).pow(2) * weight).sum() / denom
         if self.training:
-            self._update(valid_chunks, flat_idx, counts)
+            self._update(valid_chunks, indices[valid], counts)
         quantized = z if self.bypass else (chunks + (codes - chunks).detach()).view(b, t, -1)
         stats = codebook_stats(counts)
         return QuantizerOutput(quantized, indices, loss, counts, stats.perplexity, stats.usage)

@@ -240,18 +240,20 @@ class MotionVQ(nn.Module):
     def encode(
         self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Indices (B, T/f, K) and their mask (B, T/f), in float32 whatever the autocast
-        context: validation and ``data.tokens=online`` encode under the trainer's autocast,
-        the token cache outside it, and both must give the same tokens."""
+        """Indices (B, T/f, K) (code 0 at padded steps) and their mask (B, T/f), from
+        :meth:`ProductQuantizer.encode`, in float32 whatever the autocast context:
+        validation and ``data.tokens=online`` encode under the trainer's autocast, the
+        token cache outside it, and both must give the same tokens."""
         with torch.autocast(rot6d.device.type, enabled=False):
             z, latent_valid = self.encode_latent(
                 motion_features(rot6d.float(), trans.float()), valid
             )
-            return self.quantizer.nearest(z), latent_valid
+            return self.quantizer.encode(z, latent_valid), latent_valid
 
     def decode(
         self, indices: torch.Tensor, latent_valid: torch.Tensor, num_frames: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Indices (B, T/f, K) -> rotation matrices (B, T, 24, 3, 3) and trans (B, T, 3)."""
-        out6d, trans = self.decode_latent(self.quantizer.lookup(indices), latent_valid, num_frames)
+        """Indices (B, T/f, K) -> rotation matrices (B, T, 24, 3, 3) and trans (B, T, 3),
+        from the codes of :meth:`ProductQuantizer.decode`."""
+        out6d, trans = self.decode_latent(self.quantizer.decode(indices), latent_valid, num_frames)
         return rot6d_to_matrix(out6d.float()), trans.float()

@@ -35,7 +35,7 @@ from lightning.pytorch.loggers import Logger, WandbLogger
 
 from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.models.quantizer import codebook_perplexity
+from posegpt.models.quantizer import codebook_stats
 from posegpt.utils.checkpoints import read_checkpoint
 
 log = logging.getLogger(__name__)
@@ -218,9 +218,10 @@ class Dashboard(L.Callback):
         for metric in metrics:
             with metric.sync_context():  # a collective: every rank runs it
                 counts = metric.counts.clone()
+            stats = codebook_stats(counts, per_codebook=True)
             for k, codebook in enumerate(counts):
-                pl_module.log(f"val/codebook_usage/{k}", (codebook > 0).float().mean())
-                pl_module.log(f"val/codebook_perplexity/{k}", codebook_perplexity(codebook))
+                pl_module.log(f"val/codebook_usage/{k}", stats.usage[k])
+                pl_module.log(f"val/codebook_perplexity/{k}", stats.perplexity[k])
                 if to_wandb:
                     histograms[f"val/codebook_counts/{k}"] = code_histogram(codebook)
         if histograms:
