@@ -38,6 +38,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from posegpt.body.rotations import axis_angle_to_rot6d
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.tokens import masked_nll
+from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
 from posegpt.stages.vq import VQStage
 from posegpt.utils.optim import adam_with_schedule, parameter_groups
@@ -52,7 +53,7 @@ def prior_step(args: argparse.Namespace, conf: dict) -> dict:
     net.pop("_target_")
     quantizer = conf["vq"]["quantizer"]
     k, v = quantizer["num_codebooks"], quantizer["codebook_size"]
-    gpt = MotionGPT(k, v, 12, **net).train()
+    gpt = cheap_dropout(MotionGPT(k, v, 12, **net)).train()  # as the stage builds it
     optim = conf["prior_optim"]
     optimizer = adam_with_schedule(  # as the stage builds it (fused Adam)
         parameter_groups(gpt, optim["weight_decay"]),

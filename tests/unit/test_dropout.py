@@ -1,12 +1,22 @@
-"""The cheap CPU dropout and the attention that uses it, against torch's own."""
+"""The cheap CPU dropout and the attention that uses it, against torch's own, and the
+conversion that puts them in a model."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
-from posegpt.models.dropout import LEVELS, Dropout, attention, dropout, keep_mask
+from posegpt.models.fast_cpu import (
+    LEVELS,
+    CheapDropout,
+    CheapDropoutAttention,
+    cheap_dropout,
+    dropout,
+    keep_mask,
+)
+from posegpt.models.transformer import Attention, TransformerBlock
 
 
 @pytest.mark.parametrize("p", [0.1, 0.2, 0.5])
@@ -54,7 +64,7 @@ def test_dropout_is_seeded_and_the_module_has_no_state() -> None:
     a = dropout(x, 0.5)
     torch.manual_seed(3)
     assert torch.equal(a, dropout(x, 0.5))
-    module = Dropout(0.5)
+    module = CheapDropout(0.5)
     assert module.state_dict() == {} and module.p == 0.5
     assert torch.equal(module.eval()(x), x)
 
@@ -68,17 +78,45 @@ def test_attention_matches_sdpa(causal: bool) -> None:
         mask |= torch.eye(7, dtype=torch.bool)
     ref = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal)
     # dropout 1e-9 takes the unfused path and drops nothing (below 1 / 65536)
-    torch.testing.assert_close(attention(q, k, v, mask, causal, 1e-9), ref)
+    attention = CheapDropoutAttention(1e-9)
+    torch.testing.assert_close(attention(q, k, v, mask, causal), ref)
     grads = []
     for fn in (F.scaled_dot_product_attention, None):
         inputs = [t.clone().requires_grad_() for t in (q, k, v)]
         if fn is None:
-            out = attention(*inputs, mask, causal, 1e-9)
+            out = attention(*inputs, mask, causal)
         else:
             out = fn(*inputs, attn_mask=mask, is_causal=causal)
         out.square().sum().backward()
         grads.append([t.grad for t in inputs])
     for sdpa_grad, our_grad in zip(*grads, strict=True):
         torch.testing.assert_close(our_grad, sdpa_grad)
-    out = attention(q, k, v, mask, causal, 0.5)
+    out = CheapDropoutAttention(0.5)(q, k, v, mask, causal)
     assert out.shape == ref.shape and not torch.allclose(out, ref)
+    assert torch.equal(CheapDropoutAttention(0.5).eval()(q, k, v, mask, causal), ref)
+
+
+def test_cheap_dropout_converts_every_dropout_and_keeps_the_state_and_outputs() -> None:
+    torch.manual_seed(0)
+    block = TransformerBlock(2, 16, 2, 8, 32, 0.3, causal=True)
+    model = nn.ModuleList([nn.Dropout(0.3), block])
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    x = torch.randn(2, 5, 16)
+
+    def run() -> torch.Tensor:
+        return model[1](model[0](x), None)
+
+    model.eval()
+    with torch.no_grad():
+        plain = run()
+        assert cheap_dropout(model) is model
+        torch.testing.assert_close(run(), plain)  # eval mode: no dropout either way
+    kinds = {type(m) for m in model.modules()}
+    assert {CheapDropout, CheapDropoutAttention} <= kinds
+    assert nn.Dropout not in kinds and Attention not in kinds
+    assert not model.training and not model[0].training
+    assert model.state_dict().keys() == state.keys()
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in state.items())
+    model.train()
+    assert not torch.equal(run(), plain)  # dropout on
+    assert type(cheap_dropout(nn.Dropout(0.1))) is CheapDropout  # a bare module is replaced

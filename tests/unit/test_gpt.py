@@ -1,4 +1,5 @@
-"""The GPT prior: KV cache against full recompute, heads, conditioning, training, init."""
+"""The GPT prior: KV cache against full recompute, the fast decoding path against the plain
+one, heads, conditioning, training, init."""
 
 from functools import partial
 
@@ -8,8 +9,15 @@ from torch import nn
 
 from posegpt.errors import ConfigError
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
+from posegpt.models.fast_cpu import (
+    MKL_ROWS,
+    DecodingBlock,
+    DecodingLinear,
+    fast_decoding,
+    layer_norm,
+)
 from posegpt.models.gpt import HEADS, MotionGPT
-from posegpt.models.transformer import MKL_ROWS, DecodingLinear, TransformerBlock, layer_norm
+from posegpt.models.transformer import TransformerBlock
 from posegpt.sampling import sample_indices
 from posegpt.utils.optim import parameter_groups
 
@@ -72,10 +80,12 @@ def decode_teacher_forced(gpt: MotionGPT, target: torch.Tensor, cond, use_cache:
     return pick.per_step()
 
 
+@pytest.mark.parametrize("fast", [False, True], ids=["plain", "fast"])
 @pytest.mark.parametrize("head", HEADS)
 @pytest.mark.parametrize("conditioning", STRATEGIES)
-def test_cached_decoding_matches_full_recompute_and_the_training_pass(head, conditioning):
-    gpt = tiny_gpt(head, conditioning)
+def test_cached_decoding_matches_full_recompute_and_the_training_pass(head, conditioning, fast):
+    gpt = fast_decoding(tiny_gpt(head, conditioning)) if fast else tiny_gpt(head, conditioning)
+    assert isinstance(gpt.blocks, DecodingBlock) == fast
     target = grid()
     action, length = torch.tensor([0, 3, 4]), torch.tensor([14, 9, 13])
     cond = gpt.condition(action, length, 3)
@@ -120,9 +130,12 @@ def test_a_prefix_is_kept_and_continued():
     assert out.shape == (2, 9, K) and torch.equal(out[:, :4], prefix)
 
 
-def test_chunks_fed_to_a_cached_block_equal_one_full_pass():
+@pytest.mark.parametrize("fast", [False, True], ids=["plain", "fast"])
+def test_chunks_fed_to_a_cached_block_equal_one_full_pass(fast):
     torch.manual_seed(0)
-    block = TransformerBlock(2, 16, 2, 8, 32, 0.0, causal=True, linear=DecodingLinear).eval()
+    block = TransformerBlock(2, 16, 2, 8, 32, 0.0, causal=True).eval()
+    block = fast_decoding(block) if fast else block
+    assert isinstance(block, DecodingBlock) == fast
     x = torch.randn(2, 9, 16)
     with torch.no_grad():
         full = block(x, None)
@@ -133,6 +146,25 @@ def test_chunks_fed_to_a_cached_block_equal_one_full_pass():
         block(x[:, :1], None, cache)
     with pytest.raises(ValueError, match="causal"):
         TransformerBlock(1, 16, 2, 8, 32, 0.0, causal=False).new_cache(4)
+
+
+def test_fast_decoding_shares_the_parameters_and_converts_once():
+    gpt = tiny_gpt()
+    params = {name: p for name, p in gpt.named_parameters()}
+    state = gpt.state_dict().keys()
+    assert fast_decoding(gpt) is gpt and isinstance(gpt.blocks, DecodingBlock)
+    assert {name: p for name, p in gpt.named_parameters()} == params  # the same objects
+    assert gpt.state_dict().keys() == state
+    linears = [m for m in gpt.blocks.modules() if isinstance(m, nn.Linear)]
+    assert linears and all(type(m) is DecodingLinear for m in linears)
+    assert type(gpt.head.proj) is nn.Linear  # only the transformer's maps
+    blocks = gpt.blocks
+    assert fast_decoding(gpt).blocks is blocks  # already converted: kept
+    non_causal = TransformerBlock(1, 16, 2, 8, 32, 0.0, causal=False)
+    assert fast_decoding(non_causal) is non_causal  # never decodes incrementally
+    sampled = tiny_gpt()
+    sample_indices(sampled, 3, torch.tensor([0]), torch.tensor([9]))
+    assert isinstance(sampled.blocks, DecodingBlock)  # sampling converts its prior
 
 
 def linear_reference(layer: nn.Linear, x, gelu=False, residual=None):
@@ -147,7 +179,7 @@ def test_decoding_linear_step_and_its_fusions_follow_weight_updates(bias, fused,
     if not fused:  # a build without oneDNN: the plain product, activation and sum
         monkeypatch.setattr(torch.backends.mkldnn, "is_available", lambda: False)
     torch.manual_seed(0)
-    fast = DecodingLinear(8, 5, bias=bias)
+    fast = DecodingLinear.from_linear(nn.Linear(8, 5, bias=bias))
     with torch.no_grad():
         fast.step(torch.randn(MKL_ROWS + 1, 8))
         assert (fast._packed is not None) == (fused and torch.backends.mkldnn.is_available())
@@ -213,7 +245,7 @@ def test_decoding_linear_follows_optimizer_steps(fused):
 
 
 def test_bfloat16_decoding_stays_close_to_float32():
-    gpt = tiny_gpt("independent").eval()
+    gpt = fast_decoding(tiny_gpt("independent")).eval()
     target = grid()
     action, length = torch.tensor([0, 3, 4]), torch.tensor([14, 9, 13])
     with torch.inference_mode():

@@ -11,7 +11,8 @@ head the sequence is instead the K indices laid out along time (K times longer).
 Weights start as in GPT-2 / nanoGPT: normal(0, 0.02), zero biases, and the projections
 that end a residual branch scaled by 1 / sqrt(2 * layers), so the residual stream does
 not grow with depth. Incremental decoding goes through :meth:`MotionGPT.next_indices`
-with a KV cache from :meth:`MotionGPT.new_cache` (see :mod:`posegpt.sampling`).
+with a KV cache from :meth:`MotionGPT.new_cache` (see :mod:`posegpt.sampling`, which
+makes the prior's transformer decode fast with :func:`posegpt.models.fast_cpu.fast_decoding`).
 """
 
 from __future__ import annotations
@@ -23,9 +24,8 @@ import torch
 from torch import nn
 
 from posegpt.models.conditioning import Conditioning
-from posegpt.models.dropout import Dropout
 from posegpt.models.heads import AutoregressiveHead, FlattenedHead, IndependentHeads
-from posegpt.models.transformer import DecodingLinear, KVCache, TransformerBlock
+from posegpt.models.transformer import KVCache, TransformerBlock
 
 HEADS = ("autoregressive", "independent", "flattened")
 
@@ -97,9 +97,9 @@ class MotionGPT(nn.Module):
         self.cond = Conditioning(
             width, num_actions, max_frames, conditioning, action_cond, length_cond
         )
-        self.drop = Dropout(dropout)
+        self.drop = nn.Dropout(dropout)
         self.blocks = TransformerBlock(
-            num_layers, width, heads, head_dim, ff_dim, dropout, causal=True, linear=DecodingLinear
+            num_layers, width, heads, head_dim, ff_dim, dropout, causal=True
         )
         self.ln_f = nn.LayerNorm(width)
         if head == "autoregressive":
@@ -199,9 +199,10 @@ class MotionGPT(nn.Module):
         return self.head(h, self.tok_emb(indices + self.offsets))
 
     def new_cache(self, steps: int, dtype: torch.dtype | None = None) -> KVCache:
-        """A KV cache for decoding ``steps`` latent steps, the transformer's layers of each
-        step in ``dtype`` (None: the model's; bfloat16: faster on the CPU, the logits of
-        the official-size prior within about 1e-2 of float32's)."""
+        """A KV cache for decoding ``steps`` latent steps, its keys and values in ``dtype``
+        (None: the model's). After :func:`~posegpt.models.fast_cpu.fast_decoding` the
+        transformer's layers of each step run in it too (bfloat16: faster on the CPU, the
+        logits of the official-size prior within about 1e-2 of float32's)."""
         return self.blocks.new_cache(steps * self.tokens_per_step, dtype)
 
     def next_indices(

@@ -3,7 +3,9 @@
 Pre-LayerNorm layers with scaled-dot-product attention (torch SDPA), whose width
 (heads x head_dim) is independent of the model width, and key-padding masks. A causal
 block also decodes incrementally with a :class:`KVCache`: each call feeds only the new
-positions, whose keys and values are written into buffers allocated once.
+positions, whose keys and values are written into buffers allocated once. The CPU
+speed-ups (cheaper dropout masks, fused single-position steps) are opt-in conversions
+of these modules: :mod:`posegpt.models.fast_cpu`.
 """
 
 from __future__ import annotations
@@ -11,8 +13,6 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import nn
-
-from posegpt.models.dropout import Dropout, attention
 
 
 def attention_mask(
@@ -35,95 +35,6 @@ def attention_mask(
         # a padded query attending nothing would give NaN: let it attend itself
         mask = mask | torch.eye(length, dtype=torch.bool, device=device)
     return mask
-
-
-# Up to this many float32 rows, the plain product (MKL's) is faster than oneDNN's packed
-# one on the CPU: a oneDNN call costs about 30 us more around a product of a few us.
-MKL_ROWS = 8
-
-
-class DecodingLinear(nn.Linear):
-    """nn.Linear (same parameters, same state dict) that is faster at incremental decoding.
-
-    :meth:`step` multiplies, with autograd off, by a copy of the weight made once (and
-    again whenever the weight changes) in the dtype of its input, packed by oneDNN for the
-    number of input rows (one decoding step of a batch): re-packing the weight at every
-    call is saved, the GELU of a feed-forward layer and the residual sum that follow the
-    product are fused into it, and a bfloat16 input is multiplied by bfloat16 weights
-    (half the memory traffic, twice the arithmetic rate of CPUs with AVX512-BF16).
-    ``forward`` is nn.Linear's, everywhere (training, and the full forward of evaluation).
-    A float32 step of at most ``MKL_ROWS`` rows (a batch of up to 8, 4 with guidance) is
-    the plain product instead, then the activation and the sum: cheaper than the oneDNN
-    call there.
-
-    The copy is dropped by a new version of the weight (an in-place change or a load), by a
-    change of mode (``train()`` / ``eval()``) and by a forward with autograd on: the fused
-    Adam kernel changes the weight without bumping its version, so the version alone would
-    keep serving the weight of before the first training step. Off the CPU, or in a build
-    without these oneDNN operators, :meth:`step` is the plain product, activation and sum
-    (with the weight cast to the input's dtype at every call).
-    """
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self._key: tuple | None = None
-        self._packed: torch.Tensor | None = None
-        self._bias: torch.Tensor | None = None
-
-    def _drop_copies(self) -> None:
-        self._key = self._packed = self._bias = None
-
-    def train(self, mode: bool = True) -> DecodingLinear:
-        if mode != self.training:
-            self._drop_copies()
-        return super().train(mode)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if torch.is_grad_enabled():  # training: an optimizer step may follow
-            self._drop_copies()
-        return super().forward(x)
-
-    def _packed_weight(self, dtype: torch.dtype, rows: int) -> torch.Tensor | None:
-        """The weight in ``dtype`` packed by oneDNN for ``rows`` input rows, or None where
-        oneDNN cannot multiply in that dtype (checked once, on one row of zeros)."""
-        w, b = self.weight, self.bias
-        key = (w.data_ptr(), w._version, None if b is None else (b.data_ptr(), b._version))
-        key += (dtype, rows)
-        if self._key != key:
-            self._drop_copies()
-            try:
-                packed = torch.ops.mkldnn._reorder_linear_weight(w.detach().to(dtype), rows)
-                bias = None if b is None else b.detach().to(dtype)
-                probe = w.new_zeros(1, w.shape[1], dtype=dtype)
-                torch.ops.mkldnn._linear_pointwise(probe, packed, bias, "none", [], "")
-                self._packed, self._bias = packed, bias
-            except (RuntimeError, AttributeError):  # a build or CPU without these oneDNN ops
-                self._packed = self._bias = None
-            self._key = key
-        return self._packed
-
-    @torch.no_grad()
-    def step(
-        self, x: torch.Tensor, gelu: bool = False, residual: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        """``residual + act(x @ W.T + b)`` for rows x (N, in); act is the exact GELU when
-        ``gelu``, else the identity. The result has x's dtype (float32 or bfloat16)."""
-        fused = x.device.type == "cpu" and torch.backends.mkldnn.is_available()
-        if x.dtype == torch.float32 and x.shape[0] <= MKL_ROWS:
-            fused = False
-        packed = self._packed_weight(x.dtype, x.shape[0]) if fused else None
-        if packed is None:
-            out = F.linear(
-                x, self.weight.to(x.dtype), None if self.bias is None else self.bias.to(x.dtype)
-            )
-            out = F.gelu(out) if gelu else out
-            return out if residual is None else out.add_(residual)
-        if residual is not None and not gelu:
-            return torch.ops.mkldnn._linear_pointwise.binary(x, residual, packed, self._bias, "add")
-        out = torch.ops.mkldnn._linear_pointwise(
-            x, packed, self._bias, "gelu" if gelu else "none", [], "none" if gelu else ""
-        )
-        return out if residual is None else out + residual
 
 
 class LayerCache:
@@ -158,9 +69,9 @@ class LayerCache:
 class KVCache:
     """The :class:`LayerCache` of every layer of a causal :class:`TransformerBlock`.
 
-    ``dtype``: the precision of single-position steps (:meth:`TransformerLayer.step`: the
-    residual stream, layer norms, products, and the stored keys and values with the
-    attention over them), None for the model's own; bfloat16 is faster on the CPU.
+    ``dtype``: the precision of the stored keys and values, None for the model's own; a
+    block converted by :func:`posegpt.models.fast_cpu.fast_decoding` also runs its
+    single-position steps in it (bfloat16 is faster on the CPU).
     """
 
     def __init__(self, num_layers: int, max_len: int, dtype: torch.dtype | None = None) -> None:
@@ -174,23 +85,39 @@ class KVCache:
         return self.layers[0].length if self.layers else 0
 
 
+class Attention(nn.Module):
+    """Scaled dot-product attention (torch SDPA) with dropout ``p`` on the attention
+    weights in training; no parameters."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = p
+
+    def forward(
+        self,
+        q: torch.Tensor,
+        k: torch.Tensor,
+        v: torch.Tensor,
+        mask: torch.Tensor | None,
+        is_causal: bool = False,
+    ) -> torch.Tensor:
+        """q (B, heads, T, head_dim), k and v (B, heads, S, head_dim) -> (B, heads, T, head_dim)."""
+        p = self.p if self.training else 0.0
+        return F.scaled_dot_product_attention(
+            q, k, v, attn_mask=mask, dropout_p=p, is_causal=is_causal
+        )
+
+
 class SelfAttention(nn.Module):
     """Multi-head self-attention with its own head count and head dimension."""
 
-    def __init__(
-        self,
-        width: int,
-        heads: int,
-        head_dim: int,
-        dropout: float,
-        linear: type[nn.Linear] = nn.Linear,
-    ) -> None:
+    def __init__(self, width: int, heads: int, head_dim: int, dropout: float) -> None:
         super().__init__()
         self.heads, self.head_dim = heads, head_dim
-        self.qkv = linear(width, 3 * heads * head_dim)
-        self.proj = linear(heads * head_dim, width)
-        self.dropout = dropout
-        self.resid_drop = Dropout(dropout)
+        self.qkv = nn.Linear(width, 3 * heads * head_dim)
+        self.proj = nn.Linear(heads * head_dim, width)
+        self.attend = Attention(dropout)
+        self.resid_drop = nn.Dropout(dropout)
 
     def forward(
         self,
@@ -205,54 +132,22 @@ class SelfAttention(nn.Module):
         """
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        if cache is not None:  # its keys may be stored in another precision (bfloat16 steps)
+        if cache is not None:  # its keys may be stored in another precision (bfloat16)
             k, v = (stored.to(q.dtype) for stored in cache.update(k, v))
-        out = attention(q, k, v, mask, is_causal, self.dropout if self.training else 0.0)
+        out = self.attend(q, k, v, mask, is_causal)
         return self.resid_drop(self.proj(out.transpose(1, 2).reshape(b, t, -1)))
-
-    def step(self, h: torch.Tensor, cache: LayerCache, residual: torch.Tensor) -> torch.Tensor:
-        """``residual`` plus the attention output of one new position, in eval mode with
-        :class:`DecodingLinear` maps: h (B, width) normalised input, in the step's dtype,
-        which is the cache's (keys, values and the attention are in it too)."""
-        b = h.shape[0]
-        q, k, v = self.qkv.step(h).view(b, 3, self.heads, 1, self.head_dim).unbind(1)
-        keys, values = cache.update(k, v)
-        out = F.scaled_dot_product_attention(q, keys, values).view(b, -1)
-        return self.proj.step(out, residual=residual)
-
-
-def layer_norm(norm: nn.LayerNorm, x: torch.Tensor) -> torch.Tensor:
-    """``norm(x)`` in x's dtype: the CPU kernel takes float32 parameters with a bfloat16
-    input, the CUDA one wants them in the input's dtype (cast here, off the CPU only)."""
-    if norm.weight is None or x.dtype == norm.weight.dtype or x.device.type == "cpu":
-        return norm(x)
-    return F.layer_norm(
-        x,
-        norm.normalized_shape,
-        norm.weight.to(x.dtype),
-        None if norm.bias is None else norm.bias.to(x.dtype),
-        norm.eps,
-    )
 
 
 class TransformerLayer(nn.Module):
     """Pre-LN residual layer: attention then a GELU feed-forward network."""
 
-    def __init__(
-        self,
-        width: int,
-        heads: int,
-        head_dim: int,
-        ff_dim: int,
-        dropout: float,
-        linear: type[nn.Linear] = nn.Linear,
-    ) -> None:
+    def __init__(self, width: int, heads: int, head_dim: int, ff_dim: int, dropout: float) -> None:
         super().__init__()
         self.ln1 = nn.LayerNorm(width)
-        self.attn = SelfAttention(width, heads, head_dim, dropout, linear)
+        self.attn = SelfAttention(width, heads, head_dim, dropout)
         self.ln2 = nn.LayerNorm(width)
         self.ff = nn.Sequential(
-            linear(width, ff_dim), nn.GELU(), linear(ff_dim, width), Dropout(dropout)
+            nn.Linear(width, ff_dim), nn.GELU(), nn.Linear(ff_dim, width), nn.Dropout(dropout)
         )
 
     def forward(
@@ -266,18 +161,9 @@ class TransformerLayer(nn.Module):
         x = x + self.attn(self.ln1(x), mask, is_causal, cache)
         return x + self.ff(self.ln2(x))
 
-    def step(self, x: torch.Tensor, cache: LayerCache) -> torch.Tensor:
-        """The update of one new position x (B, width), as :meth:`forward` computes it in
-        eval mode, with fewer and fused operations, in x's dtype."""
-        x = self.attn.step(layer_norm(self.ln1, x), cache, residual=x)
-        return self.ff[2].step(self.ff[0].step(layer_norm(self.ln2, x), gelu=True), residual=x)
-
 
 class TransformerBlock(nn.Module):
-    """A stack of layers that share one attention mask.
-
-    ``linear`` builds the layers' linear maps (:class:`DecodingLinear` for a decoder).
-    """
+    """A stack of layers that share one attention mask."""
 
     def __init__(
         self,
@@ -288,18 +174,16 @@ class TransformerBlock(nn.Module):
         ff_dim: int,
         dropout: float,
         causal: bool,
-        linear: type[nn.Linear] = nn.Linear,
     ) -> None:
         super().__init__()
         self.causal = causal
         self.layers = nn.ModuleList(
-            TransformerLayer(width, heads, head_dim, ff_dim, dropout, linear)
-            for _ in range(num_layers)
+            TransformerLayer(width, heads, head_dim, ff_dim, dropout) for _ in range(num_layers)
         )
 
     def new_cache(self, max_len: int, dtype: torch.dtype | None = None) -> KVCache:
-        """An empty KV cache for incremental decoding of up to ``max_len`` positions, whose
-        single-position steps run in ``dtype`` (None: the model's)."""
+        """An empty KV cache for incremental decoding of up to ``max_len`` positions, its
+        keys and values stored in ``dtype`` (None: the model's)."""
         if not self.causal:
             raise ValueError("TransformerBlock: only a causal block decodes incrementally")
         return KVCache(len(self.layers), max_len, dtype)
@@ -319,26 +203,17 @@ class TransformerBlock(nn.Module):
         if cache is not None:
             if valid is not None:
                 raise ValueError("TransformerBlock: a cached call takes no padding mask")
-            return self._forward_cached(x, cache)
+            # new positions attend everything before them; a first chunk is plainly causal
+            start, t = cache.length, x.shape[1]
+            mask, is_causal = None, t > 1 and start == 0
+            if t > 1 and start > 0:
+                mask = torch.ones(t, start + t, dtype=torch.bool, device=x.device).tril(start)
+            for layer, layer_cache in zip(self.layers, cache.layers, strict=True):
+                x = layer(x, mask, is_causal, layer_cache)
+            return x
         padded = valid is not None and not bool(valid.all())
         is_causal = self.causal and not padded  # SDPA builds the causal mask itself
         mask = None if is_causal else attention_mask(valid, x.shape[1], self.causal, x.device)
         for layer in self.layers:
             x = layer(x, mask, is_causal)
-        return x
-
-    def _forward_cached(self, x: torch.Tensor, cache: KVCache) -> torch.Tensor:
-        start, t = cache.length, x.shape[1]
-        fast = not self.training and not torch.is_grad_enabled()
-        if t == 1 and fast and isinstance(self.layers[0].ff[0], DecodingLinear):
-            h = x[:, 0] if cache.dtype is None else x[:, 0].to(cache.dtype)
-            for layer, layer_cache in zip(self.layers, cache.layers, strict=True):
-                h = layer.step(h, layer_cache)
-            return h.to(x.dtype)[:, None]
-        # one new position attends everything before it; a first chunk is plainly causal
-        mask, is_causal = None, t > 1 and start == 0
-        if t > 1 and start > 0:
-            mask = torch.ones(t, start + t, dtype=torch.bool, device=x.device).tril(start)
-        for layer, layer_cache in zip(self.layers, cache.layers, strict=True):
-            x = layer(x, mask, is_causal, layer_cache)
         return x

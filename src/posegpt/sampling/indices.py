@@ -1,10 +1,16 @@
-"""Sampling index grids from the GPT prior, with a KV cache (or, for comparison, without)."""
+"""Sampling index grids from the GPT prior, with a KV cache (or, for comparison, without).
+
+The prior's transformer is converted by :func:`posegpt.models.fast_cpu.fast_decoding` on
+the first call (in place; the same parameters and outputs), so each cached step runs the
+fused single-position path, in the precision of ``precision=``.
+"""
 
 from __future__ import annotations
 
 import torch
 
 from posegpt.errors import ConfigError
+from posegpt.models.fast_cpu import fast_decoding
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import Picker, decoding_dtype
 from posegpt.utils.modes import evaluating
@@ -57,6 +63,7 @@ def sample_indices(
             "action is untrained otherwise)"
         )
     pick = Picker(temperature, top_k, top_p, guidance, generator)
+    fast_decoding(gpt)
     dtype = decoding_dtype(precision)
     device = gpt.start.device
     if dtype == torch.bfloat16 and bf16_emulated(device):

@@ -47,6 +47,7 @@ from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.protocol import Forecaster, MotionGenerator
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
+from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import check_settings
 from posegpt.sampling.motion import Generated, generate, latent_steps
@@ -155,6 +156,7 @@ class PriorStage(FusedClipping, L.LightningModule):
             codebook_size=q.codebook_size,
             num_actions=num_classes,
         )
+        cheap_dropout(self.gpt)  # opt-in: CPU dropout masks
         # of the validation or test epoch under way
         self.token_metrics = TokenMetrics()
         # built at fit or test start (setup) when an evaluator is configured

@@ -37,6 +37,7 @@ from posegpt.metrics.reconstruction import (
     joint_errors,
     reconstruction_scalars,
 )
+from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.utils.modes import evaluating
 from posegpt.utils.optim import FusedClipping, adam_with_schedule, parameter_groups
@@ -160,6 +161,7 @@ class VQStage(FusedClipping, L.LightningModule):
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
         self.loss_cfg = loss
         self.net: MotionVQ = instantiate(net)
+        cheap_dropout(self.net)  # opt-in: CPU dropout masks
         q = self.net.quantizer
         self.val_usage = CodebookUsage(q.num_codebooks, q.codebook_size)
         self.vertices: SMPLVertices | None = None
