@@ -3,7 +3,7 @@
 Two conversions, each in place and keeping every parameter, the state dict and the
 outputs (up to the randomness of dropout):
 
-- :func:`cheap_dropout` (training; the stages apply it): dropout masks drawn 4x cheaper.
+- :func:`cheap_dropout` (training; the stages apply it): cheaper dropout masks.
   torch's CPU dropout draws one Bernoulli number per element from the Mersenne Twister,
   which made dropout the largest cost after the matrix products in the prior's training
   step. Here each 64-bit draw gives four 16-bit uniform numbers, and an element is kept
@@ -21,6 +21,7 @@ outputs (up to the randomness of dropout):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
@@ -273,7 +274,7 @@ def _decoding_linear_of(module: nn.Module) -> nn.Module | None:
     return DecodingLinear.from_linear(module) if type(module) is nn.Linear else None
 
 
-def _replace(model: nn.Module, convert) -> nn.Module:
+def _replace(model: nn.Module, convert: Callable[[nn.Module], nn.Module | None]) -> nn.Module:
     """``model`` with every module that ``convert`` maps to a replacement replaced (the
     replacement's own children are not visited)."""
     replacement = convert(model)
