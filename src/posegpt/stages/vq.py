@@ -34,6 +34,7 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.errors import ConfigError
 from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
+from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.stages.base import Stage
 from posegpt.utils.modes import evaluating
@@ -152,6 +153,7 @@ class VQStage(Stage):
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
         self.loss_cfg = loss
         self.net: MotionVQ = instantiate(net)
+        cheap_dropout(self.net)  # opt-in: CPU dropout masks
         self.vertices: SMPLVertices | None = None
         # the validation or test score, built when either starts, for the data's classes
         self.score: ReconstructionScore | None = None
