@@ -18,7 +18,9 @@ class MotionBatch:
     index (B,) positions of the clips in their dataset, fps the common frame rate.
     Padded frames repeat the last valid frame, so they are valid poses, and the mask says
     which frames count. A batch of joints-only data has ``rot6d = trans = None`` and its
-    joint ``positions`` (B, T, 24, 3).
+    joint ``positions`` (B, T, 24, 3). ``frame_action`` (B, T) long or (B, T, C) float is
+    the label of every frame (padding repeats the last valid frame's); left None, it is
+    ``action`` repeated over time, so every batch has one.
     """
 
     rot6d: torch.Tensor | None
@@ -29,6 +31,12 @@ class MotionBatch:
     index: torch.Tensor
     fps: float
     positions: torch.Tensor | None = None
+    frame_action: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.frame_action is None:
+            action = self.action.unsqueeze(1)
+            self.frame_action = action.expand(-1, self.num_frames, *action.shape[2:]).contiguous()
 
     @property
     def batch_size(self) -> int:
@@ -56,7 +64,8 @@ class MotionBatch:
 
 def collate_motion(items: list[dict]) -> MotionBatch:
     """Pad items (dicts with rot6d (T, 24, 6), trans (T, 3), action, index, fps; or joints
-    (T, 24, 3) in place of rot6d and trans) to a batch."""
+    (T, 24, 3) in place of rot6d and trans; optionally frame_action, (T,) or (T, C), else
+    the action of every frame) to a batch."""
     if not items:
         raise ValueError("collate_motion: empty batch")
     fps = {float(item["fps"]) for item in items}
@@ -74,13 +83,27 @@ def collate_motion(items: list[dict]) -> MotionBatch:
 
     actions = [torch.as_tensor(item["action"]) for item in items]
     padded = {key: torch.stack([pad(item[key]) for item in items]) for key in motion}
+    multi = actions[0].ndim > 0
+    frame_actions = [
+        torch.as_tensor(item["frame_action"])
+        if "frame_action" in item
+        else action.expand(int(n), *action.shape)
+        for item, action, n in zip(items, actions, lengths, strict=True)
+    ]
+    for frames, n in zip(frame_actions, lengths, strict=True):
+        if frames.shape[0] != n:
+            raise ValueError(
+                f"collate_motion: frame_action has {frames.shape[0]} frames for {int(n)}"
+            )
+    frame_action = torch.stack([pad(f) for f in frame_actions])
     return MotionBatch(
         rot6d=padded.get("rot6d"),
         trans=padded.get("trans"),
         positions=padded.get("joints"),
         mask=torch.arange(max_len)[None, :] < lengths[:, None],
-        action=torch.stack(actions).float() if actions[0].ndim else torch.stack(actions).long(),
+        action=torch.stack(actions).float() if multi else torch.stack(actions).long(),
         length=lengths,
         index=torch.tensor([int(item["index"]) for item in items]),
         fps=fps.pop(),
+        frame_action=frame_action.float() if multi else frame_action.long(),
     )

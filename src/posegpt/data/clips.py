@@ -7,7 +7,9 @@ list of clips; the datamodule does the rest, so all datasets share one path. A d
 published as joint positions only (the Action2Motion HumanAct12 files) gives clips with
 ``joints`` (T, 24, 3) and no poses: they serve the stages that need joints only.
 A clip may carry ``tags``, metadata that is not its label (a mocap clip's style, say):
-the cache keeps them and preparation counts clips per tag.
+the cache keeps them and preparation counts clips per tag. A clip of several actions in a
+row carries ``frame_labels``, the label of every frame ((T,) class ids, or (T, C)
+multi-hot); None means its one label holds for every frame.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class Clip:
     fps: float
     joints: np.ndarray | None = None
     tags: dict[str, str] = field(default_factory=dict)
+    frame_labels: np.ndarray | None = None
 
     @property
     def joints_only(self) -> bool:
@@ -119,6 +122,28 @@ def check_clip(clip: Clip, num_classes: int, min_frames: int, multi_label: bool)
             return f"multi-hot label of shape {label.shape} (expected ({num_classes},) of 0/1 with a class set)"
     elif not (isinstance(clip.label, int | np.integer) and 0 <= clip.label < num_classes):
         return f"unknown label {clip.label!r} (expected 0..{num_classes - 1})"
+    if clip.frame_labels is not None:
+        return _check_frame_labels(
+            np.asarray(clip.frame_labels), clip.num_frames, num_classes, multi_label
+        )
+    return None
+
+
+def _check_frame_labels(
+    labels: np.ndarray, num_frames: int, num_classes: int, multi_label: bool
+) -> str | None:
+    """Why per-frame labels are unusable for a clip of ``num_frames``, or None."""
+    shape = (num_frames, num_classes) if multi_label else (num_frames,)
+    if labels.shape != shape:
+        kind = "multi-hot" if multi_label else "class ids"
+        return f"frame labels shape {labels.shape} for {num_frames} frames, expected {shape} {kind}"
+    if labels.dtype.kind == "f" and not np.isfinite(labels).all():
+        return "frame labels NaN or inf"
+    if multi_label:
+        if not np.isin(labels, (0, 1)).all() or not labels.any(-1).all():
+            return "frame labels multi-hot not 0/1 with a class set on every frame"
+    elif labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= num_classes:
+        return f"frame labels unknown: {np.unique(labels)[:5]} (expected ints 0..{num_classes - 1})"
     return None
 
 
@@ -133,6 +158,9 @@ _REASONS = {
     "invalid fps": "invalid fps",
     "multi-hot": "unknown label",
     "unknown label": "unknown label",
+    "frame labels shape": "wrong shape",
+    "frame labels NaN": "NaN/inf",
+    "frame labels": "unknown label",
 }
 
 
@@ -177,6 +205,8 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
 
     All clips hold poses and trans, or all hold joints only (then the npz has ``joints``).
     Tags, when any clip has some, go in ``tags``: one JSON object string per clip.
+    Per-frame labels, when any clip has some, go in ``frame_labels`` (one row per frame,
+    the clip label for clips without them) and ``frame_labeled`` (one bool per clip).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -201,6 +231,11 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
         "splits": np.array(splits),
         "meta": np.array(json.dumps(meta)),
     }
+    if any(c.frame_labels is not None for c in clips):
+        arrays["frame_labels"] = np.concatenate([_frame_rows(c) for c in clips]).astype(
+            labels.dtype
+        )
+        arrays["frame_labeled"] = np.array([c.frame_labels is not None for c in clips])
     if any(c.tags for c in clips):
         arrays["tags"] = np.array([json.dumps(c.tags, sort_keys=True) for c in clips])
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
@@ -213,6 +248,14 @@ def save_clips(path: str | Path, clips: list[Clip], splits: list[str], meta: dic
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _frame_rows(clip: Clip) -> np.ndarray:
+    """The per-frame labels of a clip, its one label repeated when it has none."""
+    if clip.frame_labels is not None:
+        return np.asarray(clip.frame_labels)
+    label = np.asarray(clip.label)
+    return np.broadcast_to(label, (clip.num_frames, *label.shape))
 
 
 def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
@@ -239,6 +282,10 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
             frames = np.repeat(chosen, lengths) if split is not None else slice(None)
             arrays = {key: data[key][frames] for key in motion}
             tags = _tags(data["tags"][chosen]) if "tags" in data.files else None
+            frame_labels = frame_labeled = None
+            if "frame_labels" in data.files:  # caches written before them have none
+                frame_labels = data["frame_labels"][frames]
+                frame_labeled = data["frame_labeled"][chosen]
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
         raise BadInputError(f"{path}: unreadable clip cache ({err}); delete it to rebuild") from err
     starts = np.concatenate([[0], np.cumsum(lengths[chosen])])
@@ -255,6 +302,9 @@ def load_clips(path: str | Path, split: str | None = None) -> list[Clip]:
                 fps=float(index["fps"][i]),
                 joints=arrays["joints"][lo:hi] if "joints" in arrays else None,
                 tags=tags[k] if tags is not None else {},
+                frame_labels=frame_labels[lo:hi]
+                if frame_labeled is not None and frame_labeled[k]
+                else None,
             )
         )
     return clips

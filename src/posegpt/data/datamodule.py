@@ -6,7 +6,8 @@ resamples them to ``fps``, and serves crops (random in training, centred in eval
 that are canonicalised (first frame facing +z above the origin), augmented in training
 (random yaw, mirror with left/right swap, and the label of a sided class swapped with
 its twin's), converted to 6D and collated into
-:class:`~posegpt.data.batch.MotionBatch` with a validity mask. Joints-only clips get the
+:class:`~posegpt.data.batch.MotionBatch` with a validity mask. Per-frame labels go along:
+cropped, resampled (nearest frame) and mirrored with the motion. Joints-only clips get the
 same crops, canonicalisation and augmentation on their joint positions.
 """
 
@@ -106,7 +107,9 @@ class MotionDataset(Dataset):
     Indexed by ``(clip index, sample seed)`` from :class:`SeededSampler`: a seed means a
     training sample (random crop and augmentation drawn from it), None an evaluation
     sample (centre crop, no augmentation). A plain int index is an evaluation sample.
-    ``mirror_labels`` (from :func:`mirror_label_map`) gives a mirrored crop's label.
+    ``mirror_labels`` (from :func:`mirror_label_map`) gives a mirrored crop's label,
+    and its frames' labels (``frame_action``: the clip's per-frame labels, or its label
+    repeated).
     """
 
     def __init__(
@@ -139,7 +142,20 @@ class MotionDataset(Dataset):
         length = min(n, self.seq_len)
         start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
         mirrored = rng is not None and rng.random() < self.mirror_prob
-        meta = {"action": self._label(clip.label, mirrored), "index": index, "fps": clip.fps}
+        frames = clip.frame_labels
+        if frames is None:
+            label = np.asarray(clip.label)
+            frames = np.broadcast_to(label, (length, *label.shape))
+        else:
+            frames = frames[start : start + length]
+        meta = {
+            "action": self._label(clip.label, mirrored),
+            "frame_action": torch.as_tensor(
+                np.ascontiguousarray(self._label(frames, mirrored, multi=np.ndim(clip.label) > 0))
+            ),
+            "index": index,
+            "fps": clip.fps,
+        }
         if clip.joints_only:
             joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
             return {"joints": joints, **meta}
@@ -157,12 +173,19 @@ class MotionDataset(Dataset):
             rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(angle))
         return {"rot6d": matrix_to_rot6d(rotmat), "trans": trans, **meta}
 
-    def _label(self, label: int | np.ndarray, mirrored: bool) -> int | np.ndarray:
-        """The label of a crop: a mirrored crop of a sided class gets its twin's."""
+    def _label(
+        self, label: int | np.ndarray, mirrored: bool, multi: bool | None = None
+    ) -> int | np.ndarray:
+        """The label of a crop, or its frames' labels (``multi``: whether they are
+        multi-hot, by default when ``label`` has a dimension): a mirrored crop of a sided
+        class gets its twin's."""
         if not mirrored or self.mirror_labels is None:
             return label
-        if np.ndim(label):  # multi-hot: class c of the crop is class twin[c] of the clip
-            return np.asarray(label)[self.mirror_labels]
+        if np.ndim(label) if multi is None else multi:
+            # multi-hot: class c of the crop is class twin[c] of the clip
+            return np.asarray(label)[..., self.mirror_labels]
+        if np.ndim(label):
+            return np.asarray(self.mirror_labels)[np.asarray(label)]
         return self.mirror_labels[int(label)]
 
     def _joints_item(
@@ -297,14 +320,19 @@ class MotionDataModule(L.LightningDataModule):
             return clip if clip.fps == self.fps else replace(clip, fps=self.fps)
         if clip.joints_only:
             joints = resample_joints(torch.from_numpy(clip.joints), clip.fps, self.fps)
-            return replace(clip, fps=self.fps, joints=joints.numpy())
-        aa, trans = resample(
-            torch.from_numpy(clip.poses).view(-1, NUM_JOINTS, 3),
-            torch.from_numpy(clip.trans),
-            clip.fps,
-            self.fps,
-        )
-        return replace(clip, poses=aa.reshape(-1, 72).numpy(), trans=trans.numpy(), fps=self.fps)
+            out = replace(clip, fps=self.fps, joints=joints.numpy())
+        else:
+            aa, trans = resample(
+                torch.from_numpy(clip.poses).view(-1, NUM_JOINTS, 3),
+                torch.from_numpy(clip.trans),
+                clip.fps,
+                self.fps,
+            )
+            out = replace(clip, poses=aa.reshape(-1, 72).numpy(), trans=trans.numpy(), fps=self.fps)
+        if clip.frame_labels is not None:  # the label of the nearest source frame
+            pos = np.rint(np.arange(out.num_frames) * (clip.fps / self.fps)).astype(np.int64)
+            out.frame_labels = clip.frame_labels[np.minimum(pos, clip.num_frames - 1)]
+        return out
 
     def draw_clips(self, split: str, num: int, action: int | None, seed: int) -> MotionBatch:
         """``num`` clips of ``split`` (of one action if given), drawn with ``seed``, as a batch."""

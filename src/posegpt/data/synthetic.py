@@ -2,7 +2,10 @@
 
 Deterministic from ``gen_seed``; built in seconds on first use and cached as a compact npz
 under ``cache_dir`` (named by a fingerprint of the settings, so changing them rebuilds).
-It goes through the same :class:`MotionDataModule` path as the real datasets.
+It goes through the same :class:`MotionDataModule` path as the real datasets. With
+``data.transitions`` each clip is two or three actions in a row, blended over
+``data.transition_frames`` frames, with a label per frame
+(:mod:`posegpt.data.synthetic_transitions`).
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ from posegpt.data.clips import (
     split_counts,
 )
 from posegpt.data.datamodule import MotionDataModule
+from posegpt.data.segments import Segment, segments_to_frames
 from posegpt.data.synthetic_motions import ACTIONS, make_motion
+from posegpt.data.synthetic_transitions import make_sequence
 from posegpt.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -32,11 +37,42 @@ log = logging.getLogger(__name__)
 GENERATOR_VERSION = 1
 
 
-def _generator_digest() -> str:
-    """Hash of the motion programs' source, so editing them invalidates cached clips."""
-    from posegpt.data import synthetic_motions
+def _generator_digest(module: str = "synthetic_motions") -> str:
+    """Hash of a generator module's source (by default the motion programs'), so editing
+    it invalidates cached clips."""
+    path = Path(__file__).with_name(f"{module}.py")
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
-    return hashlib.sha256(Path(synthetic_motions.__file__).read_bytes()).hexdigest()[:16]
+
+def _transition_clip(
+    label: int, frames: int, fps: float, blend: int, rng: np.random.Generator, index: int
+) -> Clip:
+    """A clip of 2 or 3 actions, the first ``label``, each next one another than the one
+    before, of random durations (each at least twice ``blend`` frames); its clip label
+    is the first action's, its frame labels the action in force."""
+    count = int(rng.integers(2, 4))
+    count = min(count, frames // (2 * blend))
+    labels = [label]
+    for _ in range(count - 1):
+        others = [c for c in range(len(ACTIONS)) if c != labels[-1]]
+        labels.append(int(rng.choice(others)))
+    spare = frames - count * 2 * blend
+    cuts = np.sort(rng.integers(0, spare + 1, size=count - 1))
+    durations = 2 * blend + np.diff(np.concatenate([[0], cuts, [spare]]))
+    names = [ACTIONS[c] for c in labels]
+    poses, trans = make_sequence(names, durations.tolist(), fps, blend, rng)
+    bounds = np.concatenate([[0], np.cumsum(durations)])
+    segments = [
+        Segment(int(a), int(b), c) for a, b, c in zip(bounds[:-1], bounds[1:], labels, strict=True)
+    ]
+    return Clip(
+        f"{'+'.join(names)}_{index:04d}",
+        poses,
+        trans,
+        label,
+        fps,
+        frame_labels=segments_to_frames(segments, frames),
+    )
 
 
 def generate_clips(
@@ -46,14 +82,24 @@ def generate_clips(
     min_frames: int,
     max_frames: int,
     split_fractions: Sequence[float],
+    transition_frames: int | None = None,
 ) -> tuple[list[Clip], list[str]]:
-    """Clips balanced over the actions, with a per-class stratified split assignment."""
+    """Clips balanced over the actions, with a per-class stratified split assignment.
+
+    With ``transition_frames``, each clip is 2 or 3 actions blended over that many frames
+    (see :func:`_transition_clip`), balanced and split by its first action."""
     if num_clips < len(ACTIONS):
         raise ConfigError(f"data.num_clips must be at least {len(ACTIONS)}, got {num_clips}")
     check_split_fractions(split_fractions)
     if not 1 <= min_frames <= max_frames:
         raise ConfigError(
             f"data.clip_frames must satisfy 1 <= min <= max, got [{min_frames}, {max_frames}]"
+        )
+    if transition_frames is not None and not 1 <= 4 * transition_frames <= min_frames:
+        raise ConfigError(
+            f"data.transition_frames={transition_frames} must be at least 1 and at most a "
+            f"quarter of the shortest clip (data.clip_frames min {min_frames}): each of the "
+            "2 or 3 actions of a clip lasts at least twice the blend"
         )
     root = np.random.SeedSequence(seed)
     clips, splits = [], []
@@ -70,8 +116,11 @@ def generate_clips(
         for i in range(count):
             rng = np.random.default_rng(clip_seqs[i])
             frames = int(rng.integers(min_frames, max_frames + 1))
-            poses, trans = make_motion(action, frames, fps, rng)
-            clips.append(Clip(f"{action}_{i:04d}", poses, trans, label, fps))
+            if transition_frames is None:
+                poses, trans = make_motion(action, frames, fps, rng)
+                clips.append(Clip(f"{action}_{i:04d}", poses, trans, label, fps))
+            else:
+                clips.append(_transition_clip(label, frames, fps, transition_frames, rng, i))
             rank = order[i]
             splits.append(
                 "train" if rank < n_train else "val" if rank < n_train + n_val else "test"
@@ -80,7 +129,12 @@ def generate_clips(
 
 
 class SyntheticDataModule(MotionDataModule):
-    """``data=synthetic``: the embedded default dataset (no download, no licence)."""
+    """``data=synthetic``: the embedded default dataset (no download, no licence).
+
+    ``transitions``: clips of 2 or 3 actions blended over ``transition_frames`` frames,
+    with per-frame labels (the clip label is the first action's); false (the default)
+    gives one action per clip, exactly as without these options.
+    """
 
     def __init__(
         self,
@@ -93,6 +147,8 @@ class SyntheticDataModule(MotionDataModule):
         split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
         num_classes: int = len(ACTIONS),
         class_names: Sequence[str] = ACTIONS,
+        transitions: bool = False,
+        transition_frames: int = 6,
         **kwargs,
     ) -> None:
         if list(class_names) != list(ACTIONS) or num_classes != len(ACTIONS):
@@ -110,6 +166,13 @@ class SyntheticDataModule(MotionDataModule):
             "clip_frames": [int(f) for f in clip_frames],
             "split_fractions": [float(f) for f in split_fractions],
         }
+        if not isinstance(transitions, bool):
+            raise ConfigError(f"data.transitions must be true or false, got {transitions!r}")
+        if transitions:  # only then, so single-action caches keep their names
+            self.settings["transitions"] = {
+                "frames": int(transition_frames),
+                "code": _generator_digest("synthetic_transitions"),
+            }
         self.cache_path = Path(cache_dir) / f"synthetic-{fingerprint(self.settings)}.npz"
 
     def prepare_data(self) -> None:
@@ -119,14 +182,20 @@ class SyntheticDataModule(MotionDataModule):
         start = time.perf_counter()
         s = self.settings
         clips, splits = generate_clips(
-            s["num_clips"], s["seed"], s["fps"], *s["clip_frames"], s["split_fractions"]
+            s["num_clips"],
+            s["seed"],
+            s["fps"],
+            *s["clip_frames"],
+            s["split_fractions"],
+            transition_frames=s["transitions"]["frames"] if "transitions" in s else None,
         )
         save_clips(
             self.cache_path, clips, splits, {"dataset": "synthetic", **s, "actions": list(ACTIONS)}
         )
         log.info(
-            "synthetic: generated %d clips in %.1f s -> %s",
+            "synthetic: generated %d clips (%d with per-frame labels) in %.1f s -> %s",
             len(clips),
+            sum(c.frame_labels is not None for c in clips),
             time.perf_counter() - start,
             self.cache_path,
         )
