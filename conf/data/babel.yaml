@@ -13,6 +13,10 @@ files:
 amass_model: auto
 # segments are cut into chunks of this many frames (at data.fps), the last kept from min_frames
 chunk_frames: 64
+# true: keep the several segments of a record together: its labelled frames are cut into
+# chunk_frames windows with a multi-hot label per frame (the union of the segments covering
+# it); frames with no BABEL-60/120 label split the record and are dropped and counted
+frame_labels: false
 num_classes: 60
 class_names: ${class_names:babel,${data.num_classes}}
 multi_label: true

@@ -6,6 +6,11 @@ gen_seed: 0
 gen_fps: 20.0
 clip_frames: [40, 120]
 split_fractions: [0.8, 0.1, 0.1]
+# true: each clip is 2 or 3 actions in a row (seeded, each another than the one before, random
+# durations) blended over transition_frames frames, with a label per frame (the action in
+# force, switching at the blend's middle); the clip label is the first action's
+transitions: false
+transition_frames: 6
 num_classes: 12
 class_names: [walk, run, jump, squat, wave, punch, kick, turn, sit_down, stretch_up, throw, bow]
 multi_label: false

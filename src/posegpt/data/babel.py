@@ -18,6 +18,14 @@ each chunk's label is the multi-hot vector of the segment's ``act_cat`` over BAB
 (or BABEL-120 with ``data.num_classes=120``). Segments with no category of the class set,
 segments too short or outside the motion are dropped and counted in the summary; a record
 without its AMASS file, or with an unreadable one, is bad input.
+
+With ``data.frame_labels``, a record's frame annotation instead gives windows that keep
+its segments together: every frame gets the multi-hot union of the segments covering it,
+the frames with a label are cut into ``data.chunk_frames`` windows (the last kept from
+``data.min_frames``), each a clip with those per-frame labels and, as clip label, every
+class its frames have. Frames with no label of the class set (no segment covers them, or
+only categories outside it) split the record there and are dropped, counted as such.
+Records with a sequence annotation only give clips as without the option.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ from posegpt.data.amass import AMASS_MODELS, feat_p_candidates, read_amass, smpl
 from posegpt.data.clips import Clip
 from posegpt.data.datamodule import SPLITS
 from posegpt.data.preparation import Preparation, PreparedDataModule, SourceProblem
+from posegpt.data.segments import frame_segments
 from posegpt.errors import BadInputError, ConfigError
 
 # BABEL's action categories in its action_label_2_idx order: BABEL-60 and BABEL-120 are
@@ -248,6 +257,7 @@ class BabelDataModule(PreparedDataModule):
             withheld).
         amass_model: ``auto`` (SMPL-H names first, then SMPL-X), ``smplh`` or ``smplx``.
         chunk_frames: clip length segments are cut into.
+        frame_labels: cut records, not segments, into windows with per-frame labels.
         num_classes: 60 or 120; class_names: must be that class set's names.
         **kwargs: the :class:`MotionDataModule` arguments (``multi_label`` is always true).
     """
@@ -264,6 +274,7 @@ class BabelDataModule(PreparedDataModule):
         files: Mapping[str, Sequence[str]] | None = None,
         amass_model: str = "auto",
         chunk_frames: int = 64,
+        frame_labels: bool = False,
         num_classes: int = 60,
         class_names: Sequence[str] | None = None,
         multi_label: bool = True,
@@ -279,6 +290,8 @@ class BabelDataModule(PreparedDataModule):
             )
         if chunk_frames < 1:
             raise ConfigError(f"data.chunk_frames must be positive, got {chunk_frames}")
+        if not isinstance(frame_labels, bool):
+            raise ConfigError(f"data.frame_labels must be true or false, got {frame_labels!r}")
         files = {split: list(names_) for split, names_ in (files or DEFAULT_FILES).items()}
         unknown = set(files) - set(SPLITS)
         if unknown:
@@ -297,6 +310,7 @@ class BabelDataModule(PreparedDataModule):
         self.files = files
         self.amass_model = amass_model
         self.chunk_frames = int(chunk_frames)
+        self.frame_labels = frame_labels
         self.class_index = {name: i for i, name in enumerate(self.class_names)}
 
     def settings(self) -> dict[str, Any]:
@@ -306,6 +320,7 @@ class BabelDataModule(PreparedDataModule):
             "files": self.files,
             "amass_model": self.amass_model,
             "chunk_frames": self.chunk_frames,
+            "frame_labels": self.frame_labels,
         }
 
     def build(self, prep: Preparation) -> dict[str, list[Clip]]:
@@ -346,9 +361,9 @@ class BabelDataModule(PreparedDataModule):
                     continue
                 if not segments:
                     prep.drop(split, name, "no annotation (BABEL withholds test labels)")
-                out[split].extend(
-                    self._chunks(poses, trans, segments, f"{feat_p}#{sid}", split, prep)
-                )
+                timed = bool(segments) and segments[0][0] is not None
+                cut = self._windows if self.frame_labels and timed else self._chunks
+                out[split].extend(cut(poses, trans, segments, f"{feat_p}#{sid}", split, prep))
         return out
 
     def _motion(self, feat_p: str, prep: Preparation) -> tuple[np.ndarray, np.ndarray]:
@@ -384,8 +399,57 @@ class BabelDataModule(PreparedDataModule):
     ) -> list[Clip]:
         """The clips of one record's segments."""
         clips = []
-        num_frames = len(poses)
-        class_set = f"BABEL-{self.num_classes}"
+        for seg_name, label, start, end in self._spans(segments, len(poses), name, split, prep):
+            for lo, hi in self._cuts(start, end, seg_name, split, prep):
+                clips.append(
+                    Clip(f"{name}[{lo}:{hi}]", poses[lo:hi], trans[lo:hi], label, self.fps)
+                )
+        return clips
+
+    def _windows(
+        self,
+        poses: np.ndarray,
+        trans: np.ndarray,
+        segments: list[tuple[float | None, float | None, list[str]]],
+        name: str,
+        split: str,
+        prep: Preparation,
+    ) -> list[Clip]:
+        """The clips of one record's labelled frames, with per-frame labels."""
+        frames = np.zeros((len(poses), self.num_classes), dtype=np.uint8)
+        for _, label, start, end in self._spans(segments, len(poses), name, split, prep):
+            frames[start:end] |= label
+        clips = []
+        for start, end, labelled in frame_segments(frames.any(1)):
+            if not labelled:
+                reason = f"frames without a BABEL-{self.num_classes} label"
+                prep.drop(split, f"{name}[{start}:{end}]", reason)
+                continue
+            for lo, hi in self._cuts(start, end, name, split, prep):
+                window = frames[lo:hi]
+                clips.append(
+                    Clip(
+                        f"{name}[{lo}:{hi}]",
+                        poses[lo:hi],
+                        trans[lo:hi],
+                        window.any(0).astype(np.uint8),
+                        self.fps,
+                        frame_labels=window,
+                    )
+                )
+        return clips
+
+    def _spans(
+        self,
+        segments: list[tuple[float | None, float | None, list[str]]],
+        num_frames: int,
+        name: str,
+        split: str,
+        prep: Preparation,
+    ) -> list[tuple[str, np.ndarray, int, int]]:
+        """(name, multi-hot label, first frame, end frame) of each segment with a label of
+        the class set inside the motion; the others are dropped and counted."""
+        spans = []
         for start_t, end_t, cats in segments:
             label = np.zeros(self.num_classes, dtype=np.uint8)
             for cat in cats:
@@ -393,19 +457,26 @@ class BabelDataModule(PreparedDataModule):
                     label[self.class_index[cat]] = 1
             seg_name = f"{name}@{start_t}-{end_t}s" if start_t is not None else f"{name}@all"
             if not label.any():
-                prep.drop(split, seg_name, f"no {class_set} label")
+                prep.drop(split, seg_name, f"no BABEL-{self.num_classes} label")
                 continue
             start = 0 if start_t is None else int(start_t * self.fps)
             end = num_frames if end_t is None else min(int(end_t * self.fps) + 1, num_frames)
             if start >= num_frames:
                 prep.drop(split, seg_name, "segment beyond the motion's end")
                 continue
-            for lo in range(start, end, self.chunk_frames):
-                hi = min(lo + self.chunk_frames, end)
-                if hi - lo < self.min_frames:
-                    prep.drop(split, f"{seg_name}[{lo}:{hi}]", "segment or its remainder too short")
-                    continue
-                clips.append(
-                    Clip(f"{name}[{lo}:{hi}]", poses[lo:hi], trans[lo:hi], label, self.fps)
-                )
-        return clips
+            spans.append((seg_name, label, start, end))
+        return spans
+
+    def _cuts(
+        self, start: int, end: int, name: str, split: str, prep: Preparation
+    ) -> list[tuple[int, int]]:
+        """Frames [start, end) cut into chunk_frames pieces; a last piece shorter than
+        min_frames is dropped and counted."""
+        cuts = []
+        for lo in range(start, end, self.chunk_frames):
+            hi = min(lo + self.chunk_frames, end)
+            if hi - lo < self.min_frames:
+                prep.drop(split, f"{name}[{lo}:{hi}]", "segment or its remainder too short")
+                continue
+            cuts.append((lo, hi))
+        return cuts

@@ -13,8 +13,8 @@ the publisher's files (:meth:`~PreparedDataModule.build`); the base does the res
   ``data.on_bad=skip`` is skipped and counted; input that is fine but gives no clip
   (BABEL segments without a known label, say) is dropped and counted in any case;
 - ``<cache_dir>/summary.json`` lists per split the clips kept and what was skipped or
-  dropped, by reason, with example names, and clips per tag value (a mocap clip's
-  style); long runs log their progress.
+  dropped, by reason, with example names, clips per tag value (a mocap clip's style) and
+  the clips with per-frame labels; long runs log their progress.
 
 ``prepare_data`` runs it (Lightning calls it on rank 0); ``load_split`` reads the cache
 (and prepares first when it is missing or stale, for use outside a Trainer).
@@ -277,6 +277,9 @@ class PreparedDataModule(MotionDataModule):
                 "skipped": dict(prep.reports[split].counts.most_common()),
                 "examples": prep.reports[split].examples,
             }
+            frame_labeled = sum(c.frame_labels is not None for c in kept)
+            if frame_labeled:
+                per_split[split]["frame_labeled"] = frame_labeled
             tags = tag_counts(kept)
             if tags:
                 per_split[split]["tags"] = tags
