@@ -11,6 +11,7 @@ import torch
 
 from posegpt.body.rotations import axis_angle_to_rot6d
 from posegpt.body.skeleton import NUM_JOINTS
+from posegpt.data.segments import segment_table
 from posegpt.errors import BadInputError
 
 
@@ -24,12 +25,17 @@ def write_samples(
     length: np.ndarray,
     fps: float,
     class_names: list[str],
+    frame_action: np.ndarray | None = None,
 ) -> Path:
     """Write N motions padded to T frames.
 
     joints (N, T, 24, 3) float32 metres, poses (N, T, 72) SMPL axis-angle, trans (N, T, 3),
     action (N,) class ids (or (N, C) multi-hot), length (N,) valid frames, fps, and the
-    class names. Frames past a sample's length repeat its last frame.
+    class names. Frames past a sample's length repeat its last frame. With
+    ``frame_action``, the label of every frame ((N, T) class ids or (N, T, C) multi-hot),
+    the file also holds the segments it makes within each length (see
+    :func:`posegpt.data.segments.segment_table`: ``segment_sample``, ``segment_start``,
+    ``segment_end``, ``segment_action``).
     """
     n = joints.shape[0]
     for name, arr, tail in (
@@ -41,6 +47,15 @@ def write_samples(
             raise ValueError(
                 f"write_samples: {name} has shape {arr.shape}, expected ({n}, T, {', '.join(map(str, tail))})"
             )
+    extra = {}
+    if frame_action is not None:
+        frame_action = np.asarray(frame_action)
+        if frame_action.shape[:2] != joints.shape[:2] or frame_action.ndim not in (2, 3):
+            raise ValueError(
+                f"write_samples: frame_action has shape {frame_action.shape}, expected "
+                f"({n}, {joints.shape[1]}) class ids or ({n}, {joints.shape[1]}, C) multi-hot"
+            )
+        extra = {"frame_action": frame_action, **segment_table(frame_action, length)}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(
@@ -52,12 +67,14 @@ def write_samples(
         length=np.asarray(length, dtype=np.int64),
         fps=np.float32(fps),
         class_names=np.array(class_names),
+        **extra,
     )
     return path
 
 
 def read_samples(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a samples file (no pickle)."""
+    """Read a samples file (no pickle); ``frame_action`` and the segment table are there
+    when it was written with them (older files have neither)."""
     with np.load(path, allow_pickle=False) as data:
         return {key: data[key] for key in data.files}
 
