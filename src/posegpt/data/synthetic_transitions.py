@@ -3,7 +3,7 @@
 Each action is one program of :mod:`posegpt.data.synthetic_motions`, generated a few frames
 longer so that consecutive actions overlap; the next action is turned and moved so that its
 root faces and stands where the previous one's does at their boundary, then the overlap is
-blended (slerp of every joint's rotation, linear root translation, eased weights), and the
+blended (slerp of every joint's rotation, blended root steps, eased weights), and the
 feet of the blended frames are put back on the floor. Nothing jumps at a boundary, and the
 label of each frame is the action in force, switching at the blend's middle.
 """
@@ -58,8 +58,6 @@ def make_sequence(
             rotmat[lo:hi], trans[lo:hi] = rot, tr
         else:
             rot, tr = _aligned(rot, tr, prev, int(bounds[k]) - lo, int(bounds[k]))
-            rotmat[lo + blend_frames : hi] = rot[blend_frames:]
-            trans[lo + blend_frames : hi] = tr[blend_frames:]
             window = slice(lo, lo + blend_frames)
             rotmat[window], trans[window] = _blend(
                 prev[0][lo - prev[2] : lo - prev[2] + blend_frames],
@@ -67,6 +65,11 @@ def make_sequence(
                 rot[:blend_frames],
                 tr[:blend_frames],
             )
+            shift = trans[lo + blend_frames - 1] - tr[blend_frames - 1]
+            shift[1] = 0.0  # the next action goes on from where the blend ends
+            tr = tr + shift
+            rotmat[lo + blend_frames : hi] = rot[blend_frames:]
+            trans[lo + blend_frames : hi] = tr[blend_frames:]
         prev = (rot, tr, lo)
     aa = matrix_to_axis_angle(rotmat).reshape(total, -1)
     return aa.numpy().astype(np.float32), trans.numpy().astype(np.float32)
@@ -93,12 +96,19 @@ def _aligned(
 def _blend(
     rot_a: torch.Tensor, trans_a: torch.Tensor, rot_b: torch.Tensor, trans_b: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Frames going from motion a to motion b with eased weights, on the floor as both are."""
+    """Frames going from motion a to motion b with eased weights, on the floor as both are;
+    on the ground the root moves by the blend of both motions' steps, so its speed goes
+    from a's to b's."""
     n = rot_a.shape[0]
     w = 0.5 - 0.5 * torch.cos(torch.pi * (torch.arange(n, dtype=torch.float64) + 0.5) / n)
     relative = matrix_to_axis_angle(rot_a.transpose(-1, -2) @ rot_b)
     rot = rot_a @ axis_angle_to_matrix(relative * w[:, None, None])
     trans = trans_a * (1 - w[:, None]) + trans_b * w[:, None]
+    steps = (
+        torch.diff(trans_a, dim=0) * (1 - w[1:, None]) + torch.diff(trans_b, dim=0) * w[1:, None]
+    )
+    ground = torch.cat([trans_a[:1], trans_a[:1] + torch.cumsum(steps, 0)])
+    trans[:, [0, 2]] = ground[:, [0, 2]]
     floor = _lowest(rot_a, trans_a) * (1 - w) + _lowest(rot_b, trans_b) * w
     trans[:, 1] += floor - _lowest(rot, trans)
     return rot, trans
