@@ -10,12 +10,13 @@ from omegaconf import OmegaConf
 
 from posegpt.body import axis_angle_to_rot6d
 from posegpt.body.kinematics import forward_kinematics_matrix
-from posegpt.cli.eval import evaluate, run_test
+from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.reconstruction import ReconstructionError
+from posegpt.stages.base import run_test_step
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage, target_joints
@@ -218,7 +219,7 @@ def test_reconstruction_scoring_files_a_multi_hot_clip_under_its_lowest_label(co
         rot6d, 0.1 * torch.randn(3, 16, 3), mask, multi_hot, length, torch.arange(3), 20.0
     )
     loader = torch.utils.data.DataLoader([batch], batch_size=None)
-    results = run_test(stage, loader, ["a", "b", "c"], torch.device("cpu"))
+    results = run_test_step(stage, loader, ["a", "b", "c"], torch.device("cpu"))
     assert [results["per_class"][n]["clips"] for n in "abc"] == [1, 1, 1]
     with torch.no_grad():
         out = stage(batch)

@@ -50,8 +50,8 @@ def test_mean_average_precision_leaves_absent_classes_out():
 
 
 def test_classifier_scoring_counts_multi_label_hits_with_the_shared_metric():
-    from posegpt.cli.eval import run_test
     from posegpt.data.batch import MotionBatch
+    from posegpt.stages.base import run_test_step
     from posegpt.stages.classifier import ClassifierStage
 
     torch.manual_seed(0)
@@ -71,7 +71,7 @@ def test_classifier_scoring_counts_multi_label_hits_with_the_shared_metric():
         20.0,
     )
     loader = torch.utils.data.DataLoader([batch], batch_size=None)
-    results = run_test(stage, loader, ["a", "b", "c"], torch.device("cpu"))
+    results = run_test_step(stage, loader, ["a", "b", "c"], torch.device("cpu"))
     with torch.no_grad():
         top = stage(batch).argmax(-1)
     assert results["accuracy"] == pytest.approx(float(action[torch.arange(b), top].mean()))

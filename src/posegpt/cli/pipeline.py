@@ -26,10 +26,11 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from posegpt.cli.eval import check_config as check_eval_config
-from posegpt.cli.eval import evaluate, skating_rows
+from posegpt.cli.eval import evaluate
 from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
+from posegpt.metrics.foot_skating import skating_rows
 from posegpt.metrics.pipeline_report import PANELS, TITLES, StageRun, write_report, write_summary
 from posegpt.sweeps.launch import check_pipeline_config
 from posegpt.tracking.dashboards import step_loggers

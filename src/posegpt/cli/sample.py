@@ -26,6 +26,7 @@ from posegpt.sampling.logits import check_settings
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
+from posegpt.utils.device import resolve_device
 from posegpt.viz.samples import Motions, write_motions
 
 
@@ -61,9 +62,7 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
         raise ConfigError(
             f"length={frames} is shorter than the {observed[0].shape[0]} observed frames"
         )
-    device = torch.device(
-        cfg.device if cfg.device != "auto" else "cuda" if torch.cuda.is_available() else "cpu"
-    )
+    device = resolve_device(cfg.device)
     module = module.to(device)
     if observed is not None:
         observed = tuple(x.to(device).expand(num, *x.shape) for x in observed)

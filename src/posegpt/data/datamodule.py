@@ -460,3 +460,15 @@ def build_datamodule(data_cfg: dict[str, Any]) -> MotionDataModule:
             f"data._target_ must build a MotionDataModule, got {type(datamodule).__name__}"
         )
     return datamodule
+
+
+def prepared_datamodule(data_cfg: dict[str, Any] | None, what: str) -> MotionDataModule:
+    """The datamodule of ``data_cfg``, its data prepared; ``what`` (the command or
+    checkpoint that needs clips) names a missing data config."""
+    if not data_cfg:
+        raise ConfigError(
+            f"{what}: which real clips? give data=<name> (or reference=<npz> for motions=...)"
+        )
+    datamodule = build_datamodule(data_cfg)
+    datamodule.prepare_data()
+    return datamodule

@@ -135,3 +135,12 @@ def skating_table(rows: Mapping[str, Mapping[str, float]]) -> str:
         ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def skating_rows(results: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """The foot skating of a VQ's reconstruction results (``real_<key>`` for the clips,
+    ``<key>`` for their reconstructions) as rows of :func:`skating_table`."""
+    return {
+        "Real clips": {k: results[f"real_{k}"] for k in COLUMNS},
+        "Reconstructed": {k: results[k] for k in COLUMNS},
+    }

@@ -27,7 +27,7 @@ The model side is two seams a generating stage implements (:class:`GeneratingSta
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -36,14 +36,14 @@ import torch
 
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch, collate_motion
-from posegpt.data.datamodule import MotionDataset
+from posegpt.data.datamodule import MotionDataset, prepared_datamodule
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
 from posegpt.metrics.fid import FrechetDistance
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.forecast import ForecastMetrics
-from posegpt.metrics.motion_set import MotionSet, Seed, pad_after_length
+from posegpt.metrics.motion_set import MotionSet, RealClips, Seed, pad_after_length, read_motion_set
 from posegpt.models.evaluator import MotionEvaluator
 
 log = logging.getLogger(__name__)
@@ -141,6 +141,20 @@ class ProtocolSettings:
             raise ConfigError(
                 f"eval.num_samples must be at least 2 (FID needs two), got {self.num_samples}"
             )
+
+    @classmethod
+    def from_config(
+        cls, node: Mapping[str, Any], num_samples: int | None = None
+    ) -> ProtocolSettings:
+        """The settings of eval.py's ``eval`` node (``num_samples`` overrides its own)."""
+        return cls(
+            num_samples=num_samples if num_samples is not None else int(node["num_samples"]),
+            repetitions=int(node["repetitions"]),
+            diversity_pairs=int(node["diversity_pairs"]),
+            multimodality_pairs=int(node["multimodality_pairs"]),
+            batch_size=int(node["batch_size"]),
+            pad_short=bool(node["pad_short"]),
+        )
 
 
 def summarize(values: Sequence[float]) -> dict[str, float]:
@@ -440,3 +454,42 @@ def run_forecast_protocol(
         )
     metrics = {key: summarize([row[key] for row in rows]) for key in ("ade", "fde", "apd")}
     return ForecastResult(metrics, rows, num_inputs=len(usable), skipped=skipped)
+
+
+def check_labels(
+    evaluator: MotionEvaluator, num_classes: int, multi_label: bool, what: str
+) -> None:
+    """Refuse data (named ``what``) whose label set the evaluator cannot score."""
+    if num_classes != evaluator.num_classes:
+        raise ConfigError(
+            f"{what} has {num_classes} classes, the evaluator ({evaluator.description}) "
+            f"{evaluator.num_classes}"
+        )
+    if evaluator.class_names is not None and multi_label != evaluator.multi_label:
+        raise ConfigError(f"{what} and the evaluator disagree on multi-label classes")
+
+
+def real_motions(
+    evaluator: MotionEvaluator,
+    data_cfg: dict[str, Any] | None,
+    split: str,
+    reference: str | None = None,
+    frame: str = "posegpt",
+) -> tuple[MotionPool, str]:
+    """The protocol's real motions and their description: a ``reference`` motion file (in
+    ``frame``), or the clips of ``split`` of the data ``data_cfg`` (default: the data the
+    evaluator was trained on)."""
+    if reference:
+        pool = read_motion_set(reference, "reference", frame, evaluator.num_classes)
+        return pool, f"reference={reference}"
+    datamodule = prepared_datamodule(data_cfg or evaluator.data_config, "eval.py")
+    name = type(datamodule).__name__
+    check_labels(evaluator, datamodule.num_classes, datamodule.multi_label, f"data ({name})")
+    if evaluator.class_names is not None and list(evaluator.class_names) != datamodule.class_names:
+        log.warning(
+            "the evaluator's classes (%s) differ from the data's (%s)",
+            ", ".join(evaluator.class_names),
+            ", ".join(datamodule.class_names),
+        )
+    pool = RealClips(datamodule.dataset(split), datamodule.fps)
+    return pool, f"{name} {split} split ({len(pool)} clips)"

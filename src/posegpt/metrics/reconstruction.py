@@ -24,7 +24,8 @@ from torchmetrics import Metric
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.metrics.foot_skating import COLUMNS as SKATING
-from posegpt.metrics.foot_skating import FootSkating
+from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
+from posegpt.metrics.foot_skating import FootSkating, skating_rows, skating_table
 
 ERRORS = ("mpjpe", "mpjpe_aligned", "root")
 
@@ -193,3 +194,19 @@ def per_class_table(results: dict[str, Any], class_names: Sequence[str]) -> str:
     cells = [f"{results[f'{k}_mm']:.1f}" for k in ERRORS]
     lines.append(f"| all | {results['num_clips']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def reconstruction_report(results: dict[str, Any], class_names: Sequence[str], split: str) -> str:
+    """Markdown of a VQ's results on ``split``: the per-class errors, the codebook use, and
+    the foot skating of the clips and of their reconstructions."""
+    markdown = per_class_table(results, class_names) + (
+        f"\n\nCodebook usage {results['codebook_usage']:.3f}, perplexity "
+        f"{results['perplexity']:.1f} ({results['num_frames']} frames of {results['num_clips']} "
+        f"clips, split {split})."
+    )
+    if results["bypass"]:
+        markdown += " Quantizer bypassed (model.vq.quantizer.bypass=true): no quantization."
+    return markdown + (
+        f"\n\n{skating_table(skating_rows(results))}\n\n{SKATING_DEFINITION} → : closer to "
+        "the real clips is better."
+    )

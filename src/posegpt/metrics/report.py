@@ -12,6 +12,9 @@ from typing import Any
 from lightning.pytorch.loggers import Logger
 
 from posegpt.metrics.foot_skating import COLUMNS as SKATING_COLUMNS
+from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
+from posegpt.metrics.protocol import ForecastResult, ProtocolResult, ProtocolSettings
+from posegpt.models.evaluator import MotionEvaluator
 
 # Column headers: arrows say which way is better (-> : closer to the real row).
 GENERATION_COLUMNS = {
@@ -93,3 +96,76 @@ def log_results(
             logger.log_hyperparams(dict(hparams))
             logger.log_metrics(dict(scalars), step=0)
             logger.finalize("success")
+
+
+def generation_report(
+    title: str,
+    result: ProtocolResult,
+    settings: ProtocolSettings,
+    real: str,
+    evaluator: MotionEvaluator,
+    generated: bool = True,
+) -> tuple[dict[str, Any], str]:
+    """metrics.json's content and metrics.md of the generation protocol's ``result``: the
+    table (the real row first; the generated row when ``generated``) and what it was
+    computed over (``real``: the real motions)."""
+    rows = {"Real": result.real, **({title: result.metrics} if generated else {})}
+    scored = min(s["multimodality_classes"] for row in result.repetitions for s in row.values())
+    note = (
+        f" Multimodality over as few as {scored} of {evaluator.num_classes} classes (those "
+        "with two or more motions in a set)."
+        if scored < evaluator.num_classes
+        else ""
+    )
+    n = settings.repetitions
+    markdown = "\n".join(
+        [
+            f"# Evaluation: {title if generated else 'real motions'}",
+            "",
+            markdown_table(rows, GENERATION_COLUMNS),
+            "",
+            f"Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}), "
+            f"{settings.num_samples} motions per set. Real motions: {real}. Evaluator: "
+            f"{evaluator.description}, hidden_init={evaluator.hidden_init}. Real row: two "
+            "independent draws of real motions. → : closer to the real row is better. "
+            f"{SKATING_DEFINITION}{note}",
+        ]
+    )
+    results = {
+        "metrics": result.metrics,
+        "real": result.real,
+        "num_samples": settings.num_samples,
+        "repetitions": n,
+        "real_motions": real,
+        "evaluator": evaluator.description,
+        "per_repetition": result.repetitions,
+    }
+    return results, markdown
+
+
+def forecast_report(
+    name: str, result: ForecastResult, settings: Mapping[str, Any], split: str
+) -> tuple[dict[str, Any], str]:
+    """metrics.json's content and metrics.md of the forecasting protocol's best-of-N
+    errors (``settings``: eval.py's ``eval`` node)."""
+    n = int(settings["repetitions"])
+    markdown = "\n".join(
+        [
+            f"# Forecasting: {name}",
+            "",
+            markdown_table({name: result.metrics}, FORECAST_COLUMNS),
+            "",
+            f"Metres; best of N = {settings['samples_per_input']} samples after "
+            f"{settings['observed_frames']} observed frames, distance={settings['distance']}, "
+            f"over {result.num_inputs} clips of the {split} split ({result.skipped} too "
+            f"short, skipped). Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds "
+            f"0..{n - 1}).",
+        ]
+    )
+    results = {
+        "metrics": result.metrics,
+        "num_inputs": result.num_inputs,
+        "skipped": result.skipped,
+        "per_repetition": result.repetitions,
+    }
+    return results, markdown

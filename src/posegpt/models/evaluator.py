@@ -226,3 +226,22 @@ def load_classifier_evaluator(ckpt: str, hidden_init: str = "randn") -> MotionEv
         description=f"classifier ({ckpt})",
         data_config=data_config,
     )
+
+
+def build_evaluator(node: Any, device: torch.device) -> MotionEvaluator:
+    """The evaluator of an ``evaluator`` config node (with ``_target_`` and ``ckpt``), on
+    ``device``; a missing node or checkpoint says how to give one."""
+    if not node:
+        raise ConfigError(
+            "the protocol needs an evaluator: evaluator=classifier evaluator.ckpt=<classifier "
+            "ckpt> (python train.py stage=classifier ...), or evaluator=a2m_humanact12 "
+            "evaluator.ckpt=<the published Action2Motion GRU> for HumanAct12"
+        )
+    if node.get("ckpt", None) in (None, "???", ""):
+        raise ConfigError(f"evaluator.ckpt is required (evaluator: {node['_target_']})")
+    evaluator = instantiate(node)
+    if not isinstance(evaluator, MotionEvaluator):
+        raise ConfigError(
+            f"evaluator._target_ must build a MotionEvaluator, got {type(evaluator).__name__}"
+        )
+    return evaluator.to(device)

@@ -74,3 +74,21 @@ class EvalSplit(L.LightningDataModule):
 
     def test_dataloader(self) -> Iterable:
         return self.batches
+
+
+def run_test_step(
+    module: Stage, batches: Iterable, class_names: Sequence[str], device: torch.device
+) -> dict[str, Any]:
+    """The stage's own test step (``trainer.test``, as ``train.py test=true`` runs it) over
+    ``batches`` of clips of ``class_names``, on ``device``: its full results
+    (:attr:`Stage.test_results`)."""
+    trainer = L.Trainer(
+        accelerator="gpu" if device.type == "cuda" else "cpu",
+        devices=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
+    trainer.test(module, datamodule=EvalSplit(batches, class_names), verbose=False)
+    return dict(module.test_results)

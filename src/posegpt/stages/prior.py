@@ -200,6 +200,21 @@ class PriorStage(Stage):
         """The length of the crops the prior was trained on; None when not recorded."""
         return self.hparams.get("trained_frames")
 
+    def scoring_crop(self, seq_len: int) -> int:
+        """The crop length to score this prior on for data cropping ``seq_len`` frames: at
+        most what it was trained on (a data config's own seq_len, e.g. synthetic's 120, is
+        no request for motions longer than its training crops)."""
+        trained = self.trained_frames
+        if trained is None or seq_len <= trained:
+            return seq_len
+        log.info(
+            "data.seq_len=%d exceeds the %d frames the prior was trained on: scoring crops of %d",
+            seq_len,
+            trained,
+            trained,
+        )
+        return trained
+
     def _check_length(self, frames: int) -> None:
         """Refuse motions longer than the training crops (their position and length
         embeddings were never trained); without a recorded length, warn instead."""

@@ -23,6 +23,7 @@ skating of the reconstructions and of the clips (``{split}/foot_skating_cm_s``,
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import torch
@@ -32,12 +33,15 @@ from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
+from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import ConfigError
 from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.stages.base import Stage
 from posegpt.utils.modes import evaluating
+
+log = logging.getLogger(__name__)
 
 LOSS_KEYS = {
     "rot_weight",
@@ -240,6 +244,26 @@ class VQStage(Stage):
 
     def on_validation_epoch_end(self) -> None:
         self._log_score("val")
+
+    def check_data(self, datamodule: MotionDataModule, trained: dict[str, Any], what: str) -> None:
+        """Refuse data this VQ (trained on the data config ``trained``; ``what`` names it)
+        cannot score: without rotations, at another frame rate, or crops past its frames;
+        warn when the crops differ from its training crops."""
+        datamodule.require_rotations("a VQ")
+        datamodule.require_fps(float(trained["fps"]), f"the VQ ({what})")
+        if datamodule.seq_len > self.net.max_frames:
+            raise ConfigError(
+                f"data.seq_len={datamodule.seq_len} exceeds the VQ's "
+                f"model.vq.max_frames={self.net.max_frames}"
+            )
+        if datamodule.seq_len != int(trained["seq_len"]):
+            log.warning(
+                "scoring crops of up to data.seq_len=%d frames; the VQ was trained and "
+                "validated on %d (data.seq_len=%d scores those)",
+                datamodule.seq_len,
+                int(trained["seq_len"]),
+                int(trained["seq_len"]),
+            )
 
     def reconstruction_score(self, class_names: list[str]) -> ReconstructionScore:
         """An empty score for this VQ's codebooks and the data's classes."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,12 +30,14 @@ import lightning as L
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import Logger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
+from posegpt.metrics.report import log_results
 from posegpt.models.quantizer import codebook_stats
 from posegpt.utils.checkpoints import read_checkpoint
 
@@ -288,3 +290,21 @@ def finishing_wandb(loggers: Iterable[Logger], rank_zero: bool = True) -> Iterat
         _finish_wandb(exit_code=1)
         raise
     _finish_wandb(exit_code=0)
+
+
+def log_evaluation(
+    logger_nodes: Mapping[str, Any] | None,
+    out: Path,
+    scalars: Mapping[str, float],
+    hparams: Mapping[str, Any],
+) -> None:
+    """Build the ``logger`` group's loggers writing into ``out`` (eval.py's results
+    folder), send them ``hparams`` and ``scalars``, then end their wandb run (an evaluation
+    inside a pipeline or notebook must not reuse it)."""
+    loggers = [
+        instantiate(node, save_dir=str(out))
+        for node in (logger_nodes or {}).values()
+        if isinstance(node, Mapping) and "_target_" in node
+    ]
+    with finishing_wandb(loggers):
+        log_results(loggers, scalars, hparams)
