@@ -95,3 +95,14 @@ def test_shape_errors_name_the_problem():
         forward_kinematics(torch.zeros(5, 23, 6), torch.zeros(5, 3))
     with pytest.raises(ValueError, match="trans"):
         forward_kinematics(identity6d(5, 24), torch.zeros(4, 3))
+
+
+def test_the_cached_skeleton_made_under_inference_mode_still_serves_training():
+    from posegpt.body import skeleton as skeleton_module
+
+    skeleton_module.smpl_skeleton.cache_clear()
+    with torch.inference_mode():
+        skeleton_module.smpl_skeleton()  # the first call, from a sampler say
+    rotmat = torch.eye(3).repeat(1, 24, 1, 1).requires_grad_()
+    forward_kinematics_matrix(rotmat, torch.zeros(1, 3)).sum().backward()
+    assert rotmat.grad is not None

@@ -66,10 +66,15 @@ class Skeleton:
 
 @cache
 def smpl_skeleton() -> Skeleton:
-    """The SMPL neutral skeleton (y-up, metres, facing +z; left is +x)."""
+    """The SMPL neutral skeleton (y-up, metres, facing +z; left is +x).
+
+    Cached for the process, so its offsets are made outside inference mode whatever the
+    first caller's mode: a sampler's first call must not leave tensors that training's
+    autograd then refuses."""
     text = resources.files("posegpt.body").joinpath("assets/smpl_skeleton.json").read_text()
     data = json.loads(text)
-    offsets = torch.tensor(data["offsets"], dtype=torch.float32)
+    with torch.inference_mode(False):
+        offsets = torch.tensor(data["offsets"], dtype=torch.float32)
     if offsets.shape != (NUM_JOINTS, 3) or len(data["parents"]) != NUM_JOINTS:
         raise ValueError("smpl_skeleton.json: expected 24 joints with (24, 3) offsets")
     return Skeleton(
