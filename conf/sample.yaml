@@ -19,9 +19,21 @@ num_samples: 8
 # Action name or id (a list sets several labels on multi-label data); null: every action
 # in turn.
 action: null
-# Frames per generated motion; null: the prior's training crop length (its data.seq_len),
-# which is also the most it generates (past it its embeddings are untrained).
+# Frames per generated motion; null: the prior's training crop length (its data.seq_len).
+# Longer motions are generated in sliding windows of `window` frames (null: that crop
+# length), each continuing the last `context` frames made so far (null: half a window),
+# faded into the motion over `blend` frames at every shift.
 length: null
+# A sequence of actions instead of action= and length=: a list of action:duration, in
+# frames or seconds (a Hydra list: no sweep is started by its commas), one continuous
+# motion whose conditioning switches at each boundary (after the observed frames, if any):
+#   actions=[walk:60,turn:30,wave:2s]
+actions: null
+# The most frames a request may ask for in all (a minute at 20 fps: 1200).
+max_length: 12000
+window: null
+context: null
+blend: 8
 # An npz motion to continue: `poses` (T, 72) axis-angle or `rot6d` (T, 24, 6), `trans`
 # (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.
 observed: null

@@ -203,10 +203,41 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     cfg = compose_cfg("sample", [f"ckpt={prior}", "num_samples=3", "render=none", f"out={scratch}"])
     with np.load(sample(cfg)) as data:
         assert data["action"].tolist() == [0, 1, 2] and data["joints"].shape == (3, 32, 24, 3)
+    # past the 32 trained frames: sliding windows; and a sequence of actions after 5 observed
+    cfg = compose_cfg("sample", [f"ckpt={prior}", "num_samples=2", "length=100", "render=none"])
+    with np.load(sample(cfg)) as data:
+        assert data["joints"].shape == (2, 100, 24, 3) and np.isfinite(data["joints"]).all()
+    sequence = tmp_path / "sequence"
+    cfg = compose_cfg(
+        "sample",
+        [
+            f"ckpt={prior}",
+            "num_samples=2",
+            "actions=[walk:40,run:1s,jump:12]",
+            f"observed={clip}",
+            "observed_frames=5",
+            "render=none",
+            "format=bvh",
+            f"out={sequence}",
+        ],
+    )
+    with np.load(sample(cfg)) as data:
+        assert data["joints"].shape == (2, 77, 24, 3) and data["action"].tolist() == [0, 0]
+        assert data["frame_action"].shape == (2, 77)
+        assert data["frame_action"][0, :45].tolist() == [0] * 45  # observed + walk
+        assert data["frame_action"][0, 45:65].tolist() == [1] * 20
+        assert data["frame_action"][0, 65:].tolist() == [2] * 12
+        assert data["segment_start"].tolist() == [0, 45, 65] * 2
+        assert np.array_equal(data["trans"][:, :5], np.broadcast_to(trans[:5], (2, 5, 3)))
+    assert "Frames: 77" in (sequence / "sample_000_walk.bvh").read_text()
     for overrides, message in (
         ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
         ([f"ckpt={prior}", "guidance=-1"], "guidance must be non-negative"),
-        ([f"ckpt={prior}", "length=400"], "400 frames exceed the 32 the prior was trained on"),
+        ([f"ckpt={prior}", "length=20000"], "length=20000 exceeds max_length=12000 frames"),
+        ([f"ckpt={prior}", "actions=[walk:10,fly:2s]"], "actions: 'fly:2s': action='fly'"),
+        ([f"ckpt={prior}", "actions=[walk:0]"], "the duration must be at least one frame"),
+        ([f"ckpt={prior}", "actions=[walk:10]", "length=20"], "give actions=[...] or action="),
+        ([f"ckpt={prior}", "actions=[walk:10000,run:3000]"], "13000 frames in all"),
         ([f"ckpt={prior}", "observed_frames=3"], "observed_frames needs observed="),
         ([f"ckpt={prior}", "action=[walk,run]"], "this data has one label per clip"),
         ([f"ckpt={prior}", "top_p=0"], "top_p must be in"),

@@ -21,7 +21,12 @@ from posegpt.body.transforms import resample
 from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import read_motion
-from posegpt.sampling.actions import resolve_action, resolve_actions
+from posegpt.sampling.actions import (
+    frame_actions,
+    parse_action_sequence,
+    resolve_action,
+    resolve_actions,
+)
 from posegpt.sampling.logits import check_settings
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
@@ -49,35 +54,66 @@ def observed_frames(cfg: DictConfig, fps: float) -> tuple[torch.Tensor, torch.Te
     return rot6d[:count], trans[:count]
 
 
-def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Motions:
-    """``cfg.num_samples`` motions sampled from a prior checkpoint."""
-    check_settings(cfg.temperature, cfg.top_k, cfg.top_p, cfg.guidance, cfg.precision)
+def requested_frames(
+    module: PriorStage, stored: dict, cfg: DictConfig, start: int, num: int
+) -> tuple[torch.Tensor, torch.Tensor | None, int]:
+    """The samples' labels (N,) or (N, C), the label of every frame for ``actions=[...]``
+    (else None), and the frames in all (``start`` observed ones included)."""
     hp = module.hparams
     class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
+    if not cfg.get("actions"):
+        frames = cfg.get("length") or module.trained_frames or stored["data"]["seq_len"]
+        if frames > cfg.max_length:
+            raise ConfigError(f"length={frames} exceeds max_length={cfg.max_length} frames")
+        return resolve_actions(cfg.action, class_names, hp.multi_label, num), None, frames
+    if cfg.get("action") is not None or cfg.get("length"):
+        raise ConfigError("give actions=[...] or action= and length=, not both")
+    segments = parse_action_sequence(cfg.actions, class_names, module.fps, cfg.max_length - start)
+    per_frame = frame_actions(segments)
+    per_frame = torch.cat([per_frame[:1].expand(start), per_frame])  # observed: the first
+    if hp.multi_label:
+        per_frame = torch.nn.functional.one_hot(per_frame, len(class_names)).float()
+    per_frame = per_frame.expand(num, *per_frame.shape).clone()
+    return per_frame[:, 0], per_frame, per_frame.shape[1]
+
+
+def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Motions:
+    """``cfg.num_samples`` motions sampled from a prior checkpoint: of one length within
+    its training crops, or past them and for ``actions=[...]`` in sliding windows."""
+    check_settings(cfg.temperature, cfg.top_k, cfg.top_p, cfg.guidance, cfg.precision)
     num = cfg.num_samples
-    action = resolve_actions(cfg.action, class_names, hp.multi_label, num)
-    frames = cfg.get("length") or module.trained_frames or stored["data"]["seq_len"]
     observed = observed_frames(cfg, module.fps)
-    if observed is not None and observed[0].shape[0] > frames:
-        raise ConfigError(
-            f"length={frames} is shorter than the {observed[0].shape[0]} observed frames"
-        )
+    start = 0 if observed is None else observed[0].shape[0]
+    action, frame_action, frames = requested_frames(module, stored, cfg, start, num)
+    if start > frames:
+        raise ConfigError(f"length={frames} is shorter than the {start} observed frames")
     device = resolve_device(cfg.device)
     module = module.to(device)
     if observed is not None:
         observed = tuple(x.to(device).expand(num, *x.shape) for x in observed)
+    sampling = {k: cfg[k] for k in ("temperature", "top_k", "top_p", "guidance", "precision")}
     generator = torch.Generator(device=device).manual_seed(cfg.seed)
-    motion = module.sample_motions(
-        action.to(device),
-        torch.full((num,), frames, device=device),
-        observed=observed,
-        temperature=cfg.temperature,
-        top_k=cfg.top_k,
-        top_p=cfg.top_p,
-        guidance=cfg.guidance,
-        generator=generator,
-        precision=cfg.precision,
-    )
+    if frame_action is None and frames <= module.window()[0]:
+        lengths = torch.full((num,), frames, device=device)
+        motion = module.sample_motions(
+            action.to(device), lengths, observed=observed, generator=generator, **sampling
+        )
+    else:
+        labels = frame_action
+        if labels is None:  # one action, past the trained length
+            labels = action[:, None].expand(num, frames, *action.shape[1:])
+        motion = module.sample_sequence(
+            labels.to(device),
+            frames,
+            window=cfg.get("window"),
+            context=cfg.get("context"),
+            blend=cfg.blend,
+            observed=observed,
+            generator=generator,
+            **sampling,
+        )
+    hp = module.hparams
+    class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
     return Motions(
         motion.rotmat.cpu(),
         motion.trans.cpu(),
@@ -85,6 +121,7 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
         motion.length.cpu(),
         module.fps,
         class_names,
+        frame_action,
     )
 
 

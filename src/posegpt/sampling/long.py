@@ -11,7 +11,8 @@ generation goes on in sliding windows, each one a forecast of the motion so far:
 3. over the last ``blend`` context frames the motion so far fades into the new window's
    decoding of them (6D rotations and translations interpolated, then re-orthonormalised),
    so the shift leaves no seam: the two agree up to the VQ's reconstruction error, which is
-   spread over ``blend`` frames instead of one.
+   spread over ``blend`` frames instead of one. Observed frames are never faded: they
+   stay as given, and the first window continues them as a forecast does.
 
 What is recomputed at a shift: the context's indices (encoded anew in the window's frame)
 and the prior's keys and values for them (a prefill of ``context / f`` steps); within a
@@ -122,9 +123,10 @@ def generate_long(
     trans = torch.zeros(b, 0, 3, device=device)
     if observed is not None:
         rotmat = rot6d_to_matrix(observed[0].to(device))
-        trans = observed[1].to(device).float()
+        trans = observed[1].to(device).float().clone()
     grids = []
-    for begin, end in window_plan(total, window, context, switches, start=rotmat.shape[1]):
+    given = rotmat.shape[1]
+    for begin, end in window_plan(total, window, context, switches, start=given):
         action = None if frame_action is None else frame_action[:, begin].to(device)
         c = min(context, begin)
         start = None
@@ -136,8 +138,8 @@ def generate_long(
         length = torch.full((b,), c + end - begin, device=device)
         out = generate(gpt, vq, action, length, observed=start, keep_observed=False, **sampling)
         grids.append(out.indices)
-        if c:
-            k = min(blend, c)
+        if c and begin > given:
+            k = min(blend, c, begin - given)  # the observed frames stay as given
             faded = _fade(
                 rotmat[:, begin - k : begin],
                 trans[:, begin - k : begin],

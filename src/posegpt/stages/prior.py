@@ -49,6 +49,7 @@ from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.logits import check_settings
+from posegpt.sampling.long import generate_long
 from posegpt.sampling.motion import Generated, generate, latent_steps
 from posegpt.stages.base import Stage
 from posegpt.stages.checkpoints import load_stage
@@ -447,6 +448,43 @@ class PriorStage(Stage):
             self.vq.net,
             action,
             length,
+            canonical=self.hparams.vq_data.get("canonicalize", True),
+            **kwargs,
+        )
+
+    def window(self) -> tuple[int, int]:
+        """The sliding windows' frames and context of :meth:`sample_sequence` by default:
+        the trained crop length (else what the models cover) and half of it, rounded down
+        to whole latent steps."""
+        f = self.vq.net.downsample
+        window = self.trained_frames or min(self.gpt.max_frames, self.vq.net.max_frames)
+        return window, max(f, window // 2 // f * f)
+
+    def sample_sequence(
+        self,
+        frame_action: torch.Tensor | None,
+        total: int,
+        *,
+        window: int | None = None,
+        context: int | None = None,
+        batch: int | None = None,
+        **kwargs: Any,
+    ) -> Generated:
+        """Motions of ``total`` frames whatever the trained length, with the label of every
+        frame ``frame_action`` (B, total) or (B, total, C), in sliding windows
+        (:func:`posegpt.sampling.long.generate_long`; ``window`` and ``context`` default to
+        :meth:`window`); other keywords as :meth:`sample_motions` (observed frames, blend)."""
+        default_window, default_context = self.window()
+        window = window or default_window
+        self._check_length(window)
+        return generate_long(
+            self.gpt,
+            self.vq.net,
+            frame_action,
+            total,
+            window=window,
+            context=context or min(default_context, window // 2),
+            batch=batch,
             canonical=self.hparams.vq_data.get("canonicalize", True),
             **kwargs,
         )

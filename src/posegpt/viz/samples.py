@@ -22,7 +22,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class Motions:
     """Motions to write: rotmat (N, T, 24, 3, 3), trans (N, T, 3), action (N,) or (N, C),
-    length (N,) valid frames (later frames repeat the last), fps, the label names."""
+    length (N,) valid frames (later frames repeat the last), fps, the label names, and for
+    a sequence of actions the label of every frame, frame_action (N, T) or (N, T, C)."""
 
     rotmat: torch.Tensor
     trans: torch.Tensor
@@ -30,6 +31,7 @@ class Motions:
     length: torch.Tensor
     fps: float
     class_names: list[str]
+    frame_action: torch.Tensor | None = None
 
 
 def label_name(label: torch.Tensor, class_names: list[str]) -> str:
@@ -62,14 +64,18 @@ def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: s
         length=m.length.numpy(),
         fps=m.fps,
         class_names=m.class_names,
+        frame_action=None if m.frame_action is None else m.frame_action.numpy(),
     )
     for i in range(n):
         name = label_name(m.action[i], m.class_names)
         frames = int(m.length[i])
         stem = sample_stem(i, name)
+        title: str | list[str] = name
+        if m.frame_action is not None:  # the action in force at every frame
+            title = [label_name(label, m.class_names) for label in m.frame_action[i, :frames]]
         if render != "none":
             render_animation(
-                joints[i, :frames].numpy(), out / f"{stem}.{render}", m.fps, title=name
+                joints[i, :frames].numpy(), out / f"{stem}.{render}", m.fps, title=title
             )
         if fmt == "bvh":
             write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)

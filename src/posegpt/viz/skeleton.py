@@ -6,6 +6,7 @@ coloured by side (left blue, right red, centre grey) so a reader can tell the si
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -36,15 +37,16 @@ class SkeletonRenderer:
     def __init__(
         self,
         joints: np.ndarray,
-        title: str = "",
+        title: str | Sequence[str] = "",
         size: int = 320,
         skeleton: Skeleton | None = None,
         elev: float = 15.0,
         azim: float = -20.0,
         extent: np.ndarray | None = None,
     ) -> None:
-        """``extent``: joints (..., 3) whose bounds set the view (default: these joints),
-        so several panels can share one camera."""
+        """``title``: one for every frame, or a title per frame (the action in force in a
+        sequence of actions, say); ``extent``: joints (..., 3) whose bounds set the view
+        (default: these joints), so several panels can share one camera."""
         joints = np.asarray(joints, dtype=np.float32)
         if joints.ndim != 3 or joints.shape[-1] != 3:
             raise ValueError(f"render: expected joints (T, J, 3), got {joints.shape}")
@@ -85,7 +87,8 @@ class SkeletonRenderer:
         ax.set_box_aspect((1, 1, self.height / (x1 - x0)), zoom=1.35)
         ax.view_init(*self.view)
         ax.set_axis_off()
-        ax.set_title(f"{self.title}  {t + 1}/{len(self.joints)}", fontsize=8)
+        title = self.title if isinstance(self.title, str) else self.title[t]
+        ax.set_title(f"{title}  {t + 1}/{len(self.joints)}", fontsize=8)
 
     def frame(self, t: int) -> np.ndarray:
         """One rendered frame as an (H, W, 3) uint8 image."""
@@ -102,9 +105,14 @@ class SkeletonRenderer:
 
 
 def render_animation(
-    joints: np.ndarray, path: str | Path, fps: float, title: str = "", size: int = 320
+    joints: np.ndarray,
+    path: str | Path,
+    fps: float,
+    title: str | Sequence[str] = "",
+    size: int = 320,
 ) -> Path:
-    """Write an animation of joints (T, J, 3) to ``path`` (.gif or .mp4)."""
+    """Write an animation of joints (T, J, 3) to ``path`` (.gif or .mp4); ``title``: one,
+    or one per frame."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     renderer = SkeletonRenderer(joints, title=title, size=size)
