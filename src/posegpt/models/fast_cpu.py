@@ -207,15 +207,10 @@ class DecodingLinear(nn.Linear):
 def layer_norm(norm: nn.LayerNorm, x: torch.Tensor) -> torch.Tensor:
     """``norm(x)`` in x's dtype: the CPU kernel takes float32 parameters with a bfloat16
     input, the CUDA one wants them in the input's dtype (cast here, off the CPU only)."""
-    if norm.weight is None or x.dtype == norm.weight.dtype or x.device.type == "cpu":
-        return norm(x)
-    return F.layer_norm(
-        x,
-        norm.normalized_shape,
-        norm.weight.to(x.dtype),
-        None if norm.bias is None else norm.bias.to(x.dtype),
-        norm.eps,
-    )
+    weight, bias = norm.weight, norm.bias
+    if weight is not None and x.dtype != weight.dtype and x.device.type != "cpu":
+        weight, bias = weight.to(x.dtype), None if bias is None else bias.to(x.dtype)
+    return F.layer_norm(x, norm.normalized_shape, weight, bias, norm.eps)  # no module call
 
 
 class DecodingBlock(TransformerBlock):
