@@ -41,7 +41,7 @@ device: auto
 # Where metrics.json, metrics.md and the loggers' files go.
 out: ${paths.output_dir}
 eval:
-  # generation | forecast (needs ckpt= of a stage that forecasts)
+  # generation | forecast | sequence (both need ckpt= of a prior)
   task: generation
   # Motions per set and repetition (MDM: 1000); a motions= file with fewer uses all of them.
   num_samples: 1000
@@ -60,6 +60,14 @@ eval:
   observed_frames: 10
   samples_per_input: 10
   distance: joint
+  # eval.task=sequence: num_sequences motions of `segments` random actions (each unlike
+  # the one before) of segment_frames frames, made in sliding windows; scored per segment
+  # by the evaluator, and at each switch by the peak joint acceleration against the 99th
+  # percentile of the real clips' (of `split`).
+  sequence:
+    num_sequences: 100
+    segments: 3
+    segment_frames: 40
   # Passed to the generating stage's motion_generator / forecaster (as sample.py's keys:
   # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off),
   # precision of the cached decoding steps).

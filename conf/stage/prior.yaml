@@ -31,6 +31,10 @@ stage:
     evaluator: null
     score_every_n_epochs: 5
     score_batches: null
+    # true: train on the label of every latent step (per-frame labels: data.transitions=true
+    # on the synthetic set, data.frame_labels=true on BABEL), so the prior sees transitions;
+    # needs data.tokens=online. false: one label per clip.
+    per_step_labels: false
 # The stage=vq checkpoint whose frozen encoder and decoder the prior works with.
 vq_ckpt: null
 data:

@@ -129,7 +129,10 @@ def test_eval_py_scores_a_prior_checkpoint(
     for section in ("metrics", "real"):
         assert set(stored[section]) == SCORES
         assert 0 < stored[section]["contact_fraction"]["mean"] <= 1
-        assert stored[section]["foot_skating_cm_s"]["mean"] > 0
+    assert stored["real"]["foot_skating_cm_s"]["mean"] > 0
+    # a set of a 3-epoch prior's motions may never touch the ground: undefined there
+    skating = stored["metrics"]["foot_skating_cm_s"]["mean"]
+    assert skating is None or skating > 0
     assert stored["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
     assert stored["metrics"]["fid"]["mean"] > 0 and results["num_samples"] == 16
     assert "| last |" in (out / "metrics.md").read_text()
@@ -208,7 +211,7 @@ def test_the_trained_length_is_kept_and_longer_requests_are_refused(scored_prior
 
 
 def test_sample_and_eval_default_to_the_trained_length(
-    compose_cfg, tmp_path, scored_prior, tiny_classifier_ckpt, monkeypatch, capsys
+    compose_cfg, tmp_path, scored_prior, tiny_classifier_ckpt, monkeypatch
 ):
     from posegpt.cli.sample import sample
 
@@ -225,9 +228,20 @@ def test_sample_and_eval_default_to_the_trained_length(
     common = [f"ckpt={ckpt}", "num_samples=2", "render=none"]
     sample(compose_cfg("sample", [*common, f"out={tmp_path / 'default'}"], run="s1"))
     assert lengths == [32]
-    with pytest.raises(SystemExit):
-        sample(compose_cfg("sample", [*common, "length=40", f"out={tmp_path / 'long'}"], run="s2"))
-    assert "error: 40 frames exceed the 32 the prior was trained on" in capsys.readouterr().err
+    # longer: sliding windows of the trained 32 frames, never one call past them
+    sequences = []
+    sample_sequence = PriorStage.sample_sequence
+
+    def windows(self, frame_action, total, **kwargs):
+        sequences.append(total)
+        return sample_sequence(self, frame_action, total, **kwargs)
+
+    monkeypatch.setattr(PriorStage, "sample_sequence", windows)
+    sample(compose_cfg("sample", [*common, "length=40", f"out={tmp_path / 'long'}"], run="s2"))
+    assert sequences == [40] and lengths == [32]
+    with pytest.raises(ConfigError, match="40 frames exceed the 32 the prior was trained on"):
+        stage, _ = load_stage(ckpt)
+        stage.sample_motions(torch.tensor([0]), torch.tensor([40]))
 
     # data=synthetic alone crops at its own seq_len (120): scored at the trained 32 instead
     lengths.clear()

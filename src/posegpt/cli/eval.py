@@ -1,36 +1,29 @@
-"""The body of ``python eval.py``: score a classifier checkpoint, or run the protocol.
+"""The body of ``python eval.py``; what is scored depends on what the config names:
 
-What is scored depends on what the config names:
-
-- ``ckpt=<classifier ckpt>``: its accuracy on ``split``, per class, and the confusion;
-- ``ckpt=<vq ckpt>``: its reconstruction error on ``split`` (joint error with the
-  trajectory, with each frame's pelvis aligned, and of the root alone), overall and per
-  class, its codebook usage there, and the foot skating of the clips and of their
-  reconstructions;
-- ``ckpt=<generating ckpt>``: the generation protocol on motions it generates (a stage
-  implementing :class:`~posegpt.metrics.protocol.GeneratingStage`), or with
-  ``eval.task=forecast`` the forecasting protocol (``ForecastingStage``);
-- ``motions=<npz>``: the generation protocol on motions made by any model, against the
-  real clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
+- ``ckpt=<classifier or VQ ckpt>``: the stage's own test step on ``split`` (accuracy per
+  class and the confusion; reconstruction errors per class, codebook usage, foot skating);
+- ``ckpt=<prior ckpt>``: the generation protocol on motions it generates (a
+  :class:`~posegpt.metrics.protocol.GeneratingStage`); ``eval.task=forecast``: the
+  forecasting protocol; ``eval.task=sequence``: sequences of actions
+  (:mod:`posegpt.metrics.sequence`);
+- ``motions=<npz>``: the generation protocol on any model's motions, against the real
+  clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
 - only an ``evaluator``: the real row (two independent draws of real clips).
 
-The classifier's and the VQ's scores are their stages' test steps; results go to
-``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers.
-"""
+Results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers."""
 
 from __future__ import annotations
 
 import copy
-import logging
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 from omegaconf import DictConfig
 
-from posegpt.data.datamodule import build_datamodule, prepared_datamodule
+from posegpt.data.datamodule import MotionDataset, build_datamodule, prepared_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
-from posegpt.metrics.motion_set import MotionSet, read_motion_set
+from posegpt.metrics.motion_set import RealClips, read_motion_set
 from posegpt.metrics.protocol import (
     ForecastingStage,
     GeneratedSource,
@@ -42,30 +35,29 @@ from posegpt.metrics.protocol import (
     run_forecast_protocol,
     run_generation_protocol,
 )
-from posegpt.metrics.reconstruction import reconstruction_report, reconstruction_scalars
-from posegpt.metrics.report import flat_scalars, forecast_report, generation_report, write_results
+from posegpt.metrics.report import (
+    flat_scalars,
+    forecast_report,
+    generation_report,
+    sequence_report,
+)
+from posegpt.metrics.sequence import run_sequence_protocol
 from posegpt.models.evaluator import FRAMES, MotionEvaluator, build_evaluator
 from posegpt.stages.base import Stage, run_test_step
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
-from posegpt.tracking.dashboards import log_evaluation
+from posegpt.tracking.dashboards import publish_results
 from posegpt.utils.config import flat_config, to_primitive
 from posegpt.utils.device import resolve_device
 
-log = logging.getLogger(__name__)
-
-TASKS = ("generation", "forecast")
+TASKS = ("generation", "forecast", "sequence")
 
 
 def _finish(cfg: DictConfig, results: dict, markdown: str, scalars: dict[str, float]) -> dict:
     """Write metrics.json and metrics.md, log the scalars, return the results."""
-    out = Path(cfg.out)
-    write_results(out, results, markdown)
-    log.info("\n%s", markdown)
-    log_evaluation(cfg.get("logger"), out, scalars, flat_config(cfg))
-    log.info("metrics written to %s", out)
+    publish_results(Path(cfg.out), results, markdown, scalars, cfg.get("logger"), flat_config(cfg))
     return results
 
 
@@ -73,26 +65,17 @@ def score_stage(cfg: DictConfig, module: Stage, stored: dict[str, Any]) -> dict:
     """``ckpt=<classifier or VQ ckpt>``: its test step on ``split`` of its data (or
     ``data=...``; for a VQ at its frame rate and within its frames)."""
     datamodule = build_datamodule(to_primitive(cfg.data) if cfg.get("data") else stored["data"])
+    module.check_data(datamodule, stored["data"], f"ckpt={cfg.ckpt}")
     if isinstance(module, ClassifierStage) and cfg.get("hidden_init"):
-        if cfg.hidden_init not in ("randn", "zeros"):
-            raise ConfigError(f"hidden_init must be randn or zeros, got {cfg.hidden_init!r}")
-        module.net.hidden_init = cfg.hidden_init
-    if isinstance(module, VQStage):
-        module.check_data(datamodule, stored["data"], f"ckpt={cfg.ckpt}")
+        module.set_hidden_init(cfg.hidden_init)
     datamodule.prepare_data()
-    batches = datamodule.eval_dataloader(cfg.split)
-    results = run_test_step(
-        module, batches, datamodule.class_names, resolve_device(cfg.get("device", "auto"))
+    device, batches = (
+        resolve_device(cfg.get("device", "auto")),
+        datamodule.eval_dataloader(cfg.split),
     )
+    results = run_test_step(module, batches, datamodule.class_names, device)
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
-    if isinstance(module, ClassifierStage):
-        scalars = {f"eval/{k}": results[k] for k in ("accuracy", "map") if k in results}
-        markdown = (
-            f"Accuracy {results['accuracy']:.4f} on {cfg.split} ({results['num_clips']} clips)"
-        )
-        return _finish(cfg, results, markdown, scalars)
-    markdown = reconstruction_report(results, datamodule.class_names, cfg.split)
-    scalars = {f"eval/{k}": v for k, v in reconstruction_scalars(results).items()}
+    markdown, scalars = module.report(results, datamodule.class_names, cfg.split)
     return _finish(cfg, results, markdown, scalars)
 
 
@@ -102,18 +85,14 @@ def run_generation(
     generated: GeneratedSource | None,
     name: str,
     fallback_data: dict[str, Any] | None = None,
-    num_available: int | None = None,
+    num_available: int = 2**62,
 ) -> dict:
-    """The generation protocol (or the real row alone when ``generated`` is None)."""
+    """The generation protocol (or the real row alone when ``generated`` is None), on at
+    most ``num_available`` motions (a motions= file's)."""
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else fallback_data
-    real, real_desc = real_motions(
-        evaluator, data_cfg, cfg.split, cfg.get("reference"), cfg.get("motions_frame", "posegpt")
-    )
-    num = int(cfg.eval.num_samples)
-    if num_available is not None and num_available < num:
-        log.info("eval.num_samples=%d, but the file has %d motions: using all", num, num_available)
-        num = num_available
-    settings = ProtocolSettings.from_config(cfg.eval, num)
+    frame = cfg.get("motions_frame", "posegpt")
+    real, real_desc = real_motions(evaluator, data_cfg, cfg.split, cfg.get("reference"), frame)
+    settings = ProtocolSettings.from_config(cfg.eval, min(cfg.eval.num_samples, num_available))
     result = run_generation_protocol(evaluator, real, settings, generated)
     results, markdown = generation_report(
         name, result, settings, real_desc, evaluator, generated is not None
@@ -122,16 +101,18 @@ def run_generation(
     return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
 
 
-def run_forecast(
-    cfg: DictConfig, module: ForecastingStage, stored: dict[str, Any], name: str
-) -> dict:
-    """``eval.task=forecast``: best-of-N ADE / FDE and APD on the held-out clips of ``split``."""
+def _split(cfg: DictConfig, stored: dict[str, Any]) -> MotionDataset:
+    """The clips of ``split`` of ``data=`` or of the data the checkpoint was trained on."""
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else stored.get("data")
-    datamodule = prepared_datamodule(data_cfg, f"ckpt={cfg.ckpt}")
+    return prepared_datamodule(data_cfg, f"ckpt={cfg.ckpt}").dataset(cfg.split)
+
+
+def run_forecast(cfg: DictConfig, module: ForecastingStage, stored: dict, name: str) -> dict:
+    """``eval.task=forecast``: best-of-N ADE / FDE and APD on the held-out clips of ``split``."""
     e = cfg.eval
     result = run_forecast_protocol(
         module.forecaster(**to_primitive(e.sampling)),
-        datamodule.dataset(cfg.split),
+        _split(cfg, stored),
         observed_frames=int(e.observed_frames),
         samples_per_input=int(e.samples_per_input),
         repetitions=int(e.repetitions),
@@ -140,6 +121,24 @@ def run_forecast(
     )
     results, markdown = forecast_report(name, result, e, cfg.split)
     scalars = flat_scalars({"metrics": result.metrics})
+    return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
+
+
+def run_sequences(
+    cfg: DictConfig, module: PriorStage, evaluator: MotionEvaluator, stored: dict, name: str
+) -> dict:
+    """``eval.task=sequence``: per-segment recognition and the switches' peak accelerations."""
+    metrics = run_sequence_protocol(
+        module.sequence_generator(**to_primitive(cfg.eval.sampling)),
+        evaluator,
+        RealClips(_split(cfg, stored), module.fps),
+        module.fps,
+        cfg.eval.sequence,
+        int(cfg.eval.batch_size),
+        int(cfg.seed),
+    )
+    results, markdown = sequence_report(name, metrics, f"{cfg.split} split", evaluator)
+    scalars = {f"eval/{k}": v for k, v in metrics.items() if isinstance(v, float)}
     return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
 
 
@@ -152,10 +151,8 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"motions_frame={frame!r}: frames are {', '.join(FRAMES)}")
     if cfg.get("motions") and cfg.get("ckpt"):
         raise ConfigError("give ckpt=... or motions=..., not both")
-    if cfg.eval.task == "forecast" and not cfg.get("ckpt"):
-        raise ConfigError(
-            "eval.task=forecast scores a model that forecasts: give ckpt=<its checkpoint>"
-        )
+    if cfg.eval.task != "generation" and not cfg.get("ckpt"):
+        raise ConfigError(f"eval.task={cfg.eval.task} scores a prior: give ckpt=<its checkpoint>")
     ProtocolSettings.from_config(cfg.eval)  # the protocol's numbers, checked before any data
 
 
@@ -169,16 +166,16 @@ def evaluate(cfg: DictConfig) -> dict:
         evaluator = build_evaluator(cfg.get("evaluator"), device)
         if not cfg.get("motions"):
             return run_generation(cfg, evaluator, None, "real")
-        frame = cfg.get("motions_frame", "posegpt")
-        motions: MotionSet = read_motion_set(cfg.motions, "motions", frame, evaluator.num_classes)
+        frame, num_classes = cfg.get("motions_frame", "posegpt"), evaluator.num_classes
+        motions = read_motion_set(cfg.motions, "motions", frame, num_classes)
         name = cfg.get("name") or Path(cfg.motions).stem
-        source = from_motion_set(motions)
-        return run_generation(cfg, evaluator, source, name, num_available=len(motions))
+        return run_generation(cfg, evaluator, from_motion_set(motions), name, None, len(motions))
     module, stored = load_stage(cfg.ckpt)
-    if cfg.eval.task == "forecast" and not isinstance(module, ForecastingStage):
+    if cfg.eval.task != "generation" and not isinstance(module, PriorStage):
         raise CheckpointError(
-            f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot forecast "
-            "(eval.task=forecast needs a prior)"
+            f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot "
+            f"{'forecast' if cfg.eval.task == 'forecast' else 'make sequences'} "
+            f"(eval.task={cfg.eval.task} needs a prior)"
         )
     if isinstance(module, ClassifierStage | VQStage):
         return score_stage(cfg, module, stored)
@@ -190,10 +187,11 @@ def evaluate(cfg: DictConfig) -> dict:
         return run_forecast(cfg, module.to(device), stored, name)
     if not isinstance(module, GeneratingStage):
         raise CheckpointError(
-            f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint neither classifies nor "
-            "generates motion"
+            f"ckpt={cfg.ckpt}: {type(module).__name__} neither scores nor generates"
         )
     evaluator = build_evaluator(cfg.get("evaluator"), device)
+    if cfg.eval.task == "sequence":
+        return run_sequences(cfg, module.to(device), evaluator, stored, name)
     generator = module.to(device).motion_generator(**to_primitive(cfg.eval.sampling))
     source = from_generator(generator, int(cfg.eval.batch_size))
     return run_generation(cfg, evaluator, source, name, fallback_data=stored.get("data"))

@@ -169,3 +169,35 @@ def forecast_report(
         "per_repetition": result.repetitions,
     }
     return results, markdown
+
+
+SEQUENCE_COLUMNS = {
+    "segment_accuracy": "Segment accuracy ↑",
+    "peak_acceleration_mean": "Peak accel. at switches (m/s²) ↓",
+    "peak_ratio_mean": "Peak / real p99 ↓",
+    "within_2x": "Switches within 2x ↑",
+}
+
+
+def sequence_report(
+    name: str, metrics: Mapping[str, Any], real: str, evaluator: MotionEvaluator
+) -> tuple[dict[str, Any], str]:
+    """metrics.json's content and metrics.md of ``eval.task=sequence``."""
+    cells = " | ".join(f"{metrics[k]:.3f}" for k in SEQUENCE_COLUMNS)
+    markdown = "\n".join(
+        [
+            f"# Sequences of actions: {name}",
+            "",
+            "| | " + " | ".join(SEQUENCE_COLUMNS.values()) + " |",
+            "| --- |" + " --- |" * len(SEQUENCE_COLUMNS),
+            f"| {name} | {cells} |",
+            "",
+            f"{metrics['num_sequences']} motions of {metrics['segments_per_sequence']} random "
+            f"actions of {metrics['segment_frames']} frames each, made in sliding windows. "
+            f"Segment accuracy: the evaluator ({evaluator.description}) on each segment less "
+            "5 frames at each switch. Peak: the largest per-frame joint acceleration within 5 "
+            "frames of a switch, against the 99th percentile of the real clips' "
+            f"({metrics['real_acceleration_p99']:.1f} m/s², {real}).",
+        ]
+    )
+    return {"metrics": dict(metrics), "evaluator": evaluator.description}, markdown

@@ -12,6 +12,13 @@ the transformer by one of the supplement's three strategies:
 
 The action table has one extra row, the *null action*: condition dropout in training
 replaces the action by it, which classifier-free guidance needs at sampling.
+
+Per-step actions (a label for every latent step, ``(B, S)`` ids or ``(B, S, C)``
+multi-hot; sequences of actions and priors trained on transitions) give conditions
+``(B, S, num_conditions, width)``: with ``sum`` and ``concat`` position p gets the
+action of step p (the one it predicts); with ``token`` only the start token carries a
+condition, so it is the first step's action (a switch then needs a new start token: the
+sliding windows of :mod:`posegpt.sampling.long` begin one at every switch).
 """
 
 from __future__ import annotations
@@ -69,30 +76,37 @@ class Conditioning(nn.Module):
         batch: int,
         drop: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """The condition embeddings (batch, num_conditions, width).
+        """The condition embeddings (batch, num_conditions, width), or per step
+        (batch, S, num_conditions, width) for per-step actions.
 
-        action: (B,) labels or (B, C) multi-hot; length: (B,) frames; drop: (B,) bool, True
-        where the action is replaced by the null action (or None).
+        action: (B,) labels, (B, C) multi-hot, or per step (B, S) labels / (B, S, C)
+        multi-hot; length: (B,) frames; drop: (B,) bool, True where the action is replaced
+        by the null action (or None).
         """
         parts = []
+        steps = None
         if self.action_emb is not None:
             table = self.action_emb.weight
             if action is None:
                 raise ValueError("this prior is conditioned on an action; none was given")
-            if action.ndim == 1:
+            if per_step(action):
+                steps = action.shape[1]
+            if not action.is_floating_point():
                 emb = self.action_emb(action)
             else:  # multi-hot: the sum of the embeddings of its labels
                 emb = action.to(table.dtype) @ table[: self.num_actions]
             if drop is not None:
-                emb = torch.where(drop[:, None], table[self.num_actions], emb)
+                keep = drop.view(-1, *([1] * (emb.ndim - 1)))
+                emb = torch.where(keep, table[self.num_actions], emb)
             parts.append(emb)
         if self.length_emb is not None:
             if length is None:
                 raise ValueError("this prior is conditioned on the length; none was given")
-            parts.append(self.length_emb(length))
+            emb = self.length_emb(length)
+            parts.append(emb if steps is None else emb[:, None].expand(-1, steps, -1))
         if not parts:
             return self.nothing.expand(batch, -1, -1)
-        return torch.stack(parts, 1)
+        return torch.stack(parts, -2)
 
     def combine(
         self, tokens: torch.Tensor, positions: torch.Tensor, cond: torch.Tensor, first: int
@@ -100,14 +114,23 @@ class Conditioning(nn.Module):
         """Inputs (B, n, width) of sequence positions first..first+n-1.
 
         tokens (B, n, width) token embeddings, positions (n, width) their position
-        embeddings, cond (B, num_conditions, width) from :meth:`forward`.
+        embeddings, cond (B, num_conditions, width) or per step (B, P, num_conditions,
+        width) from :meth:`forward` (P covering positions first..first+n-1).
         """
+        if cond.ndim == 4:  # per step: the conditions of these positions
+            n = tokens.shape[1]
+            if cond.shape[1] < first + n:
+                raise ValueError(
+                    f"per-step actions cover {cond.shape[1]} steps; positions up to "
+                    f"{first + n} need one each"
+                )
+            cond = cond[:, first : first + n] if self.strategy != "token" else cond[:, 0]
         if self.strategy == "concat":
             return self._project_concat(tokens, positions, cond)
         x = tokens + positions
-        if not cond.shape[1]:
+        if not cond.shape[-2]:
             return x
-        total = cond.sum(1, keepdim=True)
+        total = cond.sum(-2, keepdim=cond.ndim == 3)
         if self.strategy == "sum":
             return x + total
         if first > 0:  # token: only the start token carries the condition
@@ -126,6 +149,16 @@ class Conditioning(nn.Module):
         out = F.linear(tokens, weight[:, :w]) + F.linear(
             positions, weight[:, w : 2 * w], self.proj.bias
         )
+        if cond.ndim == 4:  # per step: (B, n, conditions, width)
+            return out + F.linear(cond.flatten(2), weight[:, 2 * w :])
         if cond.shape[1]:
             out = out + F.linear(cond.flatten(1), weight[:, 2 * w :])[:, None]
         return out
+
+
+def per_step(action: torch.Tensor | None) -> bool:
+    """Whether ``action`` holds a label per latent step: (B, S) ids or (B, S, C) multi-hot
+    (not (B,) ids or (B, C) multi-hot)."""
+    if action is None:
+        return False
+    return action.ndim == 3 or (action.ndim == 2 and not action.is_floating_point())

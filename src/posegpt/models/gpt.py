@@ -142,8 +142,12 @@ class MotionGPT(nn.Module):
         drop: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Condition embeddings (batch, n, width) of actions (B,) or (B, C) multi-hot and
-        lengths (B,) in frames; ``drop`` (B,) bool puts the null action where True."""
-        return self.cond(action, length, batch, drop)
+        lengths (B,) in frames, or per position (batch, positions, n, width) of per-step
+        actions (B, S) / (B, S, C); ``drop`` (B,) bool puts the null action where True."""
+        cond = self.cond(action, length, batch, drop)
+        if cond.ndim == 4 and self.flattened:  # a position per codebook of every step
+            cond = cond.repeat_interleave(self.tokens_per_step, dim=1)
+        return cond
 
     def flat_tokens(self, indices: torch.Tensor) -> torch.Tensor:
         """(B, T, K) indices -> (B, T * K) ids of the flattened layout (codebook offsets added)."""

@@ -99,6 +99,7 @@ def generate_long(
     batch: int | None = None,
     blend: int = DEFAULT_BLEND,
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
+    per_step: bool = False,
     **sampling,
 ) -> Generated:
     """Motions (B, total frames) in sliding windows (see the module docstring).
@@ -107,7 +108,9 @@ def generate_long(
     prior (then ``batch`` gives B); window: frames a window covers (the prior's trained
     length); context: frames of the motion so far each later window starts from; blend:
     frames faded at each shift (at most ``context``); observed: (rot6d (B, N, 24, 6),
-    trans (B, N, 3)) frames the motion starts with. Other keywords go to
+    trans (B, N, 3)) frames the motion starts with; per_step: condition a prior trained on
+    per-step labels on the label of every latent step of a window (its context's
+    included), else each window on the action at its first new frame. Other keywords go to
     :func:`posegpt.sampling.generate` (canonical, temperature, top_k, top_p, guidance,
     generator, use_cache, precision). The returned indices are the windows' grids, each in
     its own window's frame, one after the other.
@@ -127,8 +130,12 @@ def generate_long(
     grids = []
     given = rotmat.shape[1]
     for begin, end in window_plan(total, window, context, switches, start=given):
-        action = None if frame_action is None else frame_action[:, begin].to(device)
         c = min(context, begin)
+        action = None
+        if frame_action is not None:
+            step = vq.downsample if per_step else end
+            action = frame_action[:, begin - c if per_step else begin : end : step].to(device)
+            action = action if per_step else action[:, 0]
         start = None
         if c:
             start = (

@@ -52,6 +52,16 @@ class Stage(FusedClipping, L.LightningModule):
             schedule=s.schedule,
         )
 
+    def check_data(self, datamodule: Any, trained: dict[str, Any], what: str) -> None:
+        """Refuse data this stage (trained on the data config ``trained``; ``what`` names
+        the checkpoint) cannot be tested on; any data by default."""
+
+    def report(
+        self, results: dict[str, Any], class_names: Sequence[str], split: str
+    ) -> tuple[str, dict[str, float]]:
+        """metrics.md and the logged scalars of :attr:`test_results` on ``split``."""
+        raise NotImplementedError(f"{type(self).__name__} has no test report")
+
     def data_class_names(self) -> list[str]:
         """The class names of the trainer's datamodule (a per-class score names them)."""
         names = getattr(self.trainer.datamodule, "class_names", None)

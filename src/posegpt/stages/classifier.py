@@ -11,6 +11,7 @@ and per class, the confusion matrix and the number of clips.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -21,6 +22,7 @@ from torchmetrics.classification import MulticlassConfusionMatrix
 
 from posegpt.body.transforms import root_to_origin
 from posegpt.data.batch import MotionBatch
+from posegpt.errors import ConfigError
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.stages.base import Stage
 
@@ -71,6 +73,23 @@ class ClassifierStage(Stage):
 
     def forward(self, batch: MotionBatch) -> torch.Tensor:
         return self.net(self.evaluator_input(batch), batch.length)
+
+    def set_hidden_init(self, value: str) -> None:
+        """The GRU's start state when scoring: ``randn`` (the reference protocol's) or
+        ``zeros`` (deterministic)."""
+        if value not in ("randn", "zeros"):
+            raise ConfigError(f"hidden_init must be randn or zeros, got {value!r}")
+        self.net.hidden_init = value
+
+    def report(
+        self, results: dict[str, Any], class_names: Sequence[str], split: str
+    ) -> tuple[str, dict[str, float]]:
+        """The accuracy (and mAP) of a test on ``split``, as metrics.md and scalars."""
+        scalars = {f"eval/{k}": results[k] for k in ("accuracy", "map") if k in results}
+        return (
+            f"Accuracy {results['accuracy']:.4f} on {split} ({results['num_clips']} clips)",
+            scalars,
+        )
 
     def _step(self, batch: MotionBatch, split: str) -> torch.Tensor:
         logits = self(batch)

@@ -45,6 +45,7 @@ from posegpt.data.tokens import TokenBatch, TokenDataset, cache_key, collate_tok
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.protocol import Forecaster, MotionGenerator
+from posegpt.metrics.sequence import SequenceGenerator
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
@@ -110,6 +111,10 @@ class PriorStage(Stage):
             (``data.seq_len``). Generation refuses longer motions (the position and length
             embeddings past it are untrained); checkpoints from before it was kept have
             None and accept up to ``model.prior.max_frames``, with a warning.
+        per_step_labels: train on the label of every latent step (the clips' per-frame
+            labels, e.g. ``data.transitions=true`` or BABEL's ``data.frame_labels=true``:
+            the prior sees transitions), not one label per clip; needs
+            ``data.tokens=online`` (cached tokens keep no per-frame labels).
     """
 
     def __init__(
@@ -127,6 +132,7 @@ class PriorStage(Stage):
         vq_net: dict[str, Any] | None = None,
         vq_data: dict[str, Any] | None = None,
         trained_frames: int | None = None,
+        per_step_labels: bool = False,
     ) -> None:
         super().__init__(optim)
         if evaluator is not None and score_every_n_epochs < 1:
@@ -251,7 +257,11 @@ class PriorStage(Stage):
     def setup(self, stage: str) -> None:
         """At fit or test start: build the evaluator that scores generated motions, if
         configured; at fit start, check that checkpoint selection only monitors what this
-        stage logs."""
+        stage logs, and prepare the training data (:meth:`_prepare_training_data`: before
+        Lightning first builds the training loader, which the optimizer's schedule does to
+        count the steps)."""
+        if stage == "fit":
+            self._prepare_training_data()
         if stage not in ("fit", "test"):
             return
         hp = self.hparams
@@ -281,15 +291,20 @@ class PriorStage(Stage):
             self.generated_score = score
 
     def on_fit_start(self) -> None:
-        """Check the data against the VQ; with ``data.tokens=cache``, encode the training
-        set (rank 0, once per VQ and data; the other ranks wait) and serve it."""
         self._ignore_eval_mode_warning()
+        self._scored_in_fit = False
+
+    def _prepare_training_data(self) -> None:
+        """Check the data against the VQ; with ``data.tokens=cache``, encode the training
+        set (rank 0, once per VQ and data, on the training device; the other ranks wait)
+        and serve it."""
         datamodule = self.trainer.datamodule
         self._check_data(datamodule)
         self.hparams.trained_frames = datamodule.seq_len
-        self._scored_in_fit = False
         if datamodule.tokens != "cache":
             return
+        device = self.trainer.strategy.root_device
+        self.vq.to(device)
         dataset = datamodule.dataset("train")
         copies = datamodule.token_copies
         key = cache_key(self.vq, dataset, copies, datamodule.seed)
@@ -300,7 +315,7 @@ class PriorStage(Stage):
             if tokens is None:
                 start = time.perf_counter()
                 tokens = encode_dataset(
-                    dataset, self.vq.encode, copies, datamodule.seed, self.device
+                    dataset, self.vq.encode, copies, datamodule.seed, device
                 )
                 tokens.save(path, key)
                 log.info(
@@ -347,9 +362,17 @@ class PriorStage(Stage):
     def tokenize(self, batch: MotionBatch | TokenBatch) -> TokenBatch:
         """Index grids of a batch: cached ones as they are, motion encoded by the VQ."""
         if isinstance(batch, TokenBatch):
+            if self.hparams.get("per_step_labels"):
+                raise ConfigError(
+                    "stage.module.per_step_labels=true needs data.tokens=online (cached "
+                    "tokens keep one label per clip)"
+                )
             return batch
         indices, mask = self.vq.encode(batch)
-        return TokenBatch(indices, mask, batch.action, batch.length, batch.index)
+        action = batch.action
+        if self.hparams.get("per_step_labels"):  # the label of each step's first frame
+            action = batch.frame_action[:, :: self.vq.net.downsample][:, : indices.shape[1]]
+        return TokenBatch(indices, mask, action, batch.length, batch.index)
 
     def forward(self, tokens: TokenBatch) -> torch.Tensor:
         """Teacher-forced logits (B, T, K, V)."""
@@ -485,6 +508,7 @@ class PriorStage(Stage):
             window=window,
             context=context or min(default_context, window // 2),
             batch=batch,
+            per_step=bool(self.hparams.get("per_step_labels")),
             canonical=self.hparams.vq_data.get("canonicalize", True),
             **kwargs,
         )
@@ -501,6 +525,24 @@ class PriorStage(Stage):
             generator = torch.Generator(device=device).manual_seed(int(seed))
             motion = self.sample_motions(
                 action.to(device), length.to(device), generator=generator, **settings
+            )
+            with torch.no_grad():
+                return forward_kinematics_matrix(motion.rotmat, motion.trans)
+
+        return generate_joints
+
+    def sequence_generator(self, **sampling: Any) -> SequenceGenerator:
+        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed) -> joints
+        (N, T, 24, 3) in metres of :meth:`sample_sequence`, on this stage's device."""
+        settings = sampling_settings(sampling)
+
+        def generate_joints(frame_action: torch.Tensor, seed: int) -> torch.Tensor:
+            generator = torch.Generator(device=self.device).manual_seed(int(seed))
+            motion = self.sample_sequence(
+                frame_action.to(self.device),
+                frame_action.shape[1],
+                generator=generator,
+                **settings,
             )
             with torch.no_grad():
                 return forward_kinematics_matrix(motion.rotmat, motion.trans)

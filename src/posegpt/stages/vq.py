@@ -24,6 +24,7 @@ skating of the reconstructions and of the clips (``{split}/foot_skating_cm_s``,
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -35,7 +36,11 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import ConfigError
-from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
+from posegpt.metrics.reconstruction import (
+    ReconstructionScore,
+    reconstruction_report,
+    reconstruction_scalars,
+)
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
 from posegpt.stages.base import Stage
@@ -244,6 +249,14 @@ class VQStage(Stage):
 
     def on_validation_epoch_end(self) -> None:
         self._log_score("val")
+
+    def report(
+        self, results: dict[str, Any], class_names: Sequence[str], split: str
+    ) -> tuple[str, dict[str, float]]:
+        """The reconstruction errors per class, the codebook use and the foot skating of a
+        test on ``split``, as metrics.md and scalars."""
+        markdown = reconstruction_report(results, class_names, split)
+        return markdown, {f"eval/{k}": v for k, v in reconstruction_scalars(results).items()}
 
     def check_data(self, datamodule: MotionDataModule, trained: dict[str, Any], what: str) -> None:
         """Refuse data this VQ (trained on the data config ``trained``; ``what`` names it)

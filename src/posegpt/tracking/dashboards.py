@@ -37,7 +37,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.report import log_results
+from posegpt.metrics.report import log_results, write_results
 from posegpt.models.quantizer import codebook_stats
 from posegpt.utils.checkpoints import read_checkpoint
 
@@ -292,15 +292,20 @@ def finishing_wandb(loggers: Iterable[Logger], rank_zero: bool = True) -> Iterat
     _finish_wandb(exit_code=0)
 
 
-def log_evaluation(
-    logger_nodes: Mapping[str, Any] | None,
+def publish_results(
     out: Path,
+    results: Mapping[str, Any],
+    markdown: str,
     scalars: Mapping[str, float],
+    logger_nodes: Mapping[str, Any] | None,
     hparams: Mapping[str, Any],
 ) -> None:
-    """Build the ``logger`` group's loggers writing into ``out`` (eval.py's results
-    folder), send them ``hparams`` and ``scalars``, then end their wandb run (an evaluation
-    inside a pipeline or notebook must not reuse it)."""
+    """eval.py's results: metrics.json and metrics.md in ``out``; ``scalars`` and
+    ``hparams`` to the ``logger`` group's loggers (built writing into ``out``), whose wandb
+    run then ends (an evaluation inside a pipeline or notebook must not reuse it)."""
+    write_results(out, results, markdown)
+    log.info("\n%s", markdown)
+    log.info("metrics written to %s", out)
     loggers = [
         instantiate(node, save_dir=str(out))
         for node in (logger_nodes or {}).values()
