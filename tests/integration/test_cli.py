@@ -94,6 +94,7 @@ def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
     assert proc.returncode == 2 and "action='fly': unknown; actions: walk, run" in proc.stderr
 
 
+@pytest.mark.slow
 def test_runs_started_in_the_same_second_get_their_own_dirs(tmp_path, env):
     args = ["train.py", "debug=fast_dev_run", *TINY_DATA]
     procs = [

@@ -160,6 +160,7 @@ def test_a_failed_job_says_so_in_its_summary(tmp_path, cache_dir, capsys):
     assert run["error"] == "ConfigError: data.batch_size must be positive, got 0"
 
 
+@pytest.mark.slow
 def test_an_ablation_sweep_goes_on_past_a_failed_job(tmp_path, cache_dir):
     """``-m experiment=ablation_codebooks data.batch_size=0,16``: the jobs with a bad batch
     size fail alone (status failed, the error logged), the others train with K = 1, 2, 4

@@ -176,6 +176,7 @@ def test_paper_and_official_sizes_take_a_training_step(compose_cfg, model):
     assert params > (10_000_000 if model == "official" else 5_000_000)
 
 
+@pytest.mark.slow
 def test_vq_cli_tiny_run_with_the_wandb_logger(tmp_path, cache_dir):
     import os
     import subprocess

@@ -77,3 +77,33 @@ def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
     assert torch.equal(again.rotmat, motion.rotmat)  # seeded
     with pytest.raises(ConfigError, match="covers 100 frames, not 90"):
         generate_long(gpt, vq, labels, 90, window=32, context=8)
+
+
+def test_within_one_window_it_is_the_plain_generation_and_the_cache_changes_nothing():
+    torch.manual_seed(0)
+    vq = instantiate(NET).eval()
+    gpt = MotionGPT(2, 16, 3, width=32, num_layers=2, heads=2, head_dim=8, ff_dim=64).eval()
+    labels = torch.tensor([[1] * 24, [2] * 24])
+    seeded = {"generator": torch.Generator().manual_seed(3)}
+    fits = generate_long(gpt, vq, labels, 24, window=32, context=8, **seeded)
+    plain = long_motion.generate(
+        gpt, vq, labels[:, 0], torch.tensor([24, 24]), generator=torch.Generator().manual_seed(3)
+    )
+    assert torch.equal(fits.rotmat, plain.rotmat) and torch.equal(fits.trans, plain.trans)
+    # past the window, cached and recomputed decoding draw the same indices, every shift
+    labels = torch.tensor([[1] * 50 + [2] * 50])
+    cached = generate_long(
+        gpt, vq, labels, 100, window=32, context=8, generator=torch.Generator().manual_seed(5)
+    )
+    recomputed = generate_long(
+        gpt,
+        vq,
+        labels,
+        100,
+        window=32,
+        context=8,
+        use_cache=False,
+        generator=torch.Generator().manual_seed(5),
+    )
+    assert torch.equal(cached.indices, recomputed.indices)
+    torch.testing.assert_close(cached.rotmat, recomputed.rotmat, atol=1e-5, rtol=0)

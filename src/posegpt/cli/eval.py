@@ -152,7 +152,7 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.get("motions") and cfg.get("ckpt"):
         raise ConfigError("give ckpt=... or motions=..., not both")
     if cfg.eval.task != "generation" and not cfg.get("ckpt"):
-        raise ConfigError(f"eval.task={cfg.eval.task} scores a prior: give ckpt=<its checkpoint>")
+        raise ConfigError(f"eval.task={cfg.eval.task} scores a model: give ckpt=<its checkpoint>")
     ProtocolSettings.from_config(cfg.eval)  # the protocol's numbers, checked before any data
 
 
@@ -171,7 +171,8 @@ def evaluate(cfg: DictConfig) -> dict:
         name = cfg.get("name") or Path(cfg.motions).stem
         return run_generation(cfg, evaluator, from_motion_set(motions), name, None, len(motions))
     module, stored = load_stage(cfg.ckpt)
-    if cfg.eval.task != "generation" and not isinstance(module, PriorStage):
+    needs = {"forecast": ForecastingStage, "sequence": PriorStage}.get(cfg.eval.task, object)
+    if not isinstance(module, needs):
         raise CheckpointError(
             f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot "
             f"{'forecast' if cfg.eval.task == 'forecast' else 'make sequences'} "

@@ -9,7 +9,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import lightning as L
-import torch
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.utilities import rank_zero_only
@@ -20,20 +19,12 @@ from posegpt.errors import ConfigError, find_user_error, report_user_errors
 from posegpt.sweeps.launch import check_launch, check_train_config
 from posegpt.sweeps.runs import read_json_object
 from posegpt.tracking.callbacks import ConfigInCheckpoint
-from posegpt.tracking.dashboards import best_values, finishing_wandb
+from posegpt.tracking.dashboards import best_values, finishing_wandb, scalar_values
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
 from posegpt.utils.precision import training_precision
 
 log = logging.getLogger(__name__)
-
-
-def _scalars(metrics: dict) -> dict[str, float]:
-    return {
-        k: float(v)
-        for k, v in metrics.items()
-        if isinstance(v, torch.Tensor | float | int) and torch.as_tensor(v).numel() == 1
-    }
 
 
 # What must match between a run and the checkpoint it resumes (paths may differ).
@@ -112,17 +103,17 @@ def train(cfg: DictConfig) -> dict[str, float]:
                 "ignore", message="Experiment logs directory .* exists and is not empty"
             )
             trainer.fit(module, datamodule=datamodule, ckpt_path=resume)
-            metrics = _scalars(trainer.callback_metrics)
+            metrics = scalar_values(trainer.callback_metrics)
             if _never_validated(cfg, trainer):
                 log.info(
                     "the run stopped before its first validation: validating its final weights"
                 )
                 trainer.validate(module, datamodule=datamodule, verbose=False)
-                metrics.update(_scalars(trainer.callback_metrics))
+                metrics.update(scalar_values(trainer.callback_metrics))
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         if cfg.get("test"):
             test_metrics = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
-            metrics.update(_scalars(test_metrics[0]) if test_metrics else {})
+            metrics.update(scalar_values(test_metrics[0]) if test_metrics else {})
 
     if trainer.is_global_zero:
         summary = {

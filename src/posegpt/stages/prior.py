@@ -314,9 +314,7 @@ class PriorStage(Stage):
             tokens = TokenDataset.load(path, key)
             if tokens is None:
                 start = time.perf_counter()
-                tokens = encode_dataset(
-                    dataset, self.vq.encode, copies, datamodule.seed, device
-                )
+                tokens = encode_dataset(dataset, self.vq.encode, copies, datamodule.seed, device)
                 tokens.save(path, key)
                 log.info(
                     "encoded %d training clips x %d copies in %.1f s -> %s",

@@ -204,6 +204,16 @@ def best_values(trainer: L.Trainer) -> dict[str, float]:
     return values
 
 
+def scalar_values(metrics: Mapping[str, Any]) -> dict[str, float]:
+    """The one-element values of a trainer's metrics (``callback_metrics``, a test's
+    results) as floats."""
+    return {
+        k: float(v)
+        for k, v in metrics.items()
+        if isinstance(v, torch.Tensor | float | int) and torch.as_tensor(v).numel() == 1
+    }
+
+
 def log_final(loggers: Sequence[Logger], values: dict[str, float], step: int) -> None:
     """One last row of ``values`` for every logger (wandb: its history and run summary)."""
     for logger in loggers:
