@@ -67,7 +67,7 @@ eval:
   sequence:
     num_sequences: 100
     segments: 3
-    segment_frames: 40
+    segment_frames: 64
   # Passed to the generating stage's motion_generator / forecaster (as sample.py's keys:
   # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off),
   # precision of the cached decoding steps).

@@ -108,6 +108,7 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
             window=cfg.get("window"),
             context=cfg.get("context"),
             blend=cfg.blend,
+            switch_context=cfg.get("switch_context"),
             observed=observed,
             generator=generator,
             **sampling,

@@ -100,6 +100,7 @@ def generate_long(
     blend: int = DEFAULT_BLEND,
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     per_step: bool = False,
+    switch_context: int | None = None,
     **sampling,
 ) -> Generated:
     """Motions (B, total frames) in sliding windows (see the module docstring).
@@ -113,7 +114,9 @@ def generate_long(
     included), else each window on the action at its first new frame. Other keywords go to
     :func:`posegpt.sampling.generate` (canonical, temperature, top_k, top_p, guidance,
     generator, use_cache, precision). The returned indices are the windows' grids, each in
-    its own window's frame, one after the other.
+    its own window's frame, one after the other. switch_context: the context frames of a
+    window that begins at a switch of action (None: ``context``): fewer let the new
+    action take over sooner.
     """
     if frame_action is not None and frame_action.shape[1] != total:
         raise ConfigError(f"frame_action covers {frame_action.shape[1]} frames, not {total}")
@@ -130,7 +133,9 @@ def generate_long(
     grids = []
     given = rotmat.shape[1]
     for begin, end in window_plan(total, window, context, switches, start=given):
-        c = min(context, begin)
+        c = min(
+            context if begin not in switches or switch_context is None else switch_context, begin
+        )
         action = None
         if frame_action is not None:
             step = vq.downsample if per_step else end
