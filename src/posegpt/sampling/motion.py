@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cache
 
 import torch
 
@@ -62,6 +63,15 @@ def _check_lengths(length: torch.Tensor, gpt: MotionGPT, vq: MotionVQ) -> None:
             f"generate: length {longest} exceeds what the models cover ({limit} frames: "
             f"model.prior.max_frames={gpt.max_frames}, model.vq.max_frames={vq.max_frames})"
         )
+
+
+@cache
+def _warn_not_causal() -> None:
+    """Once per process (sliding windows encode observed frames at every shift)."""
+    log.warning(
+        "the VQ encoder is not causal (model.vq.causal=false): the indices of the observed "
+        "frames differ from those it produced for whole clips in training"
+    )
 
 
 @torch.inference_mode()
@@ -110,10 +120,7 @@ def generate(
                 f"({int(length.min())})"
             )
         if not vq.causal:
-            log.warning(
-                "the VQ encoder is not causal (model.vq.causal=false): the indices of the "
-                "observed frames differ from those it produced for whole clips in training"
-            )
+            _warn_not_causal()
         prefix, frame = _encode_observed(vq, rot6d, trans, canonical)
     indices = sample_indices(
         gpt,
