@@ -107,3 +107,22 @@ def test_within_one_window_it_is_the_plain_generation_and_the_cache_changes_noth
     )
     assert torch.equal(cached.indices, recomputed.indices)
     torch.testing.assert_close(cached.rotmat, recomputed.rotmat, atol=1e-5, rtol=0)
+
+
+def test_per_step_windows_get_a_label_per_latent_step_of_their_context_too(monkeypatch):
+    torch.manual_seed(0)
+    vq = instantiate(NET).eval()  # downsample 4
+    gpt = MotionGPT(2, 16, 3, width=32, num_layers=1, heads=2, head_dim=8, ff_dim=64).eval()
+    seen = []
+    generate = long_motion.generate
+
+    def spying(gpt, vq, action, length, **kwargs):
+        seen.append((action.clone(), int(length[0])))
+        return generate(gpt, vq, action, length, **kwargs)
+
+    monkeypatch.setattr(long_motion, "generate", spying)
+    labels = torch.tensor([[0] * 30 + [2] * 34])
+    generate_long(gpt, vq, labels, 64, window=32, context=8, per_step=True)
+    (first, n0), (second, n1) = seen[:2]
+    assert n0 == 30 and first.tolist() == [[0] * 8]  # frames 0, 4, ..., 28
+    assert n1 == 32 and second.tolist() == [[0, 0] + [2] * 6]  # context 22-29, then the switch

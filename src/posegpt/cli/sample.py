@@ -59,8 +59,7 @@ def requested_frames(
 ) -> tuple[torch.Tensor, torch.Tensor | None, int]:
     """The samples' labels (N,) or (N, C), the label of every frame for ``actions=[...]``
     (else None), and the frames in all (``start`` observed ones included)."""
-    hp = module.hparams
-    class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
+    hp, class_names = module.hparams, module.class_names
     if not cfg.get("actions"):
         frames = cfg.get("length") or module.trained_frames or stored["data"]["seq_len"]
         if frames > cfg.max_length:
@@ -113,15 +112,13 @@ def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Moti
             generator=generator,
             **sampling,
         )
-    hp = module.hparams
-    class_names = list(hp.class_names or [str(i) for i in range(hp.num_classes)])
     return Motions(
         motion.rotmat.cpu(),
         motion.trans.cpu(),
         action,
         motion.length.cpu(),
         module.fps,
-        class_names,
+        module.class_names,
         frame_action,
     )
 

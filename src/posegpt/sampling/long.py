@@ -137,10 +137,10 @@ def generate_long(
             context if begin not in switches or switch_context is None else switch_context, begin
         )
         action = None
-        if frame_action is not None:
-            step = vq.downsample if per_step else end
-            action = frame_action[:, begin - c if per_step else begin : end : step].to(device)
-            action = action if per_step else action[:, 0]
+        if frame_action is not None and per_step:  # a label per step, the context's too
+            action = frame_action[:, begin - c : end : vq.downsample].to(device)
+        elif frame_action is not None:
+            action = frame_action[:, begin].to(device)
         start = None
         if c:
             start = (

@@ -203,6 +203,12 @@ class PriorStage(Stage):
         return self.hparams.vq_data["fps"]
 
     @property
+    def class_names(self) -> list[str]:
+        """The names of its actions (their ids as names where the data gave none)."""
+        hp = self.hparams
+        return list(hp.class_names or [str(i) for i in range(hp.num_classes)])
+
+    @property
     def trained_frames(self) -> int | None:
         """The length of the crops the prior was trained on; None when not recorded."""
         return self.hparams.get("trained_frames")
