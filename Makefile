@@ -4,7 +4,7 @@ PYTHON ?= python
 # One stamp per interpreter, so switching PYTHON installs into the new one.
 STAMP := .make/installed-$(shell $(PYTHON) -c "import sys, hashlib; print(hashlib.sha1(sys.executable.encode()).hexdigest()[:12])")
 
-.PHONY: install quickstart test test-all lint format strip-notebooks bench clean
+.PHONY: install quickstart demo test test-all lint format strip-notebooks bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m pip install -e ".[dev]"
@@ -14,6 +14,10 @@ install: $(STAMP)
 
 quickstart: $(STAMP)
 	$(PYTHON) train.py experiment=quickstart
+
+# The demo page over the newest quickstart run's prior (python demo.py ckpt=... for another).
+demo: $(STAMP)
+	$(PYTHON) demo.py
 
 test: $(STAMP)
 	WANDB_MODE=disabled $(PYTHON) -m pytest

@@ -180,3 +180,16 @@ def scored_prior(
         f"stage.module.token_cache_dir={root / 'tokens'}",  # not the session's cache
     ]
     return root / "run", train_in(root, cache_dir, overrides)
+
+
+@pytest.fixture(scope="session")
+def demo(tmp_path_factory: pytest.TempPathFactory, scored_prior: tuple[Path, dict]):
+    """``python demo.py`` over the tiny scored prior, once per session: a queue of 2, 400
+    frames (20 s) per request at most, 4 samples."""
+    from tests.demo_server import demo_server
+
+    run_dir = tmp_path_factory.mktemp("demo")
+    ckpt = scored_prior[0] / "checkpoints" / "last.ckpt"
+    overrides = ["demo.queue_size=2", "demo.max_frames=400", "demo.max_samples=4"]
+    with demo_server(ckpt, run_dir, overrides) as server:
+        yield server

@@ -12,26 +12,15 @@ import lightning as L
 import torch
 from omegaconf import DictConfig
 
-from posegpt.body.rotations import (
-    axis_angle_to_rot6d,
-    rot6d_to_axis_angle,
-    rot6d_to_matrix,
-)
-from posegpt.body.transforms import resample
+from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import read_motion
-from posegpt.sampling.actions import (
-    frame_actions,
-    parse_action_sequence,
-    resolve_action,
-    resolve_actions,
-)
-from posegpt.sampling.logits import check_settings
+from posegpt.sampling.actions import resolve_action
 from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
-from posegpt.utils.device import resolve_device
 from posegpt.viz.samples import Motions, write_motions
 
 
@@ -42,84 +31,13 @@ def observed_frames(cfg: DictConfig, fps: float) -> tuple[torch.Tensor, torch.Te
             raise ConfigError("observed_frames needs observed=<npz motion>")
         return None
     rot6d, trans, file_fps = read_motion(cfg.observed)
-    rot6d, trans = torch.from_numpy(rot6d), torch.from_numpy(trans)
-    if file_fps is not None and abs(file_fps - fps) > 1e-6:
-        aa, trans = resample(rot6d_to_axis_angle(rot6d), trans, file_fps, fps)
-        rot6d = axis_angle_to_rot6d(aa)
-    count = cfg.get("observed_frames") or rot6d.shape[0]
-    if not 1 <= count <= rot6d.shape[0]:
-        raise ConfigError(
-            f"observed_frames={count}: {cfg.observed} has {rot6d.shape[0]} frames at {fps:g} fps"
-        )
-    return rot6d[:count], trans[:count]
-
-
-def requested_frames(
-    module: PriorStage, stored: dict, cfg: DictConfig, start: int, num: int
-) -> tuple[torch.Tensor, torch.Tensor | None, int]:
-    """The samples' labels (N,) or (N, C), the label of every frame for ``actions=[...]``
-    (else None), and the frames in all (``start`` observed ones included)."""
-    hp, class_names = module.hparams, module.class_names
-    if not cfg.get("actions"):
-        frames = cfg.get("length") or module.trained_frames or stored["data"]["seq_len"]
-        if frames > cfg.max_length:
-            raise ConfigError(f"length={frames} exceeds max_length={cfg.max_length} frames")
-        return resolve_actions(cfg.action, class_names, hp.multi_label, num), None, frames
-    if cfg.get("action") is not None or cfg.get("length"):
-        raise ConfigError("give actions=[...] or action= and length=, not both")
-    segments = parse_action_sequence(cfg.actions, class_names, module.fps, cfg.max_length - start)
-    per_frame = frame_actions(segments)
-    per_frame = torch.cat([per_frame[:1].expand(start), per_frame])  # observed: the first
-    if hp.multi_label:
-        per_frame = torch.nn.functional.one_hot(per_frame, len(class_names)).float()
-    per_frame = per_frame.expand(num, *per_frame.shape).clone()
-    return per_frame[:, 0], per_frame, per_frame.shape[1]
-
-
-def generated_motions(module: PriorStage, stored: dict, cfg: DictConfig) -> Motions:
-    """``cfg.num_samples`` motions sampled from a prior checkpoint: of one length within
-    its training crops, or past them and for ``actions=[...]`` in sliding windows."""
-    check_settings(cfg.temperature, cfg.top_k, cfg.top_p, cfg.guidance, cfg.precision)
-    num = cfg.num_samples
-    observed = observed_frames(cfg, module.fps)
-    start = 0 if observed is None else observed[0].shape[0]
-    action, frame_action, frames = requested_frames(module, stored, cfg, start, num)
-    if start > frames:
-        raise ConfigError(f"length={frames} is shorter than the {start} observed frames")
-    device = resolve_device(cfg.device)
-    module = module.to(device)
-    if observed is not None:
-        observed = tuple(x.to(device).expand(num, *x.shape) for x in observed)
-    sampling = {k: cfg[k] for k in ("temperature", "top_k", "top_p", "guidance", "precision")}
-    generator = torch.Generator(device=device).manual_seed(cfg.seed)
-    if frame_action is None and frames <= module.window()[0]:
-        lengths = torch.full((num,), frames, device=device)
-        motion = module.sample_motions(
-            action.to(device), lengths, observed=observed, generator=generator, **sampling
-        )
-    else:
-        labels = frame_action
-        if labels is None:  # one action, past the trained length
-            labels = action[:, None].expand(num, frames, *action.shape[1:])
-        motion = module.sample_sequence(
-            labels.to(device),
-            frames,
-            window=cfg.get("window"),
-            context=cfg.get("context"),
-            blend=cfg.blend,
-            switch_context=cfg.get("switch_context"),
-            observed=observed,
-            generator=generator,
-            **sampling,
-        )
-    return Motions(
-        motion.rotmat.cpu(),
-        motion.trans.cpu(),
-        action,
-        motion.length.cpu(),
-        module.fps,
-        module.class_names,
-        frame_action,
+    return observed_clip(
+        torch.from_numpy(rot6d),
+        torch.from_numpy(trans),
+        file_fps,
+        fps,
+        cfg.get("observed_frames"),
+        cfg.observed,
     )
 
 
@@ -146,9 +64,8 @@ def sample(cfg: DictConfig) -> Path:
                 "(sample.py takes a stage=prior checkpoint)"
             )
         with torch.no_grad():
-            return write_motions(
-                generated_motions(module, stored, cfg), cfg.out, cfg.render, cfg.format
-            )
+            motions = generate_motions(module, stored, cfg, observed_frames(cfg, module.fps))
+            return write_motions(motions, cfg.out, cfg.render, cfg.format)
     if cfg.get("observed"):
         raise ConfigError(
             "observed=... continues a motion with a prior: give ckpt=<prior checkpoint>"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import torch
@@ -79,20 +80,28 @@ def read_samples(path: str | Path) -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
-def read_motion(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+def read_motion(
+    path: str | Path | BinaryIO, where: str | None = None
+) -> tuple[np.ndarray, np.ndarray, float | None]:
     """One motion from an npz (no pickle): ``poses`` (T, 72) or (T, 24, 3) SMPL
     axis-angle, or ``rot6d`` (T, 24, 6) or (T, 144); ``trans`` (T, 3) metres, y-up;
     optional ``fps``. Returns rot6d (T, 24, 6), trans (T, 3), fps (None when absent).
-    Bad files raise BadInputError naming the file and the key."""
-    path = Path(path)
+    ``path`` is a file or an open binary stream (an upload); bad input raises
+    BadInputError naming ``where`` (default: the path) and the key."""
+    if isinstance(path, str | Path):
+        path = Path(path)
+    name = where or str(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ValueError("a single .npy array, not an npz of named arrays")
+        with loaded as data:
             arrays = {key: data[key] for key in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise BadInputError(f"{path}: cannot be read as an npz motion ({err})") from err
+        raise BadInputError(f"{name}: cannot be read as an npz motion ({err})") from err
     if "trans" not in arrays or not ({"poses", "rot6d"} & arrays.keys()):
         raise BadInputError(
-            f"{path}: needs 'trans' and 'poses' (axis-angle) or 'rot6d'; it has {sorted(arrays)}"
+            f"{name}: needs 'trans' and 'poses' (axis-angle) or 'rot6d'; it has {sorted(arrays)}"
         )
     trans = np.asarray(arrays["trans"], dtype=np.float32)
     frames = trans.shape[0] if trans.ndim == 2 else -1
@@ -110,13 +119,13 @@ def read_motion(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]
         )
     if trans.ndim != 2 or trans.shape[1] != 3 or frames < 1 or not ok:
         raise BadInputError(
-            f"{path}: '{key}' {arrays[key].shape} and 'trans' {trans.shape} are not one motion of "
+            f"{name}: '{key}' {arrays[key].shape} and 'trans' {trans.shape} are not one motion of "
             f"T >= 1 frames ({key} (T, {'72' if key == 'poses' else '24, 6'}), trans (T, 3); "
             "a samples.npz holds several: save one of them)"
         )
     if not (np.isfinite(rot6d).all() and np.isfinite(trans).all()):
-        raise BadInputError(f"{path}: NaN or inf in '{key}' or 'trans'")
+        raise BadInputError(f"{name}: NaN or inf in '{key}' or 'trans'")
     fps = float(arrays["fps"]) if "fps" in arrays else None
     if fps is not None and not (np.isfinite(fps) and fps > 0):
-        raise BadInputError(f"{path}: 'fps' must be positive, got {fps}")
+        raise BadInputError(f"{name}: 'fps' must be positive, got {fps}")
     return rot6d, trans, fps

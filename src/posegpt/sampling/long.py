@@ -31,6 +31,8 @@ carries the new action).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from posegpt.body.rotations import matrix_to_rot6d, rot6d_to_matrix
@@ -101,6 +103,7 @@ def generate_long(
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     per_step: bool = False,
     switch_context: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
     **sampling,
 ) -> Generated:
     """Motions (B, total frames) in sliding windows (see the module docstring).
@@ -116,7 +119,8 @@ def generate_long(
     generator, use_cache, precision). The returned indices are the windows' grids, each in
     its own window's frame, one after the other. switch_context: the context frames of a
     window that begins at a switch of action (None: ``context``): fewer let the new
-    action take over sooner.
+    action take over sooner. progress: called with (frames made, ``total``) after each
+    window (a server's progress bar).
     """
     if frame_action is not None and frame_action.shape[1] != total:
         raise ConfigError(f"frame_action covers {frame_action.shape[1]} frames, not {total}")
@@ -161,5 +165,7 @@ def generate_long(
             rotmat[:, begin - k : begin], trans[:, begin - k : begin] = faded
         rotmat = torch.cat([rotmat, out.rotmat[:, c:]], 1)
         trans = torch.cat([trans, out.trans[:, c:]], 1)
+        if progress is not None:
+            progress(end, total)
     length = torch.full((b,), total, device=device)
     return Generated(rotmat, trans, length, torch.cat(grids, 1))

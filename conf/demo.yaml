@@ -1,0 +1,37 @@
+# Primary config of `python demo.py` (make demo): a local page to pick actions, generate,
+# watch the motion in 3D and download it.
+#   python demo.py                                   the newest `make quickstart` run's prior
+#   python demo.py run=logs/train/quickstart/<run>   a stage=pipeline run (its prior/)
+#   python demo.py ckpt=<prior ckpt> demo.port=8000
+defaults:
+  - _self_
+  - hydra: default
+  - paths: default
+  # The rigs a BVH upload may have (tried in turn; conf/data/rig/).
+  - data/rig@demo.rigs.smpl: smpl
+  - data/rig@demo.rigs.bandai_namco: bandai_namco
+  - optional local: default
+
+task_name: demo
+run_name: demo
+ckpt: null
+run: null
+# auto (cuda when available) | cpu | cuda
+device: auto
+demo:
+  # 127.0.0.1: this machine only; 0.0.0.0 serves the network (no authentication).
+  host: 127.0.0.1
+  # 0: any free port (the address is printed).
+  port: 7860
+  # What one request may ask for: frames in all (a minute at 20 fps), samples, actions.
+  max_frames: 1200
+  max_samples: 8
+  max_actions: 16
+  # Uploads of observed motion (npz or BVH): bytes sent, and an npz's unpacked size.
+  max_upload_mb: 8
+  max_unpacked_mb: 64
+  # Requests waiting beyond the one generating; more are refused as busy.
+  queue_size: 4
+  # Finished requests kept for their downloads, and uploads kept for requests.
+  keep_results: 8
+  keep_uploads: 8

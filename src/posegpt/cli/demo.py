@@ -1,0 +1,59 @@
+"""The body of ``python demo.py``: serve the demo page over a trained prior and its VQ."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+
+from posegpt.data.retarget import Rig
+from posegpt.demo.checkpoints import demo_checkpoint
+from posegpt.demo.requests import Limits
+from posegpt.demo.server import Demo, Settings, create_app, serve
+from posegpt.errors import CheckpointError, ConfigError, report_user_errors
+from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.prior import PriorStage
+from posegpt.utils.config import to_primitive
+from posegpt.utils.device import resolve_device
+
+log = logging.getLogger(__name__)
+
+
+def demo_settings(cfg: DictConfig) -> Settings:
+    """The server's settings from ``cfg.demo`` (limits checked, rigs read)."""
+    d = cfg.demo
+    for key in ("queue_size", "keep_results", "keep_uploads"):
+        if isinstance(d[key], bool) or not isinstance(d[key], int) or d[key] < 1:
+            raise ConfigError(f"demo.{key} must be a positive whole number, got {d[key]!r}")
+    limits = Limits(
+        max_frames=d.max_frames,
+        max_samples=d.max_samples,
+        max_actions=d.max_actions,
+        max_upload_bytes=int(d.max_upload_mb * 2**20),
+        max_unpacked_bytes=int(d.max_unpacked_mb * 2**20),
+    )
+    rigs = {name: Rig.from_config(rig) for name, rig in to_primitive(d.rigs).items()}
+    return Settings(limits, d.queue_size, d.keep_results, d.keep_uploads, rigs, cfg.device)
+
+
+@report_user_errors
+def demo(cfg: DictConfig) -> None:
+    """Load the prior (``ckpt``, ``run`` or the newest quickstart run) and serve the page
+    on ``demo.host``:``demo.port`` until interrupted."""
+    settings = demo_settings(cfg)
+    ckpt = demo_checkpoint(cfg.get("ckpt"), cfg.get("run"), cfg.paths.log_dir)
+    module, stored = load_stage(str(ckpt))
+    if not isinstance(module, PriorStage):
+        raise CheckpointError(
+            f"{ckpt}: a {type(module).__name__} checkpoint; the demo serves a stage=prior one"
+        )
+    torch.set_grad_enabled(False)
+    module = module.to(resolve_device(cfg.device))
+    log.info("demo: serving the prior %s", ckpt)
+    server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs")
+    try:
+        serve(create_app(server), cfg.demo.host, cfg.demo.port)
+    finally:
+        server.close()

@@ -1,0 +1,132 @@
+"""The demo's generate requests: a JSON body checked against the model and the limits,
+turned into the request mapping of :func:`posegpt.stages.generation.generate_motions`.
+
+A body: ``{"actions": [{"action": "walk", "seconds": 2}, ...], "seed": 0,
+"num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
+"observed": <upload id or null>, "observed_frames": <frames or null>}``. One entry is
+one action for its duration; several make a sequence, one continuous motion whose
+conditioning switches at each boundary. With an upload, the motion continues its first
+``observed_frames`` frames and the durations count after them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from posegpt.errors import BadInputError, ConfigError
+
+
+class RequestError(BadInputError):
+    """A request the demo refuses; its message is shown on the page as it is."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one request may ask for: frames in all (observed ones included), samples,
+    actions in a sequence, and upload bytes (packed, and unpacked for an npz)."""
+
+    max_frames: int = 1200
+    max_samples: int = 8
+    max_actions: int = 16
+    max_upload_bytes: int = 8 * 2**20
+    max_unpacked_bytes: int = 64 * 2**20
+
+    def __post_init__(self) -> None:
+        for key, value in vars(self).items():
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"demo.{key} must be a positive whole number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Model:
+    """What the loaded prior can do: its actions, frame rate, and classifier-free guidance."""
+
+    class_names: list[str]
+    fps: float
+    guidance: bool
+
+
+def _number(body: dict, key: str, default: float | None, low: float, high: float) -> Any:
+    value = body.get(key, default)
+    if value is None and default is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise RequestError(f"{key} must be a number, got {value!r}")
+    if not low <= value <= high:
+        raise RequestError(f"{key} must be between {low:g} and {high:g}, got {value:g}")
+    return value
+
+
+def _whole(body: dict, key: str, default: int | None, low: int, high: int) -> int | None:
+    value = _number(body, key, default, low, high)
+    if value is not None and value != int(value):
+        raise RequestError(f"{key} must be a whole number, got {value!r}")
+    return None if value is None else int(value)
+
+
+def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int]]:
+    """(class id, frames) of every requested action."""
+    items = body.get("actions")
+    if not isinstance(items, list) or not items:
+        raise RequestError("actions must be a list of {action, seconds}; it is empty or missing")
+    if len(items) > limits.max_actions:
+        raise RequestError(f"{len(items)} actions: at most {limits.max_actions} in a sequence")
+    segments = []
+    for i, item in enumerate(items, 1):
+        if not isinstance(item, dict):
+            raise RequestError(f"action {i}: expected {{action, seconds}}, got {item!r}")
+        name = item.get("action")
+        if name not in model.class_names:
+            raise RequestError(
+                f"action {i}: unknown action {str(name)[:60]!r}; actions: {', '.join(model.class_names)}"
+            )
+        seconds = _number(item, "seconds", None, 0, 1e6)
+        if seconds is None:
+            raise RequestError(f"action {i} ({name}): seconds is missing")
+        frames = round(seconds * model.fps)
+        if frames < 1:
+            raise RequestError(f"action {i} ({name}): {seconds:g} s is under one frame")
+        segments.append((model.class_names.index(name), frames))
+    return segments
+
+
+def parse_request(
+    body: Any, model: Model, limits: Limits, observed_frames: int | None
+) -> dict[str, Any]:
+    """The generation request of a JSON body (see the module docstring), refused with a
+    RequestError naming the key. ``observed_frames``: the frames of the upload the body
+    names (None without one), whose count is checked here."""
+    if not isinstance(body, dict):
+        raise RequestError("the request must be a JSON object")
+    segments = _segments(body, model, limits)
+    start = 0
+    if observed_frames is not None:
+        start = _whole(body, "observed_frames", observed_frames, 1, observed_frames)
+    total = start + sum(frames for _, frames in segments)
+    if total > limits.max_frames:
+        raise RequestError(
+            f"{total} frames in all ({total / model.fps:.1f} s at {model.fps:g} fps) exceed "
+            f"the limit of {limits.max_frames} ({limits.max_frames / model.fps:.0f} s)"
+        )
+    guidance = _number(body, "guidance", 1.0, 0, 20)
+    if guidance != 1 and not model.guidance:
+        raise RequestError("guidance: this prior was trained without cond_dropout; keep it at 1")
+    request = {
+        "num_samples": _whole(body, "num_samples", 1, 1, limits.max_samples),
+        "seed": _whole(body, "seed", 0, 0, 2**31 - 1),
+        "temperature": _number(body, "temperature", 1.0, 0.01, 10),
+        "top_k": _whole(body, "top_k", None, 1, 1 << 20),
+        "top_p": _number(body, "top_p", None, 1e-6, 1),
+        "guidance": guidance,
+        "precision": "32",
+        "max_length": limits.max_frames,
+        "blend": 8,
+        "observed_frames": start or None,
+    }
+    if len(segments) == 1:
+        request.update(action=segments[0][0], length=total, actions=None)
+    else:
+        request.update(action=None, length=None, actions=[f"{a}:{f}" for a, f in segments])
+    return request

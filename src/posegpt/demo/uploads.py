@@ -1,0 +1,109 @@
+"""Observed motion uploaded to the demo: an npz (as ``sample.py`` writes one motion, or
+any ``poses``/``rot6d`` + ``trans`` file) or a BVH of a supported rig, parsed from memory.
+
+Nothing of an upload reaches a path: its bytes are read in memory, its kind is told by
+its content (a zip archive or BVH text), never its name, and an npz is opened without
+pickle after its members' unpacked sizes are checked (a small zip can unpack to GBs).
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from posegpt.body.rotations import axis_angle_to_rot6d
+from posegpt.body.skeleton import NUM_JOINTS
+from posegpt.data.bvh import parse_bvh
+from posegpt.data.bvh_library import source_fps
+from posegpt.data.retarget import Rig, retarget
+from posegpt.demo.requests import RequestError
+from posegpt.errors import BadInputError
+from posegpt.export.npz import read_motion
+
+
+@dataclass(frozen=True)
+class Upload:
+    """One uploaded motion: rot6d (T, 24, 6), trans (T, 3), its frame rate (None: the
+    model's), and what it was (``npz`` or ``bvh (<rig>)``)."""
+
+    rot6d: torch.Tensor
+    trans: torch.Tensor
+    fps: float | None
+    kind: str
+
+    @property
+    def frames(self) -> int:
+        """Frames in the upload, at its own frame rate."""
+        return int(self.rot6d.shape[0])
+
+
+def _npz(data: bytes, max_unpacked: int) -> Upload:
+    try:
+        members = zipfile.ZipFile(io.BytesIO(data)).infolist()
+    except zipfile.BadZipFile as err:
+        raise RequestError(f"upload: not a readable npz ({err})") from None
+    unpacked = sum(m.file_size for m in members)
+    if unpacked > max_unpacked:
+        raise RequestError(
+            f"upload: the npz unpacks to {unpacked / 2**20:.0f} MiB, over the limit of "
+            f"{max_unpacked / 2**20:.0f} MiB"
+        )
+    try:
+        rot6d, trans, fps = read_motion(io.BytesIO(data), where="upload")
+    except (TypeError, ValueError) as err:  # read_motion's own errors are ValueErrors too
+        message = str(err) if isinstance(err, BadInputError) else f"upload: {err}"
+        raise RequestError(message) from None
+    return Upload(torch.from_numpy(rot6d), torch.from_numpy(trans), fps, "npz")
+
+
+def _bvh(text: str, rigs: Mapping[str, Rig]) -> Upload:
+    motion = parse_bvh(text, path="upload")
+    problems = []
+    for name, rig in rigs.items():
+        try:
+            rig.check(motion)
+        except BadInputError as err:
+            problems.append(f"{name}: {err}")
+            continue
+        poses, trans = retarget(motion, rig)
+        if not (np.isfinite(poses).all() and np.isfinite(trans).all()):
+            raise RequestError("upload: NaN or inf in the retargeted BVH motion")
+        aa = torch.from_numpy(poses).view(-1, NUM_JOINTS, 3)
+        return Upload(
+            axis_angle_to_rot6d(aa),
+            torch.from_numpy(trans),
+            source_fps(motion.frame_time),
+            f"bvh ({name})",
+        )
+    raise RequestError(
+        f"upload: the BVH's joints match no supported rig ({', '.join(rigs)}): "
+        + "; ".join(problems)
+    )
+
+
+def parse_upload(data: bytes, rigs: Mapping[str, Rig], max_unpacked: int) -> Upload:
+    """The motion of an upload's bytes (see the module docstring); anything else is
+    refused with a RequestError saying what was expected."""
+    if not data:
+        raise RequestError("upload: the file is empty")
+    if data[:4] == b"PK\x03\x04":
+        return _npz(data, max_unpacked)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = ""
+    if text.lstrip("\ufeff \t\r\n").startswith("HIERARCHY"):
+        try:
+            return _bvh(text, rigs)
+        except RequestError:
+            raise
+        except BadInputError as err:
+            raise RequestError(str(err)) from None
+    raise RequestError(
+        "upload: not a motion file (expected an npz with poses or rot6d and trans, or a BVH file)"
+    )

@@ -1,0 +1,148 @@
+"""python demo.py over HTTP: generation, downloads, refusals, a burst of 20 requests, and
+the entry point's own errors."""
+
+from __future__ import annotations
+
+import gc
+import io
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from posegpt.data.bvh import parse_bvh
+from tests.demo_server import ROOT, Server
+
+REQUEST = {"actions": [{"action": "walk", "seconds": 2}], "num_samples": 2, "seed": 3}
+
+
+def generate(server: Server, body: dict) -> dict:
+    status, job = server.request("/api/generate", body)
+    assert status == 202, job
+    job = server.wait(job["id"])
+    assert job["state"] == "done", job
+    return job
+
+
+def test_info_names_the_actions_and_limits(demo: Server):
+    status, info = demo.request("/api/info")
+    assert status == 200
+    assert "walk" in info["actions"] and info["fps"] == 20
+    assert info["limits"]["max_frames"] == 400 and info["limits"]["max_samples"] == 4
+    assert info["rigs"] == ["smpl", "bandai_namco"]
+
+
+def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
+    body = {
+        "actions": [{"action": "walk", "seconds": 1.5}, {"action": "jump", "seconds": 2.5}],
+        "num_samples": 2,
+        "seed": 1,
+    }
+    job = generate(demo, body)
+    _, motion = demo.request(f"/api/jobs/{job['id']}/motion")
+    assert [s["frames"] for s in motion["samples"]] == [80, 80]
+    sample = motion["samples"][0]
+    assert len(sample["joints"]) == 80 * 24 * 3
+    per_frame = [sample["labels"][i] for i in sample["frame_label"]]
+    assert per_frame == ["walk"] * 30 + ["jump"] * 50
+    bvh = parse_bvh(demo.download(f"/api/jobs/{job['id']}/samples/1.bvh").decode())
+    assert bvh.num_frames == 80 and bvh.fps == pytest.approx(20)
+    with np.load(io.BytesIO(demo.download(f"/api/jobs/{job['id']}/samples.npz"))) as npz:
+        assert npz["joints"].shape == (2, 80, 24, 3)
+        assert npz["frame_action"].shape == (2, 80)
+    gif = demo.download(f"/api/jobs/{job['id']}/samples/0.gif")
+    assert gif[:6] in (b"GIF87a", b"GIF89a")
+
+
+def test_a_motion_continues_an_uploaded_npz(demo: Server, tmp_path):
+    first = generate(demo, REQUEST)
+    with np.load(io.BytesIO(demo.download(f"/api/jobs/{first['id']}/samples.npz"))) as npz:
+        buffer = io.BytesIO()
+        np.savez(buffer, poses=npz["poses"][0], trans=npz["trans"][0], fps=npz["fps"])
+        observed = npz["joints"][0, :10]
+    status, upload = demo.request("/api/upload", buffer.getvalue())
+    assert status == 200, upload
+    assert upload["frames"] == 40 and upload["kind"] == "npz"
+    body = {**REQUEST, "observed": upload["id"], "observed_frames": 10, "num_samples": 1}
+    job = generate(demo, body)
+    _, motion = demo.request(f"/api/jobs/{job['id']}/motion")
+    joints = np.array(motion["samples"][0]["joints"]).reshape(-1, 24, 3)
+    assert joints.shape[0] == 10 + 40
+    np.testing.assert_allclose(joints[:10], observed, atol=2e-3)
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ({"actions": [{"action": "fly", "seconds": 2}]}, "unknown action 'fly'"),
+        ({"actions": [{"action": "walk", "seconds": 30}]}, "exceed the limit of 400"),
+        ({"actions": [{"action": "walk", "seconds": 0}]}, "under one frame"),
+        ({"actions": [{"action": "walk", "seconds": -1}]}, "seconds must be between"),
+        ({"actions": []}, "actions must be a list"),
+        ({**REQUEST, "num_samples": 50}, "num_samples must be between 1 and 4"),
+        ({**REQUEST, "temperature": "hot"}, "temperature must be a number"),
+        ({**REQUEST, "top_p": 2}, "top_p must be between"),
+        ({**REQUEST, "observed": "0" * 32}, "no such upload"),
+        ([1, 2], "a JSON object"),
+    ],
+)
+def test_bad_requests_are_refused_naming_the_problem(demo: Server, body, message):
+    status, answer = demo.request("/api/generate", body)
+    assert status == 400
+    assert message in answer["error"]
+
+
+def test_bad_uploads_and_unknown_paths_are_refused(demo: Server):
+    status, answer = demo.request("/api/upload", b"just some text")
+    assert status == 400 and "not a motion file" in answer["error"]
+    status, answer = demo.request("/api/upload", b"\0" * (9 * 2**20))
+    assert status == 413 and "over the limit" in answer["error"]
+    status, answer = demo.request("/api/generate", b"{not json")
+    assert status == 400 and "not JSON" in answer["error"]
+    for path in ("/api/jobs/../../etc/passwd", "/api/jobs/" + "f" * 32, "/static/../demo.py"):
+        status, _ = demo.request(path)
+        assert status == 404
+    job = generate(demo, REQUEST)
+    status, answer = demo.request(f"/api/jobs/{job['id']}/samples/7.bvh")
+    assert status == 404 and "this job has 2" in answer["error"]
+    status, answer = demo.request(f"/api/jobs/{job['id']}/samples/0.exe")
+    assert status == 404
+    assert demo.request("/api/info")[0] == 200  # still serving
+
+
+def test_a_burst_of_20_requests_is_answered_or_refused_and_memory_returns(demo: Server):
+    generate(demo, REQUEST)  # warm: the allocator's pools and the first-call costs
+    gc.collect()
+    before = demo.rss_bytes()
+    with ThreadPoolExecutor(20) as pool:
+        answers = list(pool.map(lambda _: demo.request("/api/generate", REQUEST), range(20)))
+    accepted = [job for status, job in answers if status == 202]
+    refused = [job for status, job in answers if status != 202]
+    assert accepted, answers
+    assert refused, "a queue of 2 refused none of 20 simultaneous requests"
+    for job in refused:
+        assert "busy" in job["error"]
+    assert {status for status, _ in answers} <= {202, 503}
+    for job in accepted:
+        assert demo.wait(job["id"])["state"] == "done"
+    time.sleep(0.5)
+    after = demo.rss_bytes()
+    assert after <= 1.1 * before, f"RSS {before / 2**20:.0f} -> {after / 2**20:.0f} MiB"
+    assert demo.process.poll() is None
+    generate(demo, REQUEST)
+
+
+def test_demo_without_a_trained_prior_says_to_run_quickstart(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "demo.py", f"paths.log_dir={tmp_path}", f"hydra.run.dir={tmp_path}/run"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "make quickstart" in lines[0], result.stderr

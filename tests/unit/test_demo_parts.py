@@ -1,0 +1,231 @@
+"""The demo's parts without a server: request checks, upload parsing, the job queue and
+which checkpoint it serves."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import threading
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from posegpt.body.rotations import axis_angle_to_matrix
+from posegpt.data.retarget import Rig
+from posegpt.demo.checkpoints import demo_checkpoint
+from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.requests import Limits, Model, RequestError, parse_request
+from posegpt.demo.uploads import parse_upload
+from posegpt.errors import BadInputError, CheckpointError, ConfigError
+from posegpt.export.bvh import write_bvh
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+MODEL = Model(["walk", "jump", "wave"], 20.0, guidance=False)
+LIMITS = Limits(max_frames=200, max_samples=4, max_actions=3)
+RIGS = {
+    name: Rig.from_file(CONF / "data" / "rig" / f"{name}.yaml") for name in ("smpl", "bandai_namco")
+}
+
+
+def body(*actions: tuple[str, float], **extra) -> dict:
+    return {"actions": [{"action": a, "seconds": s} for a, s in actions], **extra}
+
+
+def test_one_action_is_an_action_and_a_length():
+    request = parse_request(body(("jump", 2.5), num_samples=3, seed=7), MODEL, LIMITS, None)
+    assert request["action"] == 1 and request["length"] == 50 and request["actions"] is None
+    assert request["num_samples"] == 3 and request["seed"] == 7
+    assert request["temperature"] == 1.0 and request["top_k"] is None
+
+
+def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():
+    request = parse_request(
+        body(("walk", 1), ("wave", 0.5), observed_frames=12), MODEL, LIMITS, observed_frames=30
+    )
+    assert request["actions"] == ["0:20", "2:10"] and request["action"] is None
+    assert request["observed_frames"] == 12
+    one = parse_request(body(("walk", 1)), MODEL, LIMITS, observed_frames=30)
+    assert one["length"] == 30 + 20 and one["observed_frames"] == 30
+
+
+@pytest.mark.parametrize(
+    ("payload", "message"),
+    [
+        (body(("run", 1)), "action 1: unknown action 'run'; actions: walk, jump, wave"),
+        (
+            body(("walk", 6), ("jump", 5)),
+            "220 frames in all (11.0 s at 20 fps) exceed the limit of 200",
+        ),
+        (body(("walk", 0.01)), "under one frame"),
+        (body(("walk", -2)), "seconds must be between"),
+        (body(("walk", float("nan"))), "seconds must be a number"),
+        ({"actions": [{"action": "walk"}]}, "seconds is missing"),
+        (body(*[("walk", 1)] * 4), "at most 3 in a sequence"),
+        ({"actions": "walk:2"}, "actions must be a list"),
+        ({"actions": ["walk"]}, "expected {action, seconds}"),
+        (body(("walk", 1), num_samples=5), "num_samples must be between 1 and 4"),
+        (body(("walk", 1), num_samples=1.5), "num_samples must be a whole number"),
+        (body(("walk", 1), num_samples=True), "num_samples must be a number"),
+        (body(("walk", 1), top_k=0), "top_k must be between"),
+        (body(("walk", 1), guidance=3), "trained without cond_dropout"),
+        ("walk", "a JSON object"),
+    ],
+)
+def test_bad_requests_name_the_problem(payload, message):
+    with pytest.raises(RequestError) as refused:
+        parse_request(payload, MODEL, LIMITS, None)
+    assert message in str(refused.value)
+
+
+def test_observed_frames_must_fit_the_upload():
+    with pytest.raises(RequestError, match="observed_frames must be between 1 and 30"):
+        parse_request(body(("walk", 1), observed_frames=31), MODEL, LIMITS, 30)
+
+
+def test_limits_refuse_bad_config_values():
+    with pytest.raises(ConfigError, match="demo.max_frames must be a positive whole number"):
+        Limits(max_frames=0)
+
+
+def npz_bytes(**arrays) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def motion_npz(frames: int = 30, **extra) -> bytes:
+    rng = np.random.default_rng(0)
+    return npz_bytes(poses=rng.normal(0, 0.2, (frames, 72)), trans=np.zeros((frames, 3)), **extra)
+
+
+def test_an_npz_upload_reads_poses_and_fps():
+    upload = parse_upload(motion_npz(30, fps=np.float32(30)), RIGS, 2**24)
+    assert upload.kind == "npz" and upload.frames == 30 and upload.fps == 30
+    assert upload.rot6d.shape == (30, 24, 6) and upload.trans.shape == (30, 3)
+
+
+def test_a_bvh_upload_of_the_smpl_rig_is_retargeted(tmp_path):
+    aa = torch.zeros(25, 24, 3)
+    aa[:, 18, 2] = torch.linspace(0, 1.2, 25)  # the left elbow bends
+    trans = torch.zeros(25, 3)
+    trans[:, 2] = torch.linspace(0, 1, 25)
+    path = write_bvh(tmp_path / "m.bvh", axis_angle_to_matrix(aa), trans, fps=25)
+    upload = parse_upload(path.read_bytes(), RIGS, 2**24)
+    assert upload.kind == "bvh (smpl)" and upload.frames == 25 and upload.fps == pytest.approx(25)
+    travelled = upload.trans[-1] - upload.trans[0]
+    assert travelled[2] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_a_real_bandai_namco_bvh_upload_is_retargeted(shared_data):
+    path = sorted((shared_data / "bandai_namco_2").rglob("*.bvh"))[0]
+    upload = parse_upload(path.read_bytes(), RIGS, 2**24)
+    assert upload.kind == "bvh (bandai_namco)" and upload.frames > 10
+    assert torch.isfinite(upload.rot6d).all()
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"", "the file is empty"),
+        (b"plain text, not motion", "not a motion file"),
+        (b"\x89PNG\r\n\x1a\n" + bytes(64), "not a motion file"),
+        (b"PK\x03\x04 broken zip", "not a readable npz"),
+        (motion_npz(10)[:-40], "not a readable npz|cannot be read"),
+        (b"HIERARCHY\nROOT Hips\n{\n", "upload"),
+    ],
+)
+def test_bad_uploads_are_refused(data, message):
+    with pytest.raises(RequestError, match=message):
+        parse_upload(data, RIGS, 2**24)
+
+
+def test_npz_uploads_are_checked_without_pickle_or_unpacking_bombs():
+    pickled = npz_bytes(poses=np.array([{"a": 1}], dtype=object), trans=np.zeros((1, 3)))
+    with pytest.raises(RequestError, match="allow_pickle=False"):
+        parse_upload(pickled, RIGS, 2**24)
+    bomb = io.BytesIO()
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("poses.npy", bytes(40 * 2**20))
+    assert len(bomb.getvalue()) < 2**20
+    with pytest.raises(RequestError, match="unpacks to 40 MiB, over the limit of 16 MiB"):
+        parse_upload(bomb.getvalue(), RIGS, 2**24)
+    with pytest.raises(RequestError, match="needs 'trans'"):
+        parse_upload(npz_bytes(rot=np.zeros(3)), RIGS, 2**24)
+    with pytest.raises(RequestError, match="NaN or inf"):
+        parse_upload(npz_bytes(poses=np.full((2, 72), np.nan), trans=np.zeros((2, 3))), RIGS, 2**24)
+
+
+def test_a_bvh_of_an_unknown_rig_names_the_rigs_tried():
+    text = "HIERARCHY\nROOT Root\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n"
+    text += " End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n"
+    with pytest.raises(RequestError, match=r"match no supported rig \(smpl, bandai_namco\)"):
+        parse_upload(text.encode(), RIGS, 2**24)
+
+
+def test_the_queue_runs_jobs_refuses_when_full_and_keeps_the_newest(tmp_path):
+    gate = threading.Event()
+
+    def run(job):
+        gate.wait(10)
+        if job.request["n"] == 2:
+            raise BadInputError("a refused request")
+        if job.request["n"] == 3:
+            raise RuntimeError("a bug")
+        job.folder.mkdir(parents=True)
+        return job.request["n"]
+
+    jobs = JobQueue(run, tmp_path, size=2, keep=2)
+    first = jobs.submit({"n": 1})
+    while first.state != "running":
+        time.sleep(0.01)
+    queued = [jobs.submit({"n": n}) for n in (2, 3)]
+    assert [jobs.position(j) for j in queued] == [0, 1]
+    with pytest.raises(Busy, match="busy: 2 requests are already waiting"):
+        jobs.submit({"n": 4})
+    gate.set()
+    while queued[-1].state not in ("done", "failed"):
+        time.sleep(0.01)
+    assert first.result == 1 and first.state == "done"
+    assert queued[0].error == "a refused request"
+    assert queued[1].error == "internal error: RuntimeError: a bug"
+    assert jobs.get(first.id) is None and not first.folder.exists()  # dropped: keep=2
+    later = jobs.submit({"n": 5})
+    while later.state != "done":
+        time.sleep(0.01)
+    assert later.result == 5  # the worker survived the bug
+    jobs.close()
+
+
+def fake_run(folder: Path, stage: str = "prior", age: float = 0.0) -> Path:
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "config.yaml").write_text(json.dumps({"stage": {"name": stage}}))
+    ckpt = folder / "checkpoints" / "last.ckpt"
+    ckpt.write_bytes(b"")
+    stamp = time.time() - age
+    os.utime(ckpt, (stamp, stamp))
+    return ckpt
+
+
+def test_the_demo_serves_ckpt_run_or_the_newest_quickstart_prior(tmp_path):
+    logs = tmp_path / "logs"
+    with pytest.raises(ConfigError, match="run `make quickstart` first"):
+        demo_checkpoint(None, None, logs)
+    quickstart = logs / "train" / "quickstart"
+    old = fake_run(quickstart / "2026-01-01" / "prior", age=100)
+    new = fake_run(quickstart / "2026-01-02" / "prior", age=10)
+    fake_run(quickstart / "2026-01-02" / "vq", stage="vq")
+    assert demo_checkpoint(None, None, logs) == new
+    assert demo_checkpoint(None, str(quickstart / "2026-01-01"), logs) == old
+    assert demo_checkpoint(None, str(quickstart / "2026-01-01" / "prior"), logs) == old
+    assert demo_checkpoint(str(new), None, logs) == new
+    with pytest.raises(CheckpointError, match="no such file"):
+        demo_checkpoint(str(tmp_path / "none.ckpt"), None, logs)
+    with pytest.raises(ConfigError, match="not both"):
+        demo_checkpoint(str(new), str(quickstart), logs)
+    with pytest.raises(CheckpointError, match="no prior checkpoint"):
+        demo_checkpoint(None, str(tmp_path), logs)
