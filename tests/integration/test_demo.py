@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import gc
 import io
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -14,7 +12,7 @@ import numpy as np
 import pytest
 
 from posegpt.data.bvh import parse_bvh
-from tests.demo_server import ROOT, Server
+from tests.demo_server import Server
 
 REQUEST = {"actions": [{"action": "walk", "seconds": 2}], "num_samples": 2, "seed": 3}
 
@@ -37,22 +35,22 @@ def test_info_names_the_actions_and_limits(demo: Server):
 
 def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
     body = {
-        "actions": [{"action": "walk", "seconds": 1.5}, {"action": "jump", "seconds": 2.5}],
+        "actions": [{"action": "walk", "seconds": 0.75}, {"action": "jump", "seconds": 1.25}],
         "num_samples": 2,
         "seed": 1,
     }
     job = generate(demo, body)
     _, motion = demo.request(f"/api/jobs/{job['id']}/motion")
-    assert [s["frames"] for s in motion["samples"]] == [80, 80]
+    assert [s["frames"] for s in motion["samples"]] == [40, 40]
     sample = motion["samples"][0]
-    assert len(sample["joints"]) == 80 * 24 * 3
+    assert len(sample["joints"]) == 40 * 24 * 3
     per_frame = [sample["labels"][i] for i in sample["frame_label"]]
-    assert per_frame == ["walk"] * 30 + ["jump"] * 50
+    assert per_frame == ["walk"] * 15 + ["jump"] * 25
     bvh = parse_bvh(demo.download(f"/api/jobs/{job['id']}/samples/1.bvh").decode())
-    assert bvh.num_frames == 80 and bvh.fps == pytest.approx(20)
+    assert bvh.num_frames == 40 and bvh.fps == pytest.approx(20)
     with np.load(io.BytesIO(demo.download(f"/api/jobs/{job['id']}/samples.npz"))) as npz:
-        assert npz["joints"].shape == (2, 80, 24, 3)
-        assert npz["frame_action"].shape == (2, 80)
+        assert npz["joints"].shape == (2, 40, 24, 3)
+        assert npz["frame_action"].shape == (2, 40)
     gif = demo.download(f"/api/jobs/{job['id']}/samples/0.gif")
     assert gif[:6] in (b"GIF87a", b"GIF89a")
 
@@ -135,14 +133,12 @@ def test_a_burst_of_20_requests_is_answered_or_refused_and_memory_returns(demo: 
     generate(demo, REQUEST)
 
 
-def test_demo_without_a_trained_prior_says_to_run_quickstart(tmp_path):
-    result = subprocess.run(
-        [sys.executable, "demo.py", f"paths.log_dir={tmp_path}", f"hydra.run.dir={tmp_path}/run"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "make quickstart" in lines[0], result.stderr
+def test_demo_without_a_trained_prior_says_to_run_quickstart(compose_cfg, tmp_path, capsys):
+    from posegpt.cli.demo import demo
+
+    cfg = compose_cfg("demo", [f"paths.log_dir={tmp_path / 'logs'}"])
+    with pytest.raises(SystemExit) as exit_status:
+        demo(cfg)
+    assert exit_status.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "run `make quickstart` first" in lines[0], lines
