@@ -34,16 +34,22 @@ class Server:
         return int(re.search(r"VmRSS:\s+(\d+) kB", status).group(1)) * 1024
 
     def request(
-        self, path: str, body: bytes | dict | list | None = None, timeout: float = 60
+        self,
+        path: str,
+        body: bytes | dict | list | None = None,
+        timeout: float = 60,
+        headers: dict[str, str] | None = None,
     ) -> tuple[int, dict]:
         """(status, JSON body) of a GET, or a POST of ``body`` (bytes as they are, anything
-        else as JSON)."""
+        else as JSON); posts to /api/generate are sent as application/json."""
         raw = body is None or isinstance(body, bytes)
         data = body if raw else json.dumps(body).encode()
         method = "GET" if data is None else "POST"
         req = urllib.request.Request(self.url + path, data=data, method=method)
-        if not raw:
+        if not raw or path == "/api/generate":
             req.add_header("Content-Type", "application/json")
+        for key, value in (headers or {}).items():
+            req.add_header(key, value)
         try:
             with urllib.request.urlopen(req, timeout=timeout) as response:
                 return response.status, json.loads(response.read() or b"{}")

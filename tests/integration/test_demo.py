@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import io
+import json
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -46,12 +47,12 @@ def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
     assert len(sample["joints"]) == 40 * 24 * 3
     per_frame = [sample["labels"][i] for i in sample["frame_label"]]
     assert per_frame == ["walk"] * 15 + ["jump"] * 25
-    bvh = parse_bvh(demo.download(f"/api/jobs/{job['id']}/samples/1.bvh").decode())
+    bvh = parse_bvh(demo.download(f"/api/jobs/{job['id']}/1.bvh").decode())
     assert bvh.num_frames == 40 and bvh.fps == pytest.approx(20)
     with np.load(io.BytesIO(demo.download(f"/api/jobs/{job['id']}/samples.npz"))) as npz:
         assert npz["joints"].shape == (2, 40, 24, 3)
         assert npz["frame_action"].shape == (2, 40)
-    gif = demo.download(f"/api/jobs/{job['id']}/samples/0.gif")
+    gif = demo.download(f"/api/jobs/{job['id']}/0.gif")
     assert gif[:6] in (b"GIF87a", b"GIF89a")
 
 
@@ -97,18 +98,52 @@ def test_bad_uploads_and_unknown_paths_are_refused(demo: Server):
     status, answer = demo.request("/api/upload", b"just some text")
     assert status == 400 and "not a motion file" in answer["error"]
     status, answer = demo.request("/api/upload", b"\0" * (9 * 2**20))
-    assert status == 413 and "over the limit" in answer["error"]
-    status, answer = demo.request("/api/generate", b"{not json")
-    assert status == 400 and "not JSON" in answer["error"]
+    assert status == 413 and "upload: over the limit of 8 MiB" in answer["error"]
+    for bad in (b"{not json", b"[" * 100000 + b"]" * 100000, b'{"seed": ' + b"9" * 5000 + b"}"):
+        status, answer = demo.request("/api/generate", bad)
+        assert status == 400 and "not JSON" in answer["error"]
+    status, answer = demo.request("/api/generate", {**REQUEST, "seed": 10**400})
+    assert status == 400 and "seed must be between 0 and" in answer["error"]
+    huge_fps = io.BytesIO()
+    np.savez(huge_fps, poses=np.zeros((2, 72)), trans=np.zeros((2, 3)), fps=1e-4)
+    status, answer = demo.request("/api/upload", huge_fps.getvalue())
+    assert status == 400 and "'fps' must be between 1 and 1000" in answer["error"]
     for path in ("/api/jobs/../../etc/passwd", "/api/jobs/" + "f" * 32, "/static/../demo.py"):
         status, _ = demo.request(path)
         assert status == 404
     job = generate(demo, REQUEST)
-    status, answer = demo.request(f"/api/jobs/{job['id']}/samples/7.bvh")
+    status, answer = demo.request(f"/api/jobs/{job['id']}/7.bvh")
     assert status == 404 and "this job has 2" in answer["error"]
-    status, answer = demo.request(f"/api/jobs/{job['id']}/samples/0.exe")
-    assert status == 404
+    for name in ("0.exe", "abc.bvh", "..%2F..%2Fdemo.py", "-1.bvh"):
+        status, answer = demo.request(f"/api/jobs/{job['id']}/{name}")
+        assert status == 404 and "error" in answer
     assert demo.request("/api/info")[0] == 200  # still serving
+
+
+def test_other_sites_and_host_names_are_refused(demo: Server):
+    port = demo.url.rsplit(":", 1)[1]
+    evil = {"Origin": "http://evil.example"}
+    status, answer = demo.request("/api/generate", REQUEST, headers=evil)
+    assert status == 403 and "another site" in answer["error"]
+    status, answer = demo.request("/api/info", headers={"Host": f"evil.example:{port}"})
+    assert status == 403 and "loopback" in answer["error"]
+    status, _ = demo.request("/api/generate", REQUEST, headers={"Origin": demo.url})
+    assert status == 202
+    plain = {"Content-Type": "text/plain"}
+    status, answer = demo.request("/api/generate", json.dumps(REQUEST).encode(), headers=plain)
+    assert status == 400 and "application/json" in answer["error"]
+
+
+def test_uploads_are_resampled_and_nulls_take_the_defaults(demo: Server):
+    buffer = io.BytesIO()
+    np.savez(buffer, poses=np.zeros((60, 72)), trans=np.zeros((60, 3)), fps=40.0)
+    status, upload = demo.request("/api/upload", buffer.getvalue())
+    assert status == 200 and upload["frames"] == 30 and upload["fps"] == 20
+    body = {**REQUEST, "observed": upload["id"], "observed_frames": None, "top_k": None}
+    job = generate(demo, {**body, "guidance": None, "seed": None})
+    _, motion = demo.request(f"/api/jobs/{job['id']}/motion")
+    assert motion["observed"] == 30
+    assert motion["samples"][0]["frames"] == 30 + 40
 
 
 def test_a_burst_of_20_requests_is_answered_or_refused_and_memory_returns(demo: Server):

@@ -120,11 +120,21 @@ def test_generate_plays_in_3d_and_downloads_a_bvh(page, tmp_path: Path):
     assert motion.num_frames == 40 and motion.fps == pytest.approx(20)
 
 
-def test_a_sequence_shows_the_action_in_force(page):
+def frame_after(page, seconds: float) -> int:
+    page.wait_for_timeout(seconds * 1000)
+    return int(page.evaluate("document.body.dataset.frame"))
+
+
+def test_a_sequence_plays_pauses_and_shows_the_action_in_force(page):
     set_actions(page, [("walk", 1), ("wave", 2)])
     page.fill("#num-samples", "1")
-    press_generate(page)
-    page.click("#play")
+    for _ in range(2):  # the second time too: one click of the button toggles once
+        press_generate(page)
+        assert frame_after(page, 0) != frame_after(page, 0.5), "playback does not advance"
+        page.click("#play")
+        assert page.inner_text("#play") == "Play"
+        paused = frame_after(page, 0.1)
+        assert frame_after(page, 0.5) == paused, "pause does not stop playback"
     seek(page, 5)
     assert page.inner_text(".view .current-action") == "walk"
     seek(page, 45)
@@ -158,7 +168,7 @@ def test_an_uploaded_bvh_is_continued(page, demo: Server, tmp_path: Path):
     )
     assert demo.wait(job["id"])["state"] == "done"
     bvh = tmp_path / "observed.bvh"
-    bvh.write_bytes(demo.download(f"/api/jobs/{job['id']}/samples/0.bvh"))
+    bvh.write_bytes(demo.download(f"/api/jobs/{job['id']}/0.bvh"))
     page.set_input_files("#observed-file", str(bvh))
     page.wait_for_selector("#observed-frames:not([disabled])")
     assert page.inner_text("#observed-info").startswith("bvh (smpl): 40 frames")
@@ -167,3 +177,8 @@ def test_an_uploaded_bvh_is_continued(page, demo: Server, tmp_path: Path):
     page.fill("#num-samples", "1")
     press_generate(page)
     assert page.inner_text("#time").endswith("/ 1.60 s")
+    page.click("#play")
+    seek(page, 5)
+    assert page.inner_text(".view .current-action") == "observed"
+    seek(page, 20)
+    assert page.inner_text(".view .current-action") == "run"

@@ -19,8 +19,8 @@ from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
-from posegpt.demo.requests import Limits, Model, RequestError, parse_request
 from posegpt.demo.uploads import parse_upload
+from posegpt.demo.validation import Limits, Model, RequestError, parse_request
 from posegpt.errors import BadInputError, CheckpointError, ConfigError
 from posegpt.export.bvh import write_bvh
 
@@ -63,7 +63,7 @@ def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():
         ),
         (body(("walk", 0.01)), "under one frame"),
         (body(("walk", -2)), "seconds must be between"),
-        (body(("walk", float("nan"))), "seconds must be a number"),
+        (body(("walk", float("nan"))), "seconds must be a finite number"),
         ({"actions": [{"action": "walk"}]}, "seconds is missing"),
         (body(*[("walk", 1)] * 4), "at most 3 in a sequence"),
         ({"actions": "walk:2"}, "actions must be a list"),
@@ -105,7 +105,7 @@ def motion_npz(frames: int = 30, **extra) -> bytes:
 
 def test_an_npz_upload_reads_poses_and_fps():
     upload = parse_upload(motion_npz(30, fps=np.float32(30)), RIGS, 2**24)
-    assert upload.kind == "npz" and upload.frames == 30 and upload.fps == 30
+    assert upload.kind == "npz" and upload.rot6d.shape[0] == 30 and upload.fps == 30
     assert upload.rot6d.shape == (30, 24, 6) and upload.trans.shape == (30, 3)
 
 
@@ -116,7 +116,11 @@ def test_a_bvh_upload_of_the_smpl_rig_is_retargeted(tmp_path):
     trans[:, 2] = torch.linspace(0, 1, 25)
     path = write_bvh(tmp_path / "m.bvh", axis_angle_to_matrix(aa), trans, fps=25)
     upload = parse_upload(path.read_bytes(), RIGS, 2**24)
-    assert upload.kind == "bvh (smpl)" and upload.frames == 25 and upload.fps == pytest.approx(25)
+    assert (
+        upload.kind == "bvh (smpl)"
+        and upload.rot6d.shape[0] == 25
+        and upload.fps == pytest.approx(25)
+    )
     travelled = upload.trans[-1] - upload.trans[0]
     assert travelled[2] == pytest.approx(1.0, abs=1e-3)
 
@@ -124,7 +128,7 @@ def test_a_bvh_upload_of_the_smpl_rig_is_retargeted(tmp_path):
 def test_a_real_bandai_namco_bvh_upload_is_retargeted(shared_data):
     path = sorted((shared_data / "bandai_namco_2").rglob("*.bvh"))[0]
     upload = parse_upload(path.read_bytes(), RIGS, 2**24)
-    assert upload.kind == "bvh (bandai_namco)" and upload.frames > 10
+    assert upload.kind == "bvh (bandai_namco)" and upload.rot6d.shape[0] > 10
     assert torch.isfinite(upload.rot6d).all()
 
 
@@ -149,11 +153,19 @@ def test_npz_uploads_are_checked_without_pickle_or_unpacking_bombs():
     with pytest.raises(RequestError, match="allow_pickle=False"):
         parse_upload(pickled, RIGS, 2**24)
     bomb = io.BytesIO()
-    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("poses.npy", bytes(40 * 2**20))
+    np.savez_compressed(bomb, poses=np.zeros((40 * 2**20 // 8 // 72, 72)), trans=np.zeros((1, 3)))
     assert len(bomb.getvalue()) < 2**20
     with pytest.raises(RequestError, match="unpacks to 40 MiB, over the limit of 16 MiB"):
         parse_upload(bomb.getvalue(), RIGS, 2**24)
+    header = io.BytesIO()  # an .npy header declaring 10^13 x 3 floats, and no data
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "<f4", "fortran_order": False, "shape": (10**13, 3)}
+    )
+    declared = io.BytesIO()
+    with zipfile.ZipFile(declared, "w") as z:
+        z.writestr("poses.npy", header.getvalue())
+    with pytest.raises(RequestError, match="unpacks to 114440918 MiB"):
+        parse_upload(declared.getvalue(), RIGS, 2**24)
     with pytest.raises(RequestError, match="needs 'trans'"):
         parse_upload(npz_bytes(rot=np.zeros(3)), RIGS, 2**24)
     with pytest.raises(RequestError, match="NaN or inf"):
@@ -199,6 +211,8 @@ def test_the_queue_runs_jobs_refuses_when_full_and_keeps_the_newest(tmp_path):
         time.sleep(0.01)
     assert later.result == 5  # the worker survived the bug
     jobs.close()
+    with pytest.raises(Busy, match="the server is stopping"):
+        jobs.submit({"n": 6})
 
 
 def fake_run(folder: Path, stage: str = "prior", age: float = 0.0) -> Path:

@@ -34,7 +34,15 @@ def test_axis_angle_and_rot6d_files_read_the_same(tmp_path):
         ({"poses": np.full((4, 72), np.nan), "trans": np.zeros((4, 3))}, "NaN"),
         (
             {"poses": np.zeros((4, 72)), "trans": np.zeros((4, 3)), "fps": -1.0},
-            "'fps' must be positive",
+            "'fps' must be between 1 and 1000, got -1",
+        ),
+        (
+            {"poses": np.zeros((4, 72)), "trans": np.zeros((4, 3)), "fps": 1e-4},
+            "'fps' must be between 1 and 1000, got 0.0001",
+        ),
+        (
+            {"poses": np.zeros((4, 72)), "trans": np.zeros((4, 3)), "fps": np.ones(2)},
+            "'fps' must be one number",
         ),
     ],
 )

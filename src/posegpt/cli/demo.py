@@ -5,13 +5,13 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig
 
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
-from posegpt.demo.requests import Limits
-from posegpt.demo.server import Demo, Settings, create_app, serve
+from posegpt.demo.server import create_app, serve
+from posegpt.demo.state import Demo, Settings
+from posegpt.demo.validation import Limits
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
@@ -49,11 +49,10 @@ def demo(cfg: DictConfig) -> None:
         raise CheckpointError(
             f"{ckpt}: a {type(module).__name__} checkpoint; the demo serves a stage=prior one"
         )
-    torch.set_grad_enabled(False)
     module = module.to(resolve_device(cfg.device))
     log.info("demo: serving the prior %s", ckpt)
     server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs")
     try:
-        serve(create_app(server), cfg.demo.host, cfg.demo.port)
+        serve(create_app(server, cfg.demo.host), cfg.demo.host, cfg.demo.port)
     finally:
         server.close()

@@ -287,15 +287,18 @@ def load_pickle(path: str | Path) -> Any:
         raise BadInputError(f"{path}: cannot read ({err.strerror or err})") from None
 
 
+def read_npy_header(fp: io.IOBase) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """The shape, Fortran order and dtype an ``.npy`` stream's header declares (the stream
+    is left at the data); ValueError for a stream that is not ``.npy``."""
+    version = np.lib.format.read_magic(fp)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(fp)
+    return np.lib.format.read_array_header_2_0(fp)
+
+
 def _npy_member(fp: io.IOBase, size: int, source: str) -> Any:
     """One ``.npy`` member of ``size`` bytes: its array, or its pickle safely unpickled."""
-    version = np.lib.format.read_magic(fp)
-    read_header = (
-        np.lib.format.read_array_header_1_0
-        if version == (1, 0)
-        else np.lib.format.read_array_header_2_0
-    )
-    shape, fortran, dtype = read_header(fp)
+    shape, fortran, dtype = read_npy_header(fp)
     if dtype.hasobject:
         return _unpickle(fp, source)
     count = math.prod(shape)

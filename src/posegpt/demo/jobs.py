@@ -16,7 +16,7 @@ import time
 import uuid
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,18 +31,19 @@ class Busy(Exception):
 
 @dataclass
 class Job:
-    """One generation: its request, state (queued, running, done or failed), progress in
-    [0, 1], error message, result (what the runner returned) and files folder."""
+    """One generation: its request, files folder, state (queued, running, done or failed),
+    progress in [0, 1], error message, result (what the runner returned), seconds it ran,
+    and whether it was dropped (its files are gone or going)."""
 
     request: dict[str, Any]
     folder: Path
-    id: str = field(default_factory=lambda: uuid.uuid4().hex)
+    id: str
     state: str = "queued"
     progress: float = 0.0
     error: str | None = None
     result: Any = None
-    created: float = field(default_factory=time.monotonic)
     seconds: float | None = None
+    dropped: bool = False
 
 
 class JobQueue:
@@ -56,14 +57,17 @@ class JobQueue:
         self._jobs: OrderedDict[str, Job] = OrderedDict()
         self._lock = threading.Lock()
         self._keep = keep
+        self._closed = False
         self._worker = threading.Thread(target=self._work, name="demo-generation", daemon=True)
         self._worker.start()
 
     def submit(self, request: dict[str, Any]) -> Job:
-        """Queue a job, or raise Busy when ``size`` jobs already wait."""
-        job = Job(request, self._folder)
-        job.folder = self._folder / job.id
+        """Queue a job, or raise Busy when ``size`` jobs already wait (or the server stops)."""
+        job_id = uuid.uuid4().hex
+        job = Job(request, self._folder / job_id, job_id)
         with self._lock:
+            if self._closed:
+                raise Busy("the server is stopping")
             try:
                 self._queue.put_nowait(job)
             except queue.Full:
@@ -85,13 +89,16 @@ class JobQueue:
             queued = [j for j in self._jobs.values() if j.state == "queued"]
         return queued.index(job) if job in queued else 0
 
-    def close(self) -> None:
-        """Stop the worker after the job it runs (queued jobs are dropped)."""
+    def close(self, timeout: float = 5.0) -> None:
+        """Refuse new jobs, fail the queued ones and stop the worker after the job it runs
+        (waiting at most ``timeout`` seconds: it is a daemon thread)."""
         with self._lock:
+            self._closed = True
             while not self._queue.empty():
-                self._queue.get_nowait()
+                job = self._queue.get_nowait()
+                job.error, job.state = "the server stopped", "failed"
             self._queue.put_nowait(None)
-        self._worker.join(timeout=60)
+        self._worker.join(timeout=timeout)
 
     def _work(self) -> None:
         while (job := self._queue.get()) is not None:
@@ -109,8 +116,13 @@ class JobQueue:
             self._forget_old()
 
     def _forget_old(self) -> None:
+        """Drop the finished jobs past the newest ``keep``; their files are deleted outside
+        the lock (the request threads take it)."""
         with self._lock:
             finished = [j for j in self._jobs.values() if j.state in ("done", "failed")]
-            for job in finished[: max(0, len(finished) - self._keep)]:
+            dropped = finished[: max(0, len(finished) - self._keep)]
+            for job in dropped:
+                job.dropped = True
                 del self._jobs[job.id]
-                shutil.rmtree(job.folder, ignore_errors=True)
+        for job in dropped:
+            shutil.rmtree(job.folder, ignore_errors=True)

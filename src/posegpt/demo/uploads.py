@@ -9,6 +9,7 @@ pickle after its members' unpacked sizes are checked (a small zip can unpack to 
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,7 +22,8 @@ from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.bvh import parse_bvh
 from posegpt.data.bvh_library import source_fps
 from posegpt.data.retarget import Rig, retarget
-from posegpt.demo.requests import RequestError
+from posegpt.data.safe_pickle import read_npy_header
+from posegpt.demo.validation import RequestError
 from posegpt.errors import BadInputError
 from posegpt.export.npz import read_motion
 
@@ -36,28 +38,45 @@ class Upload:
     fps: float | None
     kind: str
 
-    @property
-    def frames(self) -> int:
-        """Frames in the upload, at its own frame rate."""
-        return int(self.rot6d.shape[0])
 
-
-def _npz(data: bytes, max_unpacked: int) -> Upload:
+def _check_members(data: bytes, max_unpacked: int) -> None:
+    """Refuse an npz whose members unpack, or whose arrays' headers declare, more than
+    ``max_unpacked`` bytes in all (numpy allocates an array from its header), before
+    anything is loaded."""
     try:
-        members = zipfile.ZipFile(io.BytesIO(data)).infolist()
-    except zipfile.BadZipFile as err:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        members = archive.infolist()
+        declared = 0
+        for member in members:
+            with archive.open(member) as f:
+                shape, _, dtype = read_npy_header(f)
+            declared += math.prod(shape) * dtype.itemsize
+    except (
+        zipfile.BadZipFile,
+        ValueError,
+        OSError,
+        EOFError,
+        NotImplementedError,
+        RuntimeError,
+    ) as err:
+        # NotImplementedError: an unknown compression; RuntimeError: an encrypted member
         raise RequestError(f"upload: not a readable npz ({err})") from None
-    unpacked = sum(m.file_size for m in members)
+    unpacked = max(sum(m.file_size for m in members), declared)
     if unpacked > max_unpacked:
         raise RequestError(
             f"upload: the npz unpacks to {unpacked / 2**20:.0f} MiB, over the limit of "
             f"{max_unpacked / 2**20:.0f} MiB"
         )
+
+
+def _npz(data: bytes, max_unpacked: int) -> Upload:
+    _check_members(data, max_unpacked)
     try:
         rot6d, trans, fps = read_motion(io.BytesIO(data), where="upload")
-    except (TypeError, ValueError) as err:  # read_motion's own errors are ValueErrors too
-        message = str(err) if isinstance(err, BadInputError) else f"upload: {err}"
-        raise RequestError(message) from None
+    except BadInputError as err:
+        raise RequestError(str(err)) from None
+    except (TypeError, ValueError, NotImplementedError, RuntimeError, MemoryError) as err:
+        raise RequestError(f"upload: not a readable npz motion ({err})") from None
     return Upload(torch.from_numpy(rot6d), torch.from_numpy(trans), fps, "npz")
 
 

@@ -80,12 +80,17 @@ def read_samples(path: str | Path) -> dict[str, np.ndarray]:
         return {key: data[key] for key in data.files}
 
 
+# The frame rates a motion file may declare (resampling a 0.001 fps file would make
+# thousands of frames of each one).
+MIN_FPS, MAX_FPS = 1.0, 1000.0
+
+
 def read_motion(
     path: str | Path | BinaryIO, where: str | None = None
 ) -> tuple[np.ndarray, np.ndarray, float | None]:
     """One motion from an npz (no pickle): ``poses`` (T, 72) or (T, 24, 3) SMPL
     axis-angle, or ``rot6d`` (T, 24, 6) or (T, 144); ``trans`` (T, 3) metres, y-up;
-    optional ``fps``. Returns rot6d (T, 24, 6), trans (T, 3), fps (None when absent).
+    optional ``fps`` (1 to 1000). Returns rot6d (T, 24, 6), trans (T, 3), fps (None when absent).
     ``path`` is a file or an open binary stream (an upload); bad input raises
     BadInputError naming ``where`` (default: the path) and the key."""
     if isinstance(path, str | Path):
@@ -125,7 +130,13 @@ def read_motion(
         )
     if not (np.isfinite(rot6d).all() and np.isfinite(trans).all()):
         raise BadInputError(f"{name}: NaN or inf in '{key}' or 'trans'")
-    fps = float(arrays["fps"]) if "fps" in arrays else None
-    if fps is not None and not (np.isfinite(fps) and fps > 0):
-        raise BadInputError(f"{name}: 'fps' must be positive, got {fps}")
+    fps = None
+    if "fps" in arrays:
+        if arrays["fps"].size != 1 or not np.issubdtype(arrays["fps"].dtype, np.number):
+            raise BadInputError(f"{name}: 'fps' must be one number, got {arrays['fps'].shape}")
+        fps = float(arrays["fps"])
+        if not (np.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+            raise BadInputError(
+                f"{name}: 'fps' must be between {MIN_FPS:g} and {MAX_FPS:g}, got {fps:g}"
+            )
     return rot6d, trans, fps

@@ -98,7 +98,8 @@ async function generate(event) {
       $("status").textContent = job.state === "queued"
         ? `queued${job.position ? ` (${job.position} ahead)` : ""}…`
         : `generating… ${Math.round(100 * job.progress)}%`;
-      progress.value = job.progress;
+      if (job.state === "running" && job.progress === 0) progress.removeAttribute("value");
+      else progress.value = job.progress;
       await sleep(250);
       job = await api(`/api/jobs/${job.id}`);
     }
@@ -140,23 +141,32 @@ function show(job, motion) {
     return { view, sample, current };
   });
   $("result").hidden = false;
-  player = new Player(all, motion.fps);
-  const links = [`<a href="/api/jobs/${job.id}/samples.npz" download>samples.npz</a>`];
+  player = new Player(all, motion.fps, motion.observed);
+  const base = `/api/jobs/${encodeURIComponent(job.id)}`;
+  const link = (href, text, className) => {
+    const a = document.createElement("a");
+    a.href = href;
+    a.download = "";
+    a.textContent = text;
+    if (className) a.className = className;
+    return a;
+  };
+  const downloads = [link(`${base}/samples.npz`, "samples.npz")];
   motion.samples.forEach((sample, i) => {
-    const base = `/api/jobs/${job.id}/samples/${i}`;
-    links.push(
-      `<span>sample ${i + 1}: <a class="bvh" href="${base}.bvh" download>BVH</a> ` +
-        `<a class="gif" href="${base}.gif" download>GIF</a></span>`,
-    );
+    const span = document.createElement("span");
+    span.append(`sample ${i + 1}: `, link(`${base}/${i}.bvh`, "BVH", "bvh"), " ",
+      link(`${base}/${i}.gif`, "GIF", "gif"));
+    downloads.push(span);
   });
-  $("downloads").innerHTML = links.join(" ");
+  $("downloads").replaceChildren(...downloads);
 }
 
 // Plays every view at the motion's frame rate; the scrubber and play/pause drive it.
 class Player {
-  constructor(views, fps) {
+  constructor(views, fps, observed) {
     this.views = views;
     this.fps = fps;
+    this.observed = observed;
     this.frames = Math.max(...views.map((v) => v.sample.frames));
     this.frame = 0;
     this.playing = true;
@@ -169,6 +179,8 @@ class Player {
     $("play").addEventListener("click", this.onPlay);
     $("play").textContent = "Pause";
     this.running = true;
+    this.resize = new ResizeObserver(() => this.seek(this.frame, false));
+    this.resize.observe($("views"));
     this.seek(0);
     requestAnimationFrame((t) => this.tick(t));
   }
@@ -192,7 +204,7 @@ class Player {
     for (const { view, sample, current } of this.views) {
       view.draw(whole);
       const at = Math.min(whole, sample.frames - 1);
-      current.textContent = sample.labels[sample.frame_label[at]];
+      current.textContent = at < this.observed ? "observed" : sample.labels[sample.frame_label[at]];
     }
     document.body.dataset.frame = whole;
   }
@@ -204,16 +216,21 @@ class Player {
 
   stop() {
     this.running = false;
+    this.resize.disconnect();
     this.scrubber.removeEventListener("input", this.onInput);
     $("play").removeEventListener("click", this.onPlay);
   }
 }
 
+let uploading = 0;  // the newest upload's number: an older one's answer is ignored
+
 async function sendUpload() {
   const file = $("observed-file").files[0];
   if (!file) return;
+  const mine = ++uploading;
   showError("");
   upload = null;
+  $("generate").disabled = true;
   $("observed-frames").disabled = true;
   $("clear-observed").hidden = true;
   $("observed-info").textContent = "reading…";
@@ -221,7 +238,9 @@ async function sendUpload() {
     if (file.size > info.limits.max_upload_bytes) {
       throw new Error(`upload: over the limit of ${info.limits.max_upload_bytes / 2 ** 20} MiB`);
     }
-    upload = await api("/api/upload", { method: "POST", body: file });
+    const answer = await api("/api/upload", { method: "POST", body: file });
+    if (mine !== uploading) return;
+    upload = answer;
     const frames = $("observed-frames");
     frames.disabled = false;
     frames.max = upload.frames;
@@ -229,14 +248,19 @@ async function sendUpload() {
     $("clear-observed").hidden = false;
     $("observed-info").textContent = `${upload.kind}: ${upload.frames} frames at ${info.fps} fps`;
   } catch (err) {
+    if (mine !== uploading) return;
     $("observed-file").value = "";
     $("observed-info").textContent = "";
     showError(err.message);
+  } finally {
+    if (mine === uploading) $("generate").disabled = false;
   }
 }
 
 function clearUpload() {
+  uploading++;
   upload = null;
+  $("generate").disabled = false;
   $("observed-file").value = "";
   $("observed-frames").disabled = true;
   $("clear-observed").hidden = true;

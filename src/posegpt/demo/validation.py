@@ -1,5 +1,6 @@
-"""The demo's generate requests: a JSON body checked against the model and the limits,
-turned into the request mapping of :func:`posegpt.stages.generation.generate_motions`.
+"""Checking the demo's generate requests: a JSON body checked against the model and the
+limits, turned into the request mapping of
+:func:`posegpt.stages.generation.generate_motions`; the errors the server answers with.
 
 A body: ``{"actions": [{"action": "walk", "seconds": 2}, ...], "seed": 0,
 "num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
@@ -19,7 +20,15 @@ from posegpt.errors import BadInputError, ConfigError
 
 
 class RequestError(BadInputError):
-    """A request the demo refuses; its message is shown on the page as it is."""
+    """A request the demo refuses (400); its message is shown on the page as it is."""
+
+
+class TooLarge(RequestError):
+    """A request body over its size limit (413)."""
+
+
+class NotFound(RequestError):
+    """No such job, sample or download (404)."""
 
 
 @dataclass(frozen=True)
@@ -49,13 +58,17 @@ class Model:
 
 
 def _number(body: dict, key: str, default: float | None, low: float, high: float) -> Any:
-    value = body.get(key, default)
-    if value is None and default is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise RequestError(f"{key} must be a number, got {value!r}")
+    """``body[key]`` (null or absent: ``default``), a number within [low, high]."""
+    value = body.get(key)
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise RequestError(f"{key} must be a number, got {str(value)[:40]!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise RequestError(f"{key} must be a finite number, got {value}")
     if not low <= value <= high:
-        raise RequestError(f"{key} must be between {low:g} and {high:g}, got {value:g}")
+        shown = f"{value:g}" if abs(value) < 1e30 else "a huge number"
+        raise RequestError(f"{key} must be between {low:g} and {high:g}, got {shown}")
     return value
 
 
