@@ -125,8 +125,11 @@ def test_other_sites_and_host_names_are_refused(demo: Server):
     evil = {"Origin": "http://evil.example"}
     status, answer = demo.request("/api/generate", REQUEST, headers=evil)
     assert status == 403 and "another site" in answer["error"]
-    status, answer = demo.request("/api/info", headers={"Host": f"evil.example:{port}"})
-    assert status == 403 and "loopback" in answer["error"]
+    for host in (f"evil.example:{port}", "[::1", f"127.0.0.1.nip.io:{port}"):
+        status, answer = demo.request("/api/info", headers={"Host": host})
+        assert status == 403 and "loopback" in answer["error"]
+    status, _ = demo.request("/api/info", headers={"Host": f"localhost:{port}"})
+    assert status == 200
     status, _ = demo.request("/api/generate", REQUEST, headers={"Origin": demo.url})
     assert status == 202
     plain = {"Content-Type": "text/plain"}

@@ -172,6 +172,25 @@ def test_npz_uploads_are_checked_without_pickle_or_unpacking_bombs():
         parse_upload(npz_bytes(poses=np.full((2, 72), np.nan), trans=np.zeros((2, 3))), RIGS, 2**24)
 
 
+@pytest.mark.parametrize("method", [zipfile.ZIP_DEFLATED, zipfile.ZIP_LZMA])
+def test_corrupt_compressed_members_are_refused(method):
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w", method) as z:
+        z.writestr("poses.npy", npz_member(np.zeros((30, 72))))
+        z.writestr("trans.npy", npz_member(np.zeros((30, 3))))
+    data = bytearray(packed.getvalue())
+    start = data.index(b"poses.npy") + len("poses.npy")
+    data[start + 5 : start + 60] = bytes(55)  # the compressed stream, zeroed
+    with pytest.raises(RequestError, match="upload: not a readable npz"):
+        parse_upload(bytes(data), RIGS, 2**24)
+
+
+def npz_member(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
 def test_a_bvh_of_an_unknown_rig_names_the_rigs_tried():
     text = "HIERARCHY\nROOT Root\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n"
     text += " End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n"

@@ -19,7 +19,6 @@ address requests naming another host (DNS rebinding), are refused.
 from __future__ import annotations
 
 import json
-import logging
 import socket
 from importlib import resources
 from typing import Any
@@ -28,7 +27,6 @@ from urllib.parse import urlsplit
 import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
@@ -37,8 +35,6 @@ from posegpt.demo.jobs import Busy
 from posegpt.demo.state import Demo
 from posegpt.demo.validation import NotFound, RequestError, TooLarge
 from posegpt.errors import ConfigError
-
-log = logging.getLogger(__name__)
 
 STATIC = resources.files("posegpt.demo") / "static"
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
@@ -74,7 +70,10 @@ def _host_allowed(request: Request, loopback_only: bool) -> bool:
     """Whether the Host header names this machine (checked when bound to loopback)."""
     if not loopback_only:
         return True
-    host = urlsplit("//" + request.headers.get("host", "")).hostname
+    try:
+        host = urlsplit("//" + request.headers.get("host", "")).hostname
+    except ValueError:  # e.g. "[::1" (an unclosed IPv6 bracket)
+        return False
     return host in LOOPBACK
 
 
@@ -106,13 +105,8 @@ def create_app(demo: Demo, host: str = "127.0.0.1") -> FastAPI:
     async def http_error(request: Request, err: HTTPException) -> JSONResponse:
         return _error(str(err.detail), err.status_code)
 
-    @app.exception_handler(RequestValidationError)
-    async def no_route(request: Request, err: RequestValidationError) -> JSONResponse:
-        return _error(f"no such resource: {request.url.path[:80]}", 404)
-
     @app.exception_handler(Exception)
-    async def bug(request: Request, err: Exception) -> JSONResponse:
-        log.exception("demo: %s %s failed", request.method, request.url.path)
+    async def bug(request: Request, err: Exception) -> JSONResponse:  # uvicorn logs it
         return _error(f"internal error: {type(err).__name__} (the server log has it)", 500)
 
     @app.get("/")
@@ -126,8 +120,9 @@ def create_app(demo: Demo, host: str = "127.0.0.1") -> FastAPI:
     @app.post("/api/upload")
     async def upload(request: Request) -> dict[str, Any]:
         limit = demo.settings.limits.max_upload_bytes
-        data = await _read_capped(request, limit, "upload")
-        return await run_in_threadpool(demo.upload, data)
+        with demo.upload_slot():
+            data = await _read_capped(request, limit, "upload")
+            return await run_in_threadpool(demo.upload, data)
 
     @app.post("/api/generate", status_code=202)
     async def generate(request: Request) -> dict[str, Any]:

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import threading
 import uuid
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -114,24 +116,30 @@ class Demo:
             "rigs": list(self.settings.rigs),
         }
 
-    def upload(self, data: bytes) -> dict[str, Any]:
-        """Parse an upload, keep the frames that can start a request (at most
-        ``max_frames`` at the prior's frame rate, cut before resampling) and remember it
-        (the newest ``keep_uploads``); its id, frames and kind. Busy while
-        :data:`PARSING_AT_ONCE` others are parsed."""
+    @contextmanager
+    def upload_slot(self) -> Iterator[None]:
+        """One of :data:`PARSING_AT_ONCE` places to receive and parse an upload in (Busy
+        when none is free), taken before its body is read."""
         if not self._parsing.acquire(blocking=False):
             raise Busy("busy: other uploads are being read; try again in a moment")
         try:
-            limits = self.settings.limits
-            upload = parse_upload(data, self.settings.rigs, limits.max_unpacked_bytes)
-            source_fps = upload.fps or self.model.fps
-            keep = math.ceil(limits.max_frames * source_fps / self.model.fps) + 1
-            clip = observed_clip(
-                upload.rot6d[:keep], upload.trans[:keep], upload.fps, self.model.fps, None, ""
-            )
-            clip = tuple(x[: limits.max_frames] for x in clip)
+            yield
         finally:
             self._parsing.release()
+
+    def upload(self, data: bytes) -> dict[str, Any]:
+        """Parse an upload, keep the frames that can start a request (at most
+        ``max_frames`` at the prior's frame rate, cut before resampling, copied so that
+        the rest is freed) and remember it (the newest ``keep_uploads``); its id, frames
+        and kind."""
+        limits = self.settings.limits
+        upload = parse_upload(data, self.settings.rigs, limits.max_unpacked_bytes)
+        source_fps = upload.fps or self.model.fps
+        keep = math.ceil(limits.max_frames * source_fps / self.model.fps) + 1
+        clip = observed_clip(
+            upload.rot6d[:keep], upload.trans[:keep], upload.fps, self.model.fps, None, ""
+        )
+        clip = tuple(x[: limits.max_frames].clone() for x in clip)
         upload_id = uuid.uuid4().hex
         with self._lock:
             self.uploads[upload_id] = clip
@@ -211,31 +219,47 @@ class Demo:
             if not self._rendering.acquire(blocking=False):
                 raise Busy("busy: another GIF is being rendered; try again in a moment")
             try:
-                self._render(motions, int(index), path)
+                if not path.is_file():
+                    self._render(job, int(index), path)
             finally:
                 self._rendering.release()
         return self._read(job, path), path.name
 
     @staticmethod
-    def _read(job: Job, path: Path) -> bytes:
-        """A job file's bytes, unless the job was dropped meanwhile (then its folder,
-        which a rendering may have made again, is removed)."""
-        data = path.read_bytes() if path.is_file() and not job.dropped else None
-        if job.dropped:
-            shutil.rmtree(job.folder, ignore_errors=True)
-        if data is None:
-            raise NotFound(f"job {job.id}: its files were dropped (finished jobs are kept a while)")
+    def _gone(job: Job) -> NotFound:
+        """The answer for a dropped job's file (its folder, which a rendering may have
+        made again, is removed)."""
+        shutil.rmtree(job.folder, ignore_errors=True)
+        return NotFound(f"job {job.id}: its files were dropped (finished jobs are kept a while)")
+
+    def _read(self, job: Job, path: Path) -> bytes:
+        """A job file's bytes, unless the job was dropped meanwhile."""
+        try:
+            data = path.read_bytes()
+        except OSError:
+            data = None
+        if job.dropped or data is None:
+            raise self._gone(job)
         return data
 
-    @staticmethod
-    def _render(motions: Motions, index: int, path: Path) -> None:
+    def _render(self, job: Job, index: int, path: Path) -> None:
+        """Render sample ``index``'s GIF to a temporary file, then move it into place, so
+        that no request reads a half-written one."""
+        motions: Motions = job.result["motions"]
         frames = int(motions.length[index])
         joints = forward_kinematics_matrix(
             motions.rotmat[index, :frames], motions.trans[index, :frames]
         )
         names = frame_labels(motions, index)
         title: str | list[str] = names if motions.frame_action is not None else names[0]
-        render_animation(joints.numpy(), path, motions.fps, title=title)
+        partial = path.with_name(f"{path.stem}.partial.gif")
+        try:
+            render_animation(joints.numpy(), partial, motions.fps, title=title)
+            os.replace(partial, path)
+        except OSError:
+            if job.dropped:
+                raise self._gone(job) from None
+            raise
 
     def close(self) -> None:
         """Stop the generation worker."""

@@ -51,16 +51,8 @@ def _check_members(data: bytes, max_unpacked: int) -> None:
             with archive.open(member) as f:
                 shape, _, dtype = read_npy_header(f)
             declared += math.prod(shape) * dtype.itemsize
-    except (
-        zipfile.BadZipFile,
-        ValueError,
-        OSError,
-        EOFError,
-        NotImplementedError,
-        RuntimeError,
-    ) as err:
-        # NotImplementedError: an unknown compression; RuntimeError: an encrypted member
-        raise RequestError(f"upload: not a readable npz ({err})") from None
+    except Exception as err:  # untrusted bytes: zlib, lzma, tokenize, zipfile errors ...
+        raise RequestError(f"upload: not a readable npz ({type(err).__name__}: {err})") from None
     unpacked = max(sum(m.file_size for m in members), declared)
     if unpacked > max_unpacked:
         raise RequestError(
@@ -75,7 +67,7 @@ def _npz(data: bytes, max_unpacked: int) -> Upload:
         rot6d, trans, fps = read_motion(io.BytesIO(data), where="upload")
     except BadInputError as err:
         raise RequestError(str(err)) from None
-    except (TypeError, ValueError, NotImplementedError, RuntimeError, MemoryError) as err:
+    except Exception as err:  # untrusted bytes: whatever numpy or zipfile raises
         raise RequestError(f"upload: not a readable npz motion ({err})") from None
     return Upload(torch.from_numpy(rot6d), torch.from_numpy(trans), fps, "npz")
 

@@ -89,7 +89,7 @@ def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int]]
     segments = []
     for i, item in enumerate(items, 1):
         if not isinstance(item, dict):
-            raise RequestError(f"action {i}: expected {{action, seconds}}, got {item!r}")
+            raise RequestError(f"action {i}: expected {{action, seconds}}, got {str(item)[:60]!r}")
         name = item.get("action")
         if name not in model.class_names:
             raise RequestError(

@@ -6,6 +6,13 @@ const $ = (id) => document.getElementById(id);
 let info = null;
 let upload = null;
 let player = null;
+// Generate is enabled only while no generation runs and no upload is being read.
+const busy = { generating: false, uploading: false };
+
+function setBusy(key, value) {
+  busy[key] = value;
+  $("generate").disabled = busy.generating || busy.uploading;
+}
 
 function setState(state) {
   document.body.dataset.state = state;
@@ -82,9 +89,10 @@ const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
 async function generate(event) {
   event.preventDefault();
+  if (busy.generating || busy.uploading) return;
   showError("");
   setState("generating");
-  $("generate").disabled = true;
+  setBusy("generating", true);
   const progress = $("progress");
   progress.hidden = false;
   progress.value = 0;
@@ -114,7 +122,7 @@ async function generate(event) {
     setState("error");
   } finally {
     progress.hidden = true;
-    $("generate").disabled = false;
+    setBusy("generating", false);
   }
 }
 
@@ -230,7 +238,7 @@ async function sendUpload() {
   const mine = ++uploading;
   showError("");
   upload = null;
-  $("generate").disabled = true;
+  setBusy("uploading", true);
   $("observed-frames").disabled = true;
   $("clear-observed").hidden = true;
   $("observed-info").textContent = "reading…";
@@ -253,14 +261,14 @@ async function sendUpload() {
     $("observed-info").textContent = "";
     showError(err.message);
   } finally {
-    if (mine === uploading) $("generate").disabled = false;
+    if (mine === uploading) setBusy("uploading", false);
   }
 }
 
 function clearUpload() {
   uploading++;
   upload = null;
-  $("generate").disabled = false;
+  setBusy("uploading", false);
   $("observed-file").value = "";
   $("observed-frames").disabled = true;
   $("clear-observed").hidden = true;
