@@ -14,8 +14,14 @@ import torch
 from posegpt.utils.precision import bf16_emulated
 
 
-def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
-    """Median wall-clock seconds of fn() over repeats, after warm-up calls."""
+def timed(
+    fn: Callable[[], object],
+    repeats: int,
+    warmup: int = 2,
+    reduce: Callable[[list[float]], float] = statistics.median,
+) -> float:
+    """Wall-clock seconds of fn() over repeats, after warm-up calls: their median, or what
+    ``reduce`` makes of them (``min``: the best run)."""
     for _ in range(warmup):
         fn()
     times = []
@@ -23,7 +29,7 @@ def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return reduce(times)
 
 
 def machine() -> dict:

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import torch
-from common import machine, matmul_gflops
+from common import machine, matmul_gflops, timed
 from omegaconf import OmegaConf
 
 from posegpt.models.gpt import MotionGPT
@@ -46,16 +45,6 @@ def models() -> tuple[MotionGPT, MotionVQ, int]:
     q = conf["vq"]["quantizer"]
     gpt = MotionGPT(q["num_codebooks"], q["codebook_size"], 12, **prior).eval()
     return gpt, vq, int(conf["prior_optim"]["seq_len"])
-
-
-def best_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def main() -> None:
@@ -86,8 +75,8 @@ def main() -> None:
     minute = torch.zeros(1, 1200, dtype=torch.long)
     thirds = torch.tensor([0] * 67 + [3] * 67 + [7] * 66)
     sequences = torch.stack([(thirds + i) % 12 for i in range(32)])
-    minute_s = best_seconds(lambda: run(minute), args.repeats)
-    sequences_s = best_seconds(lambda: run(sequences), args.repeats)
+    minute_s = timed(lambda: run(minute), args.repeats, warmup=1, reduce=min)
+    sequences_s = timed(lambda: run(sequences), args.repeats, warmup=1, reduce=min)
     result = {
         "benchmark": "long_motion",
         "model": "paper",

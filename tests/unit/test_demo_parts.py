@@ -19,6 +19,7 @@ from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.state import Settings
 from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request
 from posegpt.errors import BadInputError, CheckpointError, ConfigError
@@ -90,6 +91,16 @@ def test_observed_frames_must_fit_the_upload():
 def test_limits_refuse_bad_config_values():
     with pytest.raises(ConfigError, match="demo.max_frames must be a positive whole number"):
         Limits(max_frames=0)
+    with pytest.raises(ConfigError, match="demo.keep_results must be a positive whole number"):
+        Settings(LIMITS, 4, 0, 8, RIGS, "cpu")
+
+
+def test_demo_settings_refuse_bad_upload_sizes(compose_cfg):
+    from posegpt.cli.demo import demo_settings
+
+    assert demo_settings(compose_cfg("demo")).limits.max_upload_bytes == 8 * 2**20
+    with pytest.raises(ConfigError, match="demo.max_upload_mb must be a positive number, got 'x'"):
+        demo_settings(compose_cfg("demo", ["demo.max_upload_mb=x"]))
 
 
 def npz_bytes(**arrays) -> bytes:

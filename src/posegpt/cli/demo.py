@@ -24,9 +24,9 @@ log = logging.getLogger(__name__)
 def demo_settings(cfg: DictConfig) -> Settings:
     """The server's settings from ``cfg.demo`` (limits checked, rigs read)."""
     d = cfg.demo
-    for key in ("queue_size", "keep_results", "keep_uploads"):
-        if isinstance(d[key], bool) or not isinstance(d[key], int) or d[key] < 1:
-            raise ConfigError(f"demo.{key} must be a positive whole number, got {d[key]!r}")
+    for key in ("max_upload_mb", "max_unpacked_mb"):
+        if isinstance(d[key], bool) or not isinstance(d[key], int | float) or not d[key] > 0:
+            raise ConfigError(f"demo.{key} must be a positive number, got {d[key]!r}")
     limits = Limits(
         max_frames=d.max_frames,
         max_samples=d.max_samples,

@@ -138,10 +138,7 @@ def create_app(demo: Demo, host: str = "127.0.0.1") -> FastAPI:
 
     @app.get("/api/jobs/{job_id}")
     async def status(job_id: str) -> dict[str, Any]:
-        job = demo.jobs.get(job_id)
-        if job is None:
-            raise NotFound(f"no job {job_id[:40]!r} (finished jobs are kept a while)")
-        return demo.status(job)
+        return demo.status(demo.job(job_id))
 
     @app.get("/api/jobs/{job_id}/motion")
     async def motion(job_id: str) -> Response:

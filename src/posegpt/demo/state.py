@@ -25,10 +25,17 @@ from posegpt.body.skeleton import smpl_skeleton
 from posegpt.data.retarget import Rig
 from posegpt.demo.jobs import Busy, Job, JobQueue
 from posegpt.demo.uploads import parse_upload
-from posegpt.demo.validation import Limits, Model, NotFound, RequestError, parse_request
+from posegpt.demo.validation import (
+    Limits,
+    Model,
+    NotFound,
+    RequestError,
+    check_positive_whole,
+    parse_request,
+)
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
-from posegpt.viz.samples import Motions, label_name, sample_stem, write_motions
+from posegpt.viz.samples import Motions, label_name, sample_stem, sample_title, write_motions
 from posegpt.viz.skeleton import render_animation
 
 # Uploads parsed at once (each may be an 8 MB BVH to retarget); more are refused as busy.
@@ -47,27 +54,24 @@ class Settings:
     rigs: Mapping[str, Rig]
     device: str
 
-
-def frame_labels(motions: Motions, index: int) -> list[str]:
-    """The label name in force at each valid frame of sample ``index``."""
-    frames = int(motions.length[index])
-    if motions.frame_action is None:
-        return [label_name(motions.action[index], motions.class_names)] * frames
-    return [label_name(a, motions.class_names) for a in motions.frame_action[index, :frames]]
+    def __post_init__(self) -> None:
+        for key in ("queue_size", "keep_results", "keep_uploads"):
+            check_positive_whole(key, getattr(self, key))
 
 
-def motion_payload(motions: Motions, observed: int) -> dict[str, Any]:
-    """What the page draws: per sample its joints (T*24*3 floats, millimetre precision),
-    label, frames, the label in force at each frame (an index into ``labels``) and its
-    file stem; plus the frame rate, the skeleton's parents and the observed frames the
-    motions start with."""
+def motion_payload(motions: Motions, joints: torch.Tensor, observed: int) -> dict[str, Any]:
+    """What the page draws of motions and their joints (N, T, 24, 3): per sample its
+    joints (T*24*3 floats, millimetre precision), label, frames, the label in force at each
+    frame (an index into ``labels``) and its file stem; plus the frame rate, the skeleton's
+    parents and the observed frames the motions start with."""
     m = motions
-    joints = forward_kinematics_matrix(m.rotmat, m.trans).numpy().astype(np.float64)
+    joints = joints.numpy().astype(np.float64)
     samples = []
     for i in range(joints.shape[0]):
         frames = int(m.length[i])
         label = label_name(m.action[i], m.class_names)
-        names = frame_labels(m, i)
+        title = sample_title(m, i)
+        names = title if isinstance(title, list) else [title] * frames
         labels = sorted(set(names), key=names.index)
         samples.append(
             {
@@ -175,9 +179,10 @@ class Demo:
             motions = generate_motions(self.module, self.stored, request, observed, progress)
         write_motions(motions, job.folder, render="none", fmt="bvh")
         start = 0 if observed is None else int(observed[0].shape[0])
-        payload = json.dumps(motion_payload(motions, start)).encode()
+        joints = forward_kinematics_matrix(motions.rotmat, motions.trans)
+        payload = json.dumps(motion_payload(motions, joints, start)).encode()
         job.progress = 1.0
-        return {"motions": motions, "payload": payload}
+        return {"motions": motions, "joints": joints, "payload": payload}
 
     def status(self, job: Job) -> dict[str, Any]:
         """A job's state as the page polls it."""
@@ -190,11 +195,16 @@ class Demo:
             out["seconds"] = round(job.seconds, 2)
         return out
 
-    def finished(self, job_id: str) -> Job:
-        """A done job of an id (NotFound otherwise)."""
+    def job(self, job_id: str) -> Job:
+        """The job of an id, while it is kept (NotFound otherwise)."""
         job = self.jobs.get(job_id)
         if job is None:
             raise NotFound(f"no job {job_id[:40]!r} (finished jobs are kept a while)")
+        return job
+
+    def finished(self, job_id: str) -> Job:
+        """A done job of an id (NotFound otherwise)."""
+        job = self.job(job_id)
         if job.state != "done":
             raise NotFound(f"job {job_id}: {job.state}, no motion")
         return job
@@ -246,15 +256,12 @@ class Demo:
         """Render sample ``index``'s GIF to a temporary file, then move it into place, so
         that no request reads a half-written one."""
         motions: Motions = job.result["motions"]
-        frames = int(motions.length[index])
-        joints = forward_kinematics_matrix(
-            motions.rotmat[index, :frames], motions.trans[index, :frames]
-        )
-        names = frame_labels(motions, index)
-        title: str | list[str] = names if motions.frame_action is not None else names[0]
+        joints = job.result["joints"][index, : int(motions.length[index])]
         partial = path.with_name(f"{path.stem}.partial.gif")
         try:
-            render_animation(joints.numpy(), partial, motions.fps, title=title)
+            render_animation(
+                joints.numpy(), partial, motions.fps, title=sample_title(motions, index)
+            )
             os.replace(partial, path)
         except OSError:
             if job.dropped:

@@ -44,8 +44,13 @@ class Limits:
 
     def __post_init__(self) -> None:
         for key, value in vars(self).items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"demo.{key} must be a positive whole number, got {value!r}")
+            check_positive_whole(key, value)
+
+
+def check_positive_whole(key: str, value: Any) -> None:
+    """Refuse a setting that is not a positive whole number, naming ``demo.<key>``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"demo.{key} must be a positive whole number, got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,16 @@ def sample_stem(index: int, name: str) -> str:
     return f"sample_{index:03d}_{slug(name)}"
 
 
+def sample_title(motions: Motions, index: int) -> str | list[str]:
+    """The title of sample ``index``'s rendering: its label name, or for a sequence of
+    actions the name in force at each of its valid frames."""
+    m = motions
+    if m.frame_action is None:
+        return label_name(m.action[index], m.class_names)
+    frames = int(m.length[index])
+    return [label_name(label, m.class_names) for label in m.frame_action[index, :frames]]
+
+
 def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: str = "npz") -> Path:
     """``out``/samples.npz, plus a rendering per motion (``render``: gif, mp4 or none) and
     with ``fmt="bvh"`` a BVH file, named :func:`sample_stem` (the label names themselves
@@ -67,15 +77,14 @@ def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: s
         frame_action=None if m.frame_action is None else m.frame_action.numpy(),
     )
     for i in range(n):
-        name = label_name(m.action[i], m.class_names)
         frames = int(m.length[i])
-        stem = sample_stem(i, name)
-        title: str | list[str] = name
-        if m.frame_action is not None:  # the action in force at every frame
-            title = [label_name(label, m.class_names) for label in m.frame_action[i, :frames]]
+        stem = sample_stem(i, label_name(m.action[i], m.class_names))
         if render != "none":
             render_animation(
-                joints[i, :frames].numpy(), out / f"{stem}.{render}", m.fps, title=title
+                joints[i, :frames].numpy(),
+                out / f"{stem}.{render}",
+                m.fps,
+                title=sample_title(m, i),
             )
         if fmt == "bvh":
             write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
