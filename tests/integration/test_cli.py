@@ -247,3 +247,46 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
             sample(compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"]))
         assert stop.value.code == 2
         assert message in capsys.readouterr().err, message
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("model.vq.trajectory=sideways", "model.vq.trajectory must be 'velocity' or 'position'"),
+        ("model.vq.downsample=3", "model.vq.downsample must be 1, 2, 4 or 8, got 3"),
+        ("model.vq.quantizer.update=adam", "quantizer.update must be 'ema' or 'loss'"),
+    ],
+)
+def test_bad_model_values_are_one_line_and_exit_2(tmp_path, env, override, message):
+    """A model's own check of a config value (raised inside Hydra's instantiate) reaches the
+    user as one line and exit status 2, not Hydra's "Error in call to target"."""
+    proc = cli("train.py", "stage=vq", *TINY_DATA, override, "trainer.max_epochs=1", env=env)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.strip().splitlines()[-1].startswith(f"error: {message}")
+    assert "Error in call to target" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+class _RunsCode:
+    """Pickled, it would call ``Path.touch`` on load: what a crafted checkpoint does."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+@pytest.mark.parametrize("script", ["sample.py", "demo.py", "eval.py"])
+def test_a_checkpoint_that_would_run_code_is_refused_in_one_line(tmp_path, env, script):
+    """Refused with exit 2, one line naming the file, nothing run, and never torch's advice
+    to load it with weights_only=False."""
+    import torch
+
+    marker, ckpt = tmp_path / "ran", tmp_path / "crafted.ckpt"
+    torch.save({"state_dict": {}, "payload": _RunsCode(marker)}, ckpt)
+    proc = cli(script, f"ckpt={ckpt}", env=env)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: ckpt={ckpt}: not a plain checkpoint")
+    assert "weights_only" not in proc.stderr and "Traceback" not in proc.stderr
+    assert not marker.exists()

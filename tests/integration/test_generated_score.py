@@ -11,7 +11,9 @@ from tests.evaluation_helpers import motion_set
 
 
 class GeneratingToy(L.LightningModule):
-    """A stand-in for the prior: one learnable offset added to real motions as 'generated'."""
+    """A stand-in for the prior: real motions with their bodies stretched to 1.5x about the
+    root (a change the evaluator sees: it removes only the root's position) and one
+    learnable offset added, as 'generated'."""
 
     def __init__(self, evaluator: dict) -> None:
         super().__init__()
@@ -28,7 +30,9 @@ class GeneratingToy(L.LightningModule):
         joints, length, action = batch
         if not self.generated_score.real_complete:
             self.generated_score.update(joints, length, real=True)
-        self.generated_score.update(joints + self.offset.detach() + 0.5, length, action)
+        root = joints[:, :, :1]
+        stretched = root + 1.5 * (joints - root)
+        self.generated_score.update(stretched + self.offset.detach(), length, action)
 
     def on_validation_epoch_end(self):
         self.log_dict({f"val/{k}": v for k, v in self.generated_score.compute().items()})
@@ -64,7 +68,8 @@ def test_score_logs_and_stays_out_of_checkpoints(tmp_path, recwarn):
     assert module.modes and not any(module.modes)  # eval mode in every training step
     assert not [w for w in recwarn if "eval mode" in str(w.message)]
     assert {"val/fid", "val/accuracy_generated"} <= set(trainer.callback_metrics)
-    assert float(trainer.callback_metrics["val/fid"]) > 0
+    # Real against real scores 0 (the same clips); the stretched bodies far above it.
+    assert float(trainer.callback_metrics["val/fid"]) > 1e-3
     ckpt = next((tmp_path / "checkpoints").glob("*.ckpt"))
     keys = read_checkpoint(ckpt)["state_dict"].keys()
     assert keys == {"offset"}  # no evaluator weights

@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from posegpt.errors import ConfigError
+
 
 class ActionClassifier(nn.Module):
     """GRU classifier over flattened joints (j0x, j0y, j0z, j1x, ...).
@@ -29,7 +31,7 @@ class ActionClassifier(nn.Module):
     ) -> None:
         super().__init__()
         if hidden_init not in ("randn", "zeros"):
-            raise ValueError(f"hidden_init must be 'randn' or 'zeros', got {hidden_init!r}")
+            raise ConfigError(f"hidden_init must be 'randn' or 'zeros', got {hidden_init!r}")
         self.input_dim = input_dim
         self.hidden_dim = hidden_dim
         self.num_layers = num_layers

@@ -27,6 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from posegpt.errors import ConfigError
+
 STRATEGIES = ("token", "sum", "concat")
 
 
@@ -52,11 +54,11 @@ class Conditioning(nn.Module):
     ) -> None:
         super().__init__()
         if strategy not in STRATEGIES:
-            raise ValueError(
+            raise ConfigError(
                 f"model.prior.conditioning must be one of {', '.join(STRATEGIES)}, got {strategy!r}"
             )
         if action and num_actions < 1:
-            raise ValueError("model.prior: action conditioning needs at least one action")
+            raise ConfigError("model.prior: action conditioning needs at least one action")
         self.strategy = strategy
         self.num_actions = num_actions
         self.max_frames = max_frames

@@ -23,6 +23,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
+from posegpt.errors import ConfigError
 from posegpt.models.conditioning import Conditioning
 from posegpt.models.heads import AutoregressiveHead, FlattenedHead, IndependentHeads
 from posegpt.models.transformer import KVCache, TransformerBlock
@@ -70,16 +71,16 @@ class MotionGPT(nn.Module):
     ) -> None:
         super().__init__()
         if head not in HEADS:
-            raise ValueError(f"model.prior.head must be one of {', '.join(HEADS)}, got {head!r}")
+            raise ConfigError(f"model.prior.head must be one of {', '.join(HEADS)}, got {head!r}")
         if head != "flattened" and width % num_codebooks:
-            raise ValueError(
+            raise ConfigError(
                 f"model.prior.width={width} must be divisible by the {num_codebooks} codebooks "
                 "(each index gets width / K of the input embedding)"
             )
         if not 0.0 <= cond_dropout < 1.0:
-            raise ValueError(f"model.prior.cond_dropout must be in [0, 1), got {cond_dropout}")
+            raise ConfigError(f"model.prior.cond_dropout must be in [0, 1), got {cond_dropout}")
         if cond_dropout > 0 and not action_cond:
-            raise ValueError("model.prior.cond_dropout needs action_cond=true")
+            raise ConfigError("model.prior.cond_dropout needs action_cond=true")
         self.num_codebooks, self.codebook_size = num_codebooks, codebook_size
         self.width = width
         self.max_steps = max_steps

@@ -18,6 +18,8 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from torch import nn
 
+from posegpt.errors import ConfigError
+
 
 def _distributed() -> bool:
     return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
@@ -127,11 +129,11 @@ class ProductQuantizer(nn.Module):
     ) -> None:
         super().__init__()
         if dim % num_codebooks:
-            raise ValueError(
+            raise ConfigError(
                 f"quantizer: latent dim {dim} is not divisible by num_codebooks={num_codebooks}"
             )
         if update not in ("ema", "loss"):
-            raise ValueError(f"quantizer.update must be 'ema' or 'loss', got {update!r}")
+            raise ConfigError(f"quantizer.update must be 'ema' or 'loss', got {update!r}")
         self.dim, self.num_codebooks, self.codebook_size = dim, num_codebooks, codebook_size
         self.code_dim = dim // num_codebooks
         self.beta, self.update, self.decay, self.eps = beta, update, decay, eps

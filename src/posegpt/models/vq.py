@@ -26,6 +26,7 @@ from torch import nn
 
 from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.body.skeleton import NUM_JOINTS
+from posegpt.errors import ConfigError
 from posegpt.models.quantizer import ProductQuantizer, QuantizerOutput
 from posegpt.models.transformer import TransformerBlock
 
@@ -115,7 +116,7 @@ class MotionVQ(nn.Module):
     ) -> None:
         super().__init__()
         if trajectory not in ("velocity", "position"):
-            raise ValueError(
+            raise ConfigError(
                 f"model.vq.trajectory must be 'velocity' or 'position', got {trajectory!r}"
             )
         self.trajectory = trajectory
@@ -125,14 +126,14 @@ class MotionVQ(nn.Module):
             else list(layers_per_block)
         )
         if len(layers) != num_blocks:
-            raise ValueError(
+            raise ConfigError(
                 f"model.vq.layers_per_block has {len(layers)} entries for {num_blocks} blocks"
             )
         if downsample not in (1, 2, 4, 8):
-            raise ValueError(f"model.vq.downsample must be 1, 2, 4 or 8, got {downsample}")
+            raise ConfigError(f"model.vq.downsample must be 1, 2, 4 or 8, got {downsample}")
         self.num_down = int(math.log2(downsample))
         if self.num_down > num_blocks:
-            raise ValueError(
+            raise ConfigError(
                 f"model.vq.downsample={downsample} needs at least {self.num_down} blocks, got {num_blocks}"
             )
         self.downsample = downsample

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +22,16 @@ def read_checkpoint(path: str | Path, key: str = "ckpt", mmap: bool = False) -> 
         raise CheckpointError(f"{key}={path}: no such file")
     try:
         return torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
-    except Exception as err:
+    except pickle.UnpicklingError:  # torch's message advises loading it unsafely: never
         raise CheckpointError(
-            f"{key}={path}: cannot be read as a torch checkpoint ({err})"
-        ) from err
+            f"{key}={path}: not a plain checkpoint (it pickles objects other than tensors "
+            "and containers, which could run code; nothing of it was loaded)"
+        ) from None
+    except Exception as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            f"{key}={path}: cannot be read as a torch checkpoint ({first})"
+        ) from None
 
 
 def stored_config(data: dict[str, Any], path: str | Path, key: str = "ckpt") -> dict[str, Any]:
