@@ -28,10 +28,11 @@ class Server:
     process: subprocess.Popen
     output: list[str]
 
-    def rss_bytes(self) -> int:
-        """The server process's resident memory (Linux /proc)."""
+    def rss_bytes(self, peak: bool = False) -> int:
+        """The server process's resident memory, or the most it has had (Linux /proc)."""
         status = Path(f"/proc/{self.process.pid}/status").read_text()
-        return int(re.search(r"VmRSS:\s+(\d+) kB", status).group(1)) * 1024
+        key = "VmHWM" if peak else "VmRSS"
+        return int(re.search(rf"{key}:\s+(\d+) kB", status).group(1)) * 1024
 
     def request(
         self,

@@ -14,6 +14,7 @@ import pytest
 
 from posegpt.data.bvh import parse_bvh
 from tests.demo_server import Server
+from tests.demo_uploads import bvh_bomb
 
 REQUEST = {"actions": [{"action": "walk", "seconds": 2}], "num_samples": 2, "seed": 3}
 
@@ -135,6 +136,18 @@ def test_other_sites_and_host_names_are_refused(demo: Server):
     plain = {"Content-Type": "text/plain"}
     status, answer = demo.request("/api/generate", json.dumps(REQUEST).encode(), headers=plain)
     assert status == 400 and "application/json" in answer["error"]
+
+
+def test_a_small_bvh_upload_takes_little_memory(demo: Server):
+    """2,000 frames of an SMPL-rig BVH with 970 more joints of no channels (0.05 MiB):
+    retargeted whole it took 364 MiB; only the frames a request can use, of the rig's
+    joints, are."""
+    bomb = bvh_bomb(2_000, 970)
+    before = demo.rss_bytes(peak=True)
+    status, upload = demo.request("/api/upload", bomb)
+    assert status == 200 and upload["frames"] == 400 and upload["kind"] == "bvh (smpl)"
+    grown = demo.rss_bytes(peak=True) - before
+    assert grown < 64 * 2**20, f"peak RSS grew by {grown / 2**20:.0f} MiB"
 
 
 def test_uploads_are_resampled_and_nulls_take_the_defaults(demo: Server):

@@ -90,6 +90,36 @@ def test_forward_kinematics_matches_scipy_rotations_on_a_mixed_rig():
         np.testing.assert_allclose(world_rot[t], expected_rot, atol=1e-12)
 
 
+def test_the_transforms_of_some_joints_are_those_of_all_joints():
+    motion = parse_bvh(RIG)
+    world_rot, world_pos = motion.world_transforms()
+    local_rot, local_trans = motion.local_transforms()
+    for joints in ([3], [2, 0], [1, 3, 2]):  # a leaf, a joint and the root, any order
+        rot, pos = motion.world_transforms(joints)
+        np.testing.assert_allclose(rot, world_rot[:, joints], atol=1e-12)
+        np.testing.assert_allclose(pos, world_pos[:, joints], atol=1e-12)
+        rot, trans = motion.local_transforms(joints)
+        np.testing.assert_allclose(rot, local_rot[:, joints], atol=1e-12)
+        np.testing.assert_allclose(trans, local_trans[:, joints], atol=1e-12)
+
+
+def test_a_capped_reading_keeps_the_first_frames_and_leaves_the_rest_unread():
+    frame_times = []
+
+    def two(frame_time: float) -> int:
+        frame_times.append(frame_time)
+        return 2
+
+    capped = parse_bvh(RIG.replace("-3.5 89 4", "not a number 89 4"), "clip.bvh", two)
+    assert frame_times == [0.04] and capped.num_frames == 2
+    np.testing.assert_array_equal(capped.values, rig_values()[:2])
+    assert parse_bvh(RIG, "clip.bvh", lambda _: 5).num_frames == 3  # fewer: all of them
+    with pytest.raises(BvhError, match="truncated: 'Frames: 4'"):
+        parse_bvh(RIG.replace("Frames: 3", "Frames: 4"), "clip.bvh", lambda _: 5)
+    with pytest.raises(BvhError, match="frame 1 has 3 values"):
+        parse_bvh(RIG.replace("1 90 -2 30", "1 90 -2\n30"), "clip.bvh", two)
+
+
 def test_position_channels_replace_only_the_offset_component_they_name():
     text = RIG.replace(
         "OFFSET 3 -2 1\n    CHANNELS 1 Xrotation",

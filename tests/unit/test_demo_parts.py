@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import struct
 import threading
 import time
+import tracemalloc
 import zipfile
 from pathlib import Path
 
@@ -24,6 +27,7 @@ from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request
 from posegpt.errors import BadInputError, CheckpointError, ConfigError
 from posegpt.export.bvh import write_bvh
+from tests.demo_uploads import bvh_bomb
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 MODEL = Model(["walk", "jump", "wave"], 20.0, guidance=False)
@@ -200,6 +204,94 @@ def npz_member(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, array)
     return buffer.getvalue()
+
+
+CAP = Limits().max_upload_bytes  # the demo's upload cap (8 MiB)
+
+
+def peak_bytes(call) -> int:
+    """The most memory Python and numpy held at once during ``call()`` (tracemalloc)."""
+    tracemalloc.start()
+    try:
+        call()
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return peak
+
+
+def header_bomb() -> bytes:
+    """An npz member whose .npy header (format 2.0) declares 48 MiB of padding: deflated,
+    a few KiB; its unpacked size is within the demo's default limit (64 MiB)."""
+    header = b"{'descr': '<f8', 'fortran_order': False, 'shape': (2, 72), }"
+    header += b" " * (48 * 2**20) + b"\n"
+    npy = b"\x93NUMPY\x02\x00" + struct.pack("<I", len(header)) + header + bytes(2 * 72 * 8)
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("poses.npy", npy)
+    return packed.getvalue()
+
+
+def bzip2_bomb() -> bytes:
+    """A bzip2 member of 64 MiB of zeros (112 bytes packed) whose zip entry says 1 KiB."""
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w", zipfile.ZIP_BZIP2) as z:
+        z.writestr("poses.npy", bytes(64 * 2**20))
+    data = bytearray(packed.getvalue())
+    entry = data.index(b"PK\x01\x02")
+    data[entry + 24 : entry + 28] = struct.pack("<I", 1024)  # the declared unpacked size
+    return bytes(data)
+
+
+def members_bomb() -> bytes:
+    """95,000 empty members (7.7 MiB): listing them takes ~50 MiB."""
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w") as z:
+        for i in range(95_000):
+            z.writestr(f"{i:x}", b"")
+    return packed.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("bomb", "message"),
+    [
+        (header_bomb, r"an \.npy header of 50331709 bytes, over numpy's limit of 10000"),
+        (bzip2_bomb, "compressed in a way numpy never writes"),
+        (members_bomb, "an npz of 95000 members, over the limit of 64"),
+    ],
+)
+def test_npz_bombs_are_refused_within_twice_the_upload_cap(bomb, message):
+    data = bomb()
+    assert len(data) <= CAP
+
+    def upload() -> None:
+        with pytest.raises(RequestError, match=message):
+            parse_upload(data, RIGS, Limits().max_unpacked_bytes)
+
+    assert peak_bytes(upload) < 2 * CAP
+
+
+@pytest.mark.parametrize(("frames", "extra_joints"), [(2_000, 970), (20_000, 0)])
+def test_a_bvh_upload_is_retargeted_only_as_far_as_a_request_can_use(frames, extra_joints):
+    data = bvh_bomb(frames, extra_joints)
+    assert len(data) <= CAP
+    keep = 301  # 200 frames at 20 fps of this 30 fps file, and one more
+    kept = []
+
+    def upload() -> None:
+        kept.append(parse_upload(data, RIGS, 2**24, lambda fps: math.ceil(200 * fps / 20) + 1))
+
+    assert peak_bytes(upload) < 2 * CAP
+    assert kept[0].kind == "bvh (smpl)" and kept[0].rot6d.shape[0] == keep
+
+
+def test_a_bvh_upload_of_a_few_frames_is_read_whole():
+    upload = parse_upload(bvh_bomb(40, 2), RIGS, 2**24, lambda fps: 301)
+    assert upload.rot6d.shape[0] == 40
+    with pytest.raises(RequestError, match="truncated: 'Frames: 500'"):
+        parse_upload(
+            bvh_bomb(40, 2).replace(b"Frames: 40", b"Frames: 500"), RIGS, 2**24, lambda fps: 301
+        )
 
 
 def test_a_bvh_of_an_unknown_rig_names_the_rigs_tried():

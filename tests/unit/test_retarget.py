@@ -201,8 +201,8 @@ class Turned:
     def __getattr__(self, name: str):
         return getattr(self.motion, name)
 
-    def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        rot, pos = self.motion.world_transforms()
+    def world_transforms(self, joints=None) -> tuple[np.ndarray, np.ndarray]:
+        rot, pos = self.motion.world_transforms(joints)
         turned = np.einsum("ij,tkjl,ml->tkim", self.turn, rot, self.turn)
         return turned, pos @ self.turn.T * self.scale
 

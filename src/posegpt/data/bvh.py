@@ -21,7 +21,9 @@ What a file means, as this reader takes it:
 - World transforms: R_world_j = R_world_parent @ R_local_j and
   pos_j = pos_parent + R_world_parent @ t_local_j (file units, file axes).
 - MOTION: ``Frames: N``, ``Frame Time: seconds``, then exactly N lines of values (blank
-  lines are skipped). Strict: fewer or more frame lines than N is an error.
+  lines are skipped). Strict: fewer or more frame lines than N is an error (a caller
+  that reads only the first frames, ``parse_bvh(frames_to_read=...)``, leaves the lines
+  after them unread).
 
 Accepted: CRLF or CR line ends, tabs or spaces, blank lines, a UTF-8 byte-order mark,
 joint names with spaces or odd characters, scientific notation, a missing final newline.
@@ -37,6 +39,7 @@ from __future__ import annotations
 import io
 import math
 import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,52 +123,73 @@ class BvhMotion:
                 f"{self.path}: no joint {name!r}; joints: {', '.join(self.joint_names)}"
             ) from None
 
-    def local_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        """(T, J, 3, 3) local rotations and (T, J, 3) local translations (file units)."""
+    def local_transforms(
+        self, joints: Sequence[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(T, J, 3, 3) local rotations and (T, J, 3) local translations (file units) of
+        every joint, or of ``joints`` (indices, in that order)."""
+        joints = range(self.num_joints) if joints is None else joints
+        first = np.cumsum([0, *(len(c) for c in self.channels)])  # each joint's first column
         frames = self.num_frames
-        rot = np.broadcast_to(np.eye(3), (frames, self.num_joints, 3, 3)).copy()
-        trans = np.broadcast_to(self.offsets, (frames, self.num_joints, 3)).copy()
+        rot = np.broadcast_to(np.eye(3), (frames, len(joints), 3, 3)).copy()
+        trans = np.broadcast_to(self.offsets[list(joints)], (frames, len(joints), 3)).copy()
         pos_joint, pos_axis, pos_col = [], [], []
         rot_groups: dict[str, tuple[list[int], list[list[int]]]] = {}
-        col = 0
-        for j, names in enumerate(self.channels):
+        for k, j in enumerate(joints):
             order, cols = "", []
-            for name in names:
+            for col, name in enumerate(self.channels[j], start=int(first[j])):
                 if name in POSITION_CHANNELS:
-                    pos_joint.append(j)
+                    pos_joint.append(k)
                     pos_axis.append(_AXIS[name])
                     pos_col.append(col)
                 else:
                     order += name[0]
                     cols.append(col)
-                col += 1
             if order:
                 group = rot_groups.setdefault(order, ([], []))
-                group[0].append(j)
+                group[0].append(k)
                 group[1].append(cols)
         trans[:, pos_joint, pos_axis] = self.values[:, pos_col]
-        for order, (joints, cols) in rot_groups.items():
+        for order, (group_joints, cols) in rot_groups.items():
             angles = np.radians(self.values[:, np.asarray(cols)])  # (T, Jg, len(order))
             group_rot = _axis_rotation(order[0], angles[..., 0])
             for k, axis in enumerate(order[1:], start=1):
                 group_rot = group_rot @ _axis_rotation(axis, angles[..., k])
-            rot[:, joints] = group_rot
+            rot[:, group_joints] = group_rot
         return rot, trans
 
-    def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+    def world_transforms(
+        self, joints: Sequence[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(T, J, 3, 3) world rotations and (T, J, 3) world joint positions (file units,
-        file axes)."""
-        rot, trans = self.local_transforms()
+        file axes) of every joint, or of ``joints`` (indices, in that order): only they
+        and their ancestors are computed, so a rig's joints cost the same in a file of
+        many more."""
+        if joints is None:
+            needed: list[int] = list(range(self.num_joints))
+        else:
+            chains: set[int] = set()
+            for j in joints:
+                while j >= 0 and j not in chains:
+                    chains.add(j)
+                    j = self.parents[j]
+            needed = sorted(chains)  # parents precede their children
+        rot, trans = self.local_transforms(needed)
+        row = {j: k for k, j in enumerate(needed)}
         world_rot = np.empty_like(rot)
         world_pos = np.empty_like(trans)
-        for j, p in enumerate(self.parents):
-            if p < 0:
-                world_rot[:, j] = rot[:, j]
-                world_pos[:, j] = trans[:, j]
+        for k, j in enumerate(needed):
+            if self.parents[j] < 0:
+                world_rot[:, k] = rot[:, k]
+                world_pos[:, k] = trans[:, k]
             else:
-                world_rot[:, j] = world_rot[:, p] @ rot[:, j]
-                world_pos[:, j] = world_pos[:, p] + (world_rot[:, p] @ trans[:, j, :, None])[..., 0]
-        return world_rot, world_pos
+                p = row[self.parents[j]]
+                world_rot[:, k] = world_rot[:, p] @ rot[:, k]
+                world_pos[:, k] = world_pos[:, p] + (world_rot[:, p] @ trans[:, k, :, None])[..., 0]
+        if joints is None:
+            return world_rot, world_pos
+        rows = [row[j] for j in joints]
+        return world_rot[:, rows], world_pos[:, rows]
 
 
 def _axis_rotation(axis: str, radians: np.ndarray) -> np.ndarray:
@@ -205,8 +229,14 @@ def read_bvh(path: str | Path) -> BvhMotion:
     return parse_bvh(text, name)
 
 
-def parse_bvh(text: str, path: str = "<string>") -> BvhMotion:
-    """Parse the text of a BVH file; ``path`` names it in error messages."""
+def parse_bvh(
+    text: str, path: str = "<string>", frames_to_read: Callable[[float], int] | None = None
+) -> BvhMotion:
+    """Parse the text of a BVH file; ``path`` names it in error messages.
+
+    ``frames_to_read``, given the file's frame time, caps the frames read (a positive count):
+    a file with more keeps its first ones, and the lines after them are neither read nor
+    checked (for a caller that uses only the start of a long file)."""
     nul = text.find("\0")
     if nul >= 0:
         raise _fail(path, text.count("\n", 0, nul) + 1, "not a text file (binary data)")
@@ -226,7 +256,12 @@ def parse_bvh(text: str, path: str = "<string>") -> BvhMotion:
     columns = sum(len(c) for c in skeleton.channels)
     if columns == 0:
         raise _fail(path, frames_line, "the hierarchy has no channels, so no motion")
-    values = _motion_values(text[header.pos :], header.line + 1, frames, columns, path, frames_line)
+    cap = frames if frames_to_read is None else frames_to_read(frame_time)
+    end = _end_of_lines(text, header.pos, cap) if cap < frames else None
+    if end is not None:  # else all of them (too few lines: the strict reading says so)
+        frames = cap
+    block = text[header.pos : end]
+    values = _motion_values(block, header.line + 1, frames, columns, path, frames_line)
     return BvhMotion(
         path=path,
         joint_names=tuple(skeleton.names),
@@ -474,6 +509,16 @@ def _motion_header(header: _Header, path: str) -> tuple[int, float, int]:
             path, line, f"Frame Time: {tokens[2]} s is absurd (needs {MIN_FRAME_TIME:g} <= t <= 1)"
         )
     return frames, frame_time, frames_line
+
+
+def _end_of_lines(text: str, pos: int, count: int) -> int | None:
+    """Where the ``count``-th non-blank line from ``pos`` ends (None: the text has fewer)."""
+    while count > 0 and pos < len(text):
+        end = text.find("\n", pos)
+        end = len(text) if end < 0 else end
+        count -= bool(text[pos:end].strip())
+        pos = end + 1
+    return pos if count == 0 else None
 
 
 def _motion_values(

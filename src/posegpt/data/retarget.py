@@ -272,14 +272,15 @@ def _triad(u1: np.ndarray, u2: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np
 
 
 class _Posed:
-    """A BVH motion's world frames in the project's axes and metres, by SMPL joint name."""
+    """The world frames of a BVH motion's joints that the rig maps, in the project's axes
+    and metres, by SMPL joint name (the file's other joints are not computed)."""
 
     def __init__(self, motion: BvhMotion, rig: Rig) -> None:
-        rot, pos = motion.world_transforms()
+        rot, pos = motion.world_transforms([motion.index(b) for b in rig.joints.values()])
         frame = rig.frame
         self.rot = np.einsum("ij,tkjl->tkil", frame, rot)
         self.pos = np.einsum("ij,tkj->tki", frame, pos) * rig.unit_m
-        self.bvh = {smpl: motion.index(b) for smpl, b in rig.joints.items()}
+        self.bvh = {smpl: k for k, smpl in enumerate(rig.joints)}
         self.path = motion.path
 
     def has(self, *names: str) -> bool:

@@ -50,6 +50,9 @@ class _Refused(Exception):
     """An allowed constructor called with arguments numpy's own pickles never hold."""
 
 
+# The longest .npy header read: numpy's own limit (numpy.lib.format's max_header_size).
+MAX_NPY_HEADER = 10_000
+
 # The dtype codes numpy writes when it pickles a plain dtype: kind and item size.
 _DTYPE_CODE = re.compile(r"[biufcSUVO]\d{1,4}")
 
@@ -289,11 +292,24 @@ def load_pickle(path: str | Path) -> Any:
 
 def read_npy_header(fp: io.IOBase) -> tuple[tuple[int, ...], bool, np.dtype]:
     """The shape, Fortran order and dtype an ``.npy`` stream's header declares (the stream
-    is left at the data); ValueError for a stream that is not ``.npy``."""
+    is left at the data); ValueError for a stream that is not ``.npy``.
+
+    The header's declared length is checked before the header is read: numpy reads a
+    whole header (up to 4 GiB in format 2.0) before applying its own limit to it."""
     version = np.lib.format.read_magic(fp)
+    width = 2 if version == (1, 0) else 4
+    length_bytes = fp.read(width)
+    if len(length_bytes) != width:
+        raise ValueError("the .npy header ends before its length")
+    length = int.from_bytes(length_bytes, "little")
+    if length > MAX_NPY_HEADER:
+        raise ValueError(
+            f"an .npy header of {length} bytes, over numpy's limit of {MAX_NPY_HEADER}"
+        )
+    header = io.BytesIO(length_bytes + fp.read(length))
     if version == (1, 0):
-        return np.lib.format.read_array_header_1_0(fp)
-    return np.lib.format.read_array_header_2_0(fp)
+        return np.lib.format.read_array_header_1_0(header)
+    return np.lib.format.read_array_header_2_0(header)
 
 
 def _npy_member(fp: io.IOBase, size: int, source: str) -> Any:

@@ -131,18 +131,23 @@ class Demo:
         finally:
             self._parsing.release()
 
+    def frames_to_keep(self, fps: float | None) -> int:
+        """The first frames of an upload at ``fps`` (None: the prior's) that can start a
+        request: those that resample to ``max_frames`` at the prior's frame rate, and the
+        one after them (the last ones are interpolated towards it)."""
+        source_fps = fps or self.model.fps
+        return math.ceil(self.settings.limits.max_frames * source_fps / self.model.fps) + 1
+
     def upload(self, data: bytes) -> dict[str, Any]:
         """Parse an upload, keep the frames that can start a request (at most
-        ``max_frames`` at the prior's frame rate, cut before resampling, copied so that
-        the rest is freed) and remember it (the newest ``keep_uploads``); its id, frames
-        and kind."""
+        ``max_frames`` at the prior's frame rate, cut before a BVH is retargeted and before
+        resampling, copied so that the rest is freed) and remember it (the newest
+        ``keep_uploads``); its id, frames and kind."""
         limits = self.settings.limits
-        upload = parse_upload(data, self.settings.rigs, limits.max_unpacked_bytes)
-        source_fps = upload.fps or self.model.fps
-        keep = math.ceil(limits.max_frames * source_fps / self.model.fps) + 1
-        clip = observed_clip(
-            upload.rot6d[:keep], upload.trans[:keep], upload.fps, self.model.fps, None, ""
+        upload = parse_upload(
+            data, self.settings.rigs, limits.max_unpacked_bytes, self.frames_to_keep
         )
+        clip = observed_clip(upload.rot6d, upload.trans, upload.fps, self.model.fps, None, "")
         clip = tuple(x[: limits.max_frames].clone() for x in clip)
         upload_id = uuid.uuid4().hex
         with self._lock:
