@@ -19,10 +19,19 @@ run: null
 # auto (cuda when available) | cpu | cuda
 device: auto
 demo:
-  # 127.0.0.1: this machine only; 0.0.0.0 serves the network (no authentication).
+  # 127.0.0.1: this machine only (requests must name a loopback host: no DNS rebinding);
+  # 0.0.0.0 serves the network, and every request then needs the token printed at start
+  # in the address to open (http://<host>:<port>/?token=...; a new one each start).
   host: 127.0.0.1
   # 0: any free port (the address is printed).
   port: 7860
+  # Host names (or addresses) requests may name besides localhost, 127.0.0.1 and ::1: on
+  # a loopback address, the name a reverse proxy in front passes on; on the network, set,
+  # only these are answered (the token is still needed); empty: any.
+  allowed_hosts: []
+  # Seconds a request body (an upload) may take to arrive: a slower one is cut off, and
+  # frees its place (two uploads are read at a time).
+  body_timeout_s: 60
   # What one request may ask for: frames in all (a minute at 20 fps), samples, actions.
   max_frames: 1200
   max_samples: 8

@@ -185,11 +185,16 @@ def scored_prior(
 @pytest.fixture(scope="session")
 def demo(tmp_path_factory: pytest.TempPathFactory, scored_prior: tuple[Path, dict]):
     """``python demo.py`` over the tiny scored prior, once per session: a queue of 2, 400
-    frames (20 s) per request at most, 4 samples."""
+    frames (20 s) per request at most, 4 samples, 2 s for a request body to arrive."""
     from tests.demo_server import demo_server
 
     run_dir = tmp_path_factory.mktemp("demo")
     ckpt = scored_prior[0] / "checkpoints" / "last.ckpt"
-    overrides = ["demo.queue_size=2", "demo.max_frames=400", "demo.max_samples=4"]
+    overrides = [
+        "demo.queue_size=2",
+        "demo.max_frames=400",
+        "demo.max_samples=4",
+        "demo.body_timeout_s=2",
+    ]
     with demo_server(ckpt, run_dir, overrides) as server:
         yield server

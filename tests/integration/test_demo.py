@@ -4,10 +4,13 @@ the entry point's own errors."""
 from __future__ import annotations
 
 import gc
+import http.client
 import io
 import json
+import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
+from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
@@ -136,6 +139,35 @@ def test_other_sites_and_host_names_are_refused(demo: Server):
     plain = {"Content-Type": "text/plain"}
     status, answer = demo.request("/api/generate", json.dumps(REQUEST).encode(), headers=plain)
     assert status == 400 and "application/json" in answer["error"]
+
+
+def slow_upload(demo: Server) -> socket.socket:
+    """An upload whose client sends its headers and 4 bytes of a 1 MiB body, then waits."""
+    address = urlsplit(demo.url)
+    sock = socket.create_connection((address.hostname, address.port), timeout=20)
+    head = f"POST /api/upload HTTP/1.1\r\nHost: {address.netloc}\r\nContent-Length: {2**20}\r\n"
+    sock.sendall(head.encode() + b"\r\nPK\x03\x04")
+    return sock
+
+
+def test_a_slow_body_is_cut_off_and_frees_its_upload_place(demo: Server):
+    buffer = io.BytesIO()
+    np.savez(buffer, poses=np.zeros((20, 72)), trans=np.zeros((20, 3)))
+    slow = [slow_upload(demo) for _ in range(2)]  # the two places uploads are read in
+    end = time.monotonic() + 10
+    status, answer = 200, {}
+    while status == 200 and time.monotonic() < end:  # until both slow ones hold a place
+        status, answer = demo.request("/api/upload", buffer.getvalue())
+    assert status == 503 and "busy" in answer["error"]
+    for sock in slow:  # demo.body_timeout_s=2 later, each is answered
+        with sock:
+            reply = http.client.HTTPResponse(sock)
+            reply.begin()
+            assert reply.status == 408
+            answer = json.loads(reply.read())
+        assert answer["error"] == "upload: the body took over 2 s to arrive (demo.body_timeout_s)"
+    status, upload = demo.request("/api/upload", buffer.getvalue())
+    assert status == 200 and upload["frames"] == 20
 
 
 def test_a_small_bvh_upload_takes_little_memory(demo: Server):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -182,3 +183,38 @@ def test_an_uploaded_bvh_is_continued(page, demo: Server, tmp_path: Path):
     assert page.inner_text(".view .current-action") == "observed"
     seek(page, 20)
     assert page.inner_text(".view .current-action") == "run"
+
+
+@pytest.fixture(scope="module")
+def network_demo(tmp_path_factory: pytest.TempPathFactory, scored_prior: tuple[Path, dict]):
+    """``python demo.py`` bound to a non-loopback address (127.0.0.2, still this machine
+    only): every request needs the token it prints."""
+    from tests.demo_server import demo_server
+
+    ckpt = scored_prior[0] / "checkpoints" / "last.ckpt"
+    overrides = ["demo.host=127.0.0.2", "demo.max_samples=4"]
+    with demo_server(ckpt, tmp_path_factory.mktemp("network_demo"), overrides) as server:
+        yield server
+
+
+def test_on_a_network_bind_the_printed_address_opens_a_working_page(
+    browser, network_demo: Server, tmp_path: Path
+):
+    printed = re.search(r"open (http://\S+/\?token=\S+)", "".join(network_demo.output))
+    assert printed, network_demo.output
+    token = printed.group(1).rpartition("=")[2]
+    page = browser.new_page(accept_downloads=True)
+    try:
+        page.goto(network_demo.url + "/")
+        assert "open the address the demo printed at start" in page.content()
+        page.goto(f"{network_demo.url}/?token={token}")
+        page.wait_for_selector("body[data-state=ready]", state="attached", timeout=15000)
+        set_actions(page, [("walk", 1)])
+        page.fill("#num-samples", "1")
+        press_generate(page)
+        with page.expect_download() as download:  # a link: the cookie carries the token
+            page.locator("#downloads a.bvh").first.click()
+        download.value.save_as(tmp_path / "sample.bvh")
+        assert read_bvh(tmp_path / "sample.bvh").num_frames == 20
+    finally:
+        page.close()

@@ -1,5 +1,5 @@
-"""The demo's parts without a server: request checks, upload parsing, the job queue and
-which checkpoint it serves."""
+"""The demo's parts without a server: request checks, upload parsing, the job queue,
+which checkpoint it serves, and which requests the app answers."""
 
 from __future__ import annotations
 
@@ -7,21 +7,28 @@ import io
 import json
 import math
 import os
+import socket
 import struct
 import threading
 import time
 import tracemalloc
+import urllib.error
+import urllib.request
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import uvicorn
 
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.server import check_allowed_hosts, create_app
 from posegpt.demo.state import Settings
 from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request
@@ -96,7 +103,10 @@ def test_limits_refuse_bad_config_values():
     with pytest.raises(ConfigError, match="demo.max_frames must be a positive whole number"):
         Limits(max_frames=0)
     with pytest.raises(ConfigError, match="demo.keep_results must be a positive whole number"):
-        Settings(LIMITS, 4, 0, 8, RIGS, "cpu")
+        Settings(LIMITS, 4, 0, 8, RIGS, "cpu", 60)
+    for bad in (0, -1.0, float("inf"), "60", True):
+        with pytest.raises(ConfigError, match="demo.body_timeout_s must be a positive number"):
+            Settings(LIMITS, 4, 8, 8, RIGS, "cpu", bad)
 
 
 def test_demo_settings_refuse_bad_upload_sizes(compose_cfg):
@@ -365,3 +375,82 @@ def test_the_demo_serves_ckpt_run_or_the_newest_quickstart_prior(tmp_path):
         demo_checkpoint(str(new), str(quickstart), logs)
     with pytest.raises(CheckpointError, match="no prior checkpoint"):
         demo_checkpoint(None, str(tmp_path), logs)
+
+
+class InfoOnly:
+    """What the app needs of a demo to answer /api/info."""
+
+    def info(self) -> dict:
+        return {"actions": ["walk"]}
+
+
+@contextmanager
+def serving(app) -> Iterator[str]:
+    """``app`` served by uvicorn on a thread, at a free port of 127.0.0.1: its address."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.01)
+    try:
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+def get(url: str, headers: dict[str, str] | None = None) -> tuple[int, dict, bytes]:
+    """(status, headers, body) of a GET."""
+    request = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return response.status, dict(response.headers), response.read()
+    except urllib.error.HTTPError as err:
+        return err.code, dict(err.headers), err.read()
+
+
+def test_a_network_bind_answers_only_requests_with_its_token():
+    app = create_app(InfoOnly(), "0.0.0.0", token="s3cret-token")
+    with serving(app) as url:
+        refused = {
+            "none": get(url + "/api/info"),
+            "rebound": get(url + "/api/info", {"Host": "evil.example:7860"}),
+            "wrong": get(url + "/api/info?token=guess"),
+            "bearer": get(url + "/api/info", {"Authorization": "Bearer guess"}),
+        }
+        page = get(url + "/?token=s3cret-token")  # the printed address
+        cookie = page[1]["set-cookie"].split(";")[0]
+        by_cookie = get(url + "/static/app.js", {"Cookie": cookie})
+        by_header = get(url + "/api/info", {"Authorization": "Bearer s3cret-token"})
+    for status, _, body in refused.values():
+        assert status == 403 and b"open the address the demo printed at start" in body
+    assert page[0] == 200 and b"<html" in page[2].lower()
+    assert "HttpOnly" in page[1]["set-cookie"] and "SameSite=strict" in page[1]["set-cookie"]
+    assert by_cookie[0] == 200 and by_header[0] == 200
+    assert json.loads(by_header[2]) == {"actions": ["walk"]}
+    tokens = {create_app(InfoOnly(), "0.0.0.0").state.token for _ in range(2)}
+    assert len(tokens) == 2 and min(map(len, tokens)) >= 32  # random, a new one each start
+    assert create_app(InfoOnly()).state.token is None  # loopback: the Host check only
+
+
+def test_allowed_hosts_refuse_other_names_even_with_the_token():
+    bearer = {"Authorization": "Bearer s3cret-token"}
+    network = create_app(InfoOnly(), "0.0.0.0", ["Demo.lan"], token="s3cret-token")
+    loopback = create_app(InfoOnly(), "127.0.0.1", ["demo.lan"])
+    with serving(network) as url:
+        named = get(url + "/api/info", {**bearer, "Host": "demo.lan:7860"})
+        rebound = get(url + "/api/info", {**bearer, "Host": "evil.example:7860"})
+    with serving(loopback) as url:
+        proxied = get(url + "/api/info", {"Host": "demo.lan"})
+        other = get(url + "/api/info", {"Host": "evil.example"})
+    assert named[0] == 200 and proxied[0] == 200
+    assert rebound[0] == 403 and other[0] == 403
+    assert b"loopback host names and demo.allowed_hosts only" in rebound[2]
+    for bad in ("demo.lan:7860", "", "http://x", 7):
+        with pytest.raises(ConfigError, match="demo.allowed_hosts: .* is not a host name"):
+            check_allowed_hosts([bad])
+    with pytest.raises(ConfigError, match="demo.allowed_hosts must be a list"):
+        check_allowed_hosts("demo.lan")
+    assert check_allowed_hosts(["[::1]", "Demo.LAN"]) == ("::1", "demo.lan")

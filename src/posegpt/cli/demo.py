@@ -5,14 +5,14 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig
 
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
-from posegpt.demo.server import create_app, serve
+from posegpt.demo.server import check_allowed_hosts, create_app, serve
 from posegpt.demo.state import Demo, Settings
-from posegpt.demo.validation import Limits
-from posegpt.errors import CheckpointError, ConfigError, report_user_errors
+from posegpt.demo.validation import Limits, check_positive_number
+from posegpt.errors import CheckpointError, report_user_errors
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
@@ -25,8 +25,7 @@ def demo_settings(cfg: DictConfig) -> Settings:
     """The server's settings from ``cfg.demo`` (limits checked, rigs read)."""
     d = cfg.demo
     for key in ("max_upload_mb", "max_unpacked_mb"):
-        if isinstance(d[key], bool) or not isinstance(d[key], int | float) or not d[key] > 0:
-            raise ConfigError(f"demo.{key} must be a positive number, got {d[key]!r}")
+        check_positive_number(key, d[key])
     limits = Limits(
         max_frames=d.max_frames,
         max_samples=d.max_samples,
@@ -35,7 +34,9 @@ def demo_settings(cfg: DictConfig) -> Settings:
         max_unpacked_bytes=int(d.max_unpacked_mb * 2**20),
     )
     rigs = {name: Rig.from_config(rig) for name, rig in to_primitive(d.rigs).items()}
-    return Settings(limits, d.queue_size, d.keep_results, d.keep_uploads, rigs, cfg.device)
+    return Settings(
+        limits, d.queue_size, d.keep_results, d.keep_uploads, rigs, cfg.device, d.body_timeout_s
+    )
 
 
 @report_user_errors
@@ -43,6 +44,8 @@ def demo(cfg: DictConfig) -> None:
     """Load the prior (``ckpt``, ``run`` or the newest quickstart run) and serve the page
     on ``demo.host``:``demo.port`` until interrupted."""
     settings = demo_settings(cfg)
+    hosts = cfg.demo.allowed_hosts
+    hosts = check_allowed_hosts(list(hosts) if isinstance(hosts, ListConfig) else hosts)
     ckpt = demo_checkpoint(cfg.get("ckpt"), cfg.get("run"), cfg.paths.log_dir)
     module, stored = load_stage(str(ckpt))
     if not isinstance(module, PriorStage):
@@ -53,6 +56,6 @@ def demo(cfg: DictConfig) -> None:
     log.info("demo: serving the prior %s", ckpt)
     server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs")
     try:
-        serve(create_app(server, cfg.demo.host), cfg.demo.host, cfg.demo.port)
+        serve(create_app(server, cfg.demo.host, hosts), cfg.demo.host, cfg.demo.port)
     finally:
         server.close()

@@ -30,6 +30,7 @@ from posegpt.demo.validation import (
     Model,
     NotFound,
     RequestError,
+    check_positive_number,
     check_positive_whole,
     parse_request,
 )
@@ -45,7 +46,8 @@ PARSING_AT_ONCE = 2
 @dataclass(frozen=True)
 class Settings:
     """The server's limits, queue size, finished jobs kept, uploads kept, the rigs a BVH
-    upload may have, and the device generation runs on (``conf/demo.yaml``)."""
+    upload may have, the device generation runs on, and the seconds a request body may
+    take to arrive (``conf/demo.yaml``)."""
 
     limits: Limits
     queue_size: int
@@ -53,10 +55,12 @@ class Settings:
     keep_uploads: int
     rigs: Mapping[str, Rig]
     device: str
+    body_timeout_s: float
 
     def __post_init__(self) -> None:
         for key in ("queue_size", "keep_results", "keep_uploads"):
             check_positive_whole(key, getattr(self, key))
+        check_positive_number("body_timeout_s", self.body_timeout_s)
 
 
 def motion_payload(motions: Motions, joints: torch.Tensor, observed: int) -> dict[str, Any]:
@@ -123,7 +127,8 @@ class Demo:
     @contextmanager
     def upload_slot(self) -> Iterator[None]:
         """One of :data:`PARSING_AT_ONCE` places to receive and parse an upload in (Busy
-        when none is free), taken before its body is read."""
+        when none is free), taken before its body is read (which the server gives
+        ``body_timeout_s`` to arrive, so a slow client holds a place only that long)."""
         if not self._parsing.acquire(blocking=False):
             raise Busy("busy: other uploads are being read; try again in a moment")
         try:

@@ -27,6 +27,10 @@ class TooLarge(RequestError):
     """A request body over its size limit (413)."""
 
 
+class TimedOut(RequestError):
+    """A request body slower to arrive than ``demo.body_timeout_s`` (408)."""
+
+
 class NotFound(RequestError):
     """No such job, sample or download (404)."""
 
@@ -51,6 +55,16 @@ def check_positive_whole(key: str, value: Any) -> None:
     """Refuse a setting that is not a positive whole number, naming ``demo.<key>``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(f"demo.{key} must be a positive whole number, got {value!r}")
+
+
+def check_positive_number(key: str, value: Any) -> None:
+    """Refuse a setting that is not a positive finite number, naming ``demo.<key>``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ConfigError(f"demo.{key} must be a positive number, got {value!r}")
 
 
 @dataclass(frozen=True)
