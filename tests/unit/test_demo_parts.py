@@ -1,29 +1,40 @@
-"""The demo's parts without a server: request checks, upload parsing, the job queue and
-which checkpoint it serves."""
+"""The demo's parts without a server: request checks, upload parsing, the job queue,
+which checkpoint it serves, and which requests the app answers."""
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
+import socket
+import struct
 import threading
 import time
+import tracemalloc
+import urllib.error
+import urllib.request
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import uvicorn
 
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.server import check_allowed_hosts, create_app
 from posegpt.demo.state import Settings
 from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request
 from posegpt.errors import BadInputError, CheckpointError, ConfigError
 from posegpt.export.bvh import write_bvh
+from tests.demo_uploads import bvh_bomb
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 MODEL = Model(["walk", "jump", "wave"], 20.0, guidance=False)
@@ -92,7 +103,10 @@ def test_limits_refuse_bad_config_values():
     with pytest.raises(ConfigError, match="demo.max_frames must be a positive whole number"):
         Limits(max_frames=0)
     with pytest.raises(ConfigError, match="demo.keep_results must be a positive whole number"):
-        Settings(LIMITS, 4, 0, 8, RIGS, "cpu")
+        Settings(LIMITS, 4, 0, 8, RIGS, "cpu", 60)
+    for bad in (0, -1.0, float("inf"), "60", True):
+        with pytest.raises(ConfigError, match="demo.body_timeout_s must be a positive number"):
+            Settings(LIMITS, 4, 8, 8, RIGS, "cpu", bad)
 
 
 def test_demo_settings_refuse_bad_upload_sizes(compose_cfg):
@@ -202,6 +216,94 @@ def npz_member(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
+CAP = Limits().max_upload_bytes  # the demo's upload cap (8 MiB)
+
+
+def peak_bytes(call) -> int:
+    """The most memory Python and numpy held at once during ``call()`` (tracemalloc)."""
+    tracemalloc.start()
+    try:
+        call()
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return peak
+
+
+def header_bomb() -> bytes:
+    """An npz member whose .npy header (format 2.0) declares 48 MiB of padding: deflated,
+    a few KiB; its unpacked size is within the demo's default limit (64 MiB)."""
+    header = b"{'descr': '<f8', 'fortran_order': False, 'shape': (2, 72), }"
+    header += b" " * (48 * 2**20) + b"\n"
+    npy = b"\x93NUMPY\x02\x00" + struct.pack("<I", len(header)) + header + bytes(2 * 72 * 8)
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("poses.npy", npy)
+    return packed.getvalue()
+
+
+def bzip2_bomb() -> bytes:
+    """A bzip2 member of 64 MiB of zeros (112 bytes packed) whose zip entry says 1 KiB."""
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w", zipfile.ZIP_BZIP2) as z:
+        z.writestr("poses.npy", bytes(64 * 2**20))
+    data = bytearray(packed.getvalue())
+    entry = data.index(b"PK\x01\x02")
+    data[entry + 24 : entry + 28] = struct.pack("<I", 1024)  # the declared unpacked size
+    return bytes(data)
+
+
+def members_bomb() -> bytes:
+    """95,000 empty members (7.7 MiB): listing them takes ~50 MiB."""
+    packed = io.BytesIO()
+    with zipfile.ZipFile(packed, "w") as z:
+        for i in range(95_000):
+            z.writestr(f"{i:x}", b"")
+    return packed.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("bomb", "message"),
+    [
+        (header_bomb, r"an \.npy header of 50331709 bytes, over numpy's limit of 10000"),
+        (bzip2_bomb, "compressed in a way numpy never writes"),
+        (members_bomb, "an npz of 95000 members, over the limit of 64"),
+    ],
+)
+def test_npz_bombs_are_refused_within_twice_the_upload_cap(bomb, message):
+    data = bomb()
+    assert len(data) <= CAP
+
+    def upload() -> None:
+        with pytest.raises(RequestError, match=message):
+            parse_upload(data, RIGS, Limits().max_unpacked_bytes)
+
+    assert peak_bytes(upload) < 2 * CAP
+
+
+@pytest.mark.parametrize(("frames", "extra_joints"), [(2_000, 970), (20_000, 0)])
+def test_a_bvh_upload_is_retargeted_only_as_far_as_a_request_can_use(frames, extra_joints):
+    data = bvh_bomb(frames, extra_joints)
+    assert len(data) <= CAP
+    keep = 301  # 200 frames at 20 fps of this 30 fps file, and one more
+    kept = []
+
+    def upload() -> None:
+        kept.append(parse_upload(data, RIGS, 2**24, lambda fps: math.ceil(200 * fps / 20) + 1))
+
+    assert peak_bytes(upload) < 2 * CAP
+    assert kept[0].kind == "bvh (smpl)" and kept[0].rot6d.shape[0] == keep
+
+
+def test_a_bvh_upload_of_a_few_frames_is_read_whole():
+    upload = parse_upload(bvh_bomb(40, 2), RIGS, 2**24, lambda fps: 301)
+    assert upload.rot6d.shape[0] == 40
+    with pytest.raises(RequestError, match="truncated: 'Frames: 500'"):
+        parse_upload(
+            bvh_bomb(40, 2).replace(b"Frames: 40", b"Frames: 500"), RIGS, 2**24, lambda fps: 301
+        )
+
+
 def test_a_bvh_of_an_unknown_rig_names_the_rigs_tried():
     text = "HIERARCHY\nROOT Root\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n"
     text += " End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n"
@@ -273,3 +375,82 @@ def test_the_demo_serves_ckpt_run_or_the_newest_quickstart_prior(tmp_path):
         demo_checkpoint(str(new), str(quickstart), logs)
     with pytest.raises(CheckpointError, match="no prior checkpoint"):
         demo_checkpoint(None, str(tmp_path), logs)
+
+
+class InfoOnly:
+    """What the app needs of a demo to answer /api/info."""
+
+    def info(self) -> dict:
+        return {"actions": ["walk"]}
+
+
+@contextmanager
+def serving(app) -> Iterator[str]:
+    """``app`` served by uvicorn on a thread, at a free port of 127.0.0.1: its address."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.01)
+    try:
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+def get(url: str, headers: dict[str, str] | None = None) -> tuple[int, dict, bytes]:
+    """(status, headers, body) of a GET."""
+    request = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return response.status, dict(response.headers), response.read()
+    except urllib.error.HTTPError as err:
+        return err.code, dict(err.headers), err.read()
+
+
+def test_a_network_bind_answers_only_requests_with_its_token():
+    app = create_app(InfoOnly(), "0.0.0.0", token="s3cret-token")
+    with serving(app) as url:
+        refused = {
+            "none": get(url + "/api/info"),
+            "rebound": get(url + "/api/info", {"Host": "evil.example:7860"}),
+            "wrong": get(url + "/api/info?token=guess"),
+            "bearer": get(url + "/api/info", {"Authorization": "Bearer guess"}),
+        }
+        page = get(url + "/?token=s3cret-token")  # the printed address
+        cookie = page[1]["set-cookie"].split(";")[0]
+        by_cookie = get(url + "/static/app.js", {"Cookie": cookie})
+        by_header = get(url + "/api/info", {"Authorization": "Bearer s3cret-token"})
+    for status, _, body in refused.values():
+        assert status == 403 and b"open the address the demo printed at start" in body
+    assert page[0] == 200 and b"<html" in page[2].lower()
+    assert "HttpOnly" in page[1]["set-cookie"] and "SameSite=strict" in page[1]["set-cookie"]
+    assert by_cookie[0] == 200 and by_header[0] == 200
+    assert json.loads(by_header[2]) == {"actions": ["walk"]}
+    tokens = {create_app(InfoOnly(), "0.0.0.0").state.token for _ in range(2)}
+    assert len(tokens) == 2 and min(map(len, tokens)) >= 32  # random, a new one each start
+    assert create_app(InfoOnly()).state.token is None  # loopback: the Host check only
+
+
+def test_allowed_hosts_refuse_other_names_even_with_the_token():
+    bearer = {"Authorization": "Bearer s3cret-token"}
+    network = create_app(InfoOnly(), "0.0.0.0", ["Demo.lan"], token="s3cret-token")
+    loopback = create_app(InfoOnly(), "127.0.0.1", ["demo.lan"])
+    with serving(network) as url:
+        named = get(url + "/api/info", {**bearer, "Host": "demo.lan:7860"})
+        rebound = get(url + "/api/info", {**bearer, "Host": "evil.example:7860"})
+    with serving(loopback) as url:
+        proxied = get(url + "/api/info", {"Host": "demo.lan"})
+        other = get(url + "/api/info", {"Host": "evil.example"})
+    assert named[0] == 200 and proxied[0] == 200
+    assert rebound[0] == 403 and other[0] == 403
+    assert b"loopback host names and demo.allowed_hosts only" in rebound[2]
+    for bad in ("demo.lan:7860", "", "http://x", 7):
+        with pytest.raises(ConfigError, match="demo.allowed_hosts: .* is not a host name"):
+            check_allowed_hosts([bad])
+    with pytest.raises(ConfigError, match="demo.allowed_hosts must be a list"):
+        check_allowed_hosts("demo.lan")
+    assert check_allowed_hosts(["[::1]", "Demo.LAN"]) == ("::1", "demo.lan")

@@ -30,6 +30,7 @@ from posegpt.demo.validation import (
     Model,
     NotFound,
     RequestError,
+    check_positive_number,
     check_positive_whole,
     parse_request,
 )
@@ -45,7 +46,8 @@ PARSING_AT_ONCE = 2
 @dataclass(frozen=True)
 class Settings:
     """The server's limits, queue size, finished jobs kept, uploads kept, the rigs a BVH
-    upload may have, and the device generation runs on (``conf/demo.yaml``)."""
+    upload may have, the device generation runs on, and the seconds a request body may
+    take to arrive (``conf/demo.yaml``)."""
 
     limits: Limits
     queue_size: int
@@ -53,10 +55,12 @@ class Settings:
     keep_uploads: int
     rigs: Mapping[str, Rig]
     device: str
+    body_timeout_s: float
 
     def __post_init__(self) -> None:
         for key in ("queue_size", "keep_results", "keep_uploads"):
             check_positive_whole(key, getattr(self, key))
+        check_positive_number("body_timeout_s", self.body_timeout_s)
 
 
 def motion_payload(motions: Motions, joints: torch.Tensor, observed: int) -> dict[str, Any]:
@@ -123,7 +127,8 @@ class Demo:
     @contextmanager
     def upload_slot(self) -> Iterator[None]:
         """One of :data:`PARSING_AT_ONCE` places to receive and parse an upload in (Busy
-        when none is free), taken before its body is read."""
+        when none is free), taken before its body is read (which the server gives
+        ``body_timeout_s`` to arrive, so a slow client holds a place only that long)."""
         if not self._parsing.acquire(blocking=False):
             raise Busy("busy: other uploads are being read; try again in a moment")
         try:
@@ -131,18 +136,23 @@ class Demo:
         finally:
             self._parsing.release()
 
+    def frames_to_keep(self, fps: float | None) -> int:
+        """The first frames of an upload at ``fps`` (None: the prior's) that can start a
+        request: those that resample to ``max_frames`` at the prior's frame rate, and the
+        one after them (the last ones are interpolated towards it)."""
+        source_fps = fps or self.model.fps
+        return math.ceil(self.settings.limits.max_frames * source_fps / self.model.fps) + 1
+
     def upload(self, data: bytes) -> dict[str, Any]:
         """Parse an upload, keep the frames that can start a request (at most
-        ``max_frames`` at the prior's frame rate, cut before resampling, copied so that
-        the rest is freed) and remember it (the newest ``keep_uploads``); its id, frames
-        and kind."""
+        ``max_frames`` at the prior's frame rate, cut before a BVH is retargeted and before
+        resampling, copied so that the rest is freed) and remember it (the newest
+        ``keep_uploads``); its id, frames and kind."""
         limits = self.settings.limits
-        upload = parse_upload(data, self.settings.rigs, limits.max_unpacked_bytes)
-        source_fps = upload.fps or self.model.fps
-        keep = math.ceil(limits.max_frames * source_fps / self.model.fps) + 1
-        clip = observed_clip(
-            upload.rot6d[:keep], upload.trans[:keep], upload.fps, self.model.fps, None, ""
+        upload = parse_upload(
+            data, self.settings.rigs, limits.max_unpacked_bytes, self.frames_to_keep
         )
+        clip = observed_clip(upload.rot6d, upload.trans, upload.fps, self.model.fps, None, "")
         clip = tuple(x[: limits.max_frames].clone() for x in clip)
         upload_id = uuid.uuid4().hex
         with self._lock:
