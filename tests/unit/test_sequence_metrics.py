@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from posegpt.body import rotate_joints, smpl_skeleton, yaw_matrix
 from posegpt.metrics.sequence import (
     SequenceScore,
     acceleration_percentile,
@@ -79,3 +80,37 @@ def test_a_smooth_switch_peaks_low_and_one_segment_has_no_boundary():
     with pytest.warns(UserWarning, match="before the ``update``"):
         empty = SequenceScore(ByMeanHeight(), fps=20.0).compute()
     assert torch.isnan(empty["segment_accuracy"])
+
+
+class WalksForward(torch.nn.Module):
+    """A stand-in evaluator that sees headings: class 0 when the root moves along +z (the
+    way a training crop faces), class 1 when it moves sideways; it keeps what it saw."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: list[torch.Tensor] = []
+
+    def forward(self, joints: torch.Tensor, length: torch.Tensor) -> EvaluatorOutput:
+        self.seen += [joints[i, : int(n)] for i, n in enumerate(length)]
+        moved = torch.stack(
+            [joints[i, int(n) - 1, 0] - joints[i, 0, 0] for i, n in enumerate(length)]
+        )
+        logits = torch.stack([moved[:, 2], moved[:, 0].abs()], -1)
+        return EvaluatorOutput(features=logits, logits=logits)
+
+
+def test_a_crop_turned_about_the_vertical_is_recognised_as_the_unturned_one():
+    t = 30
+    walk = smpl_skeleton().rest_joints().expand(t, 24, 3).clone()
+    walk[..., 2] += 0.05 * torch.arange(t, dtype=walk.dtype)[:, None]  # facing +z, walking on
+    turned = rotate_joints(walk, yaw_matrix(torch.tensor(torch.pi / 2))) + torch.tensor([2.0, 0, 1])
+    evaluator = WalksForward()
+    score = SequenceScore(evaluator, fps=20.0)
+    score.update(torch.stack([walk, turned]), torch.tensor([t, t]), [[(0, t, 0)], [(0, t, 0)]])
+    assert score.compute()["segment_accuracy"] == 1.0
+    torch.testing.assert_close(evaluator.seen[1], evaluator.seen[0], atol=1e-5, rtol=0)
+    # the same within one long motion: it walks on after turning a quarter to its left
+    long = torch.cat([walk, turned - turned[:1, :1] + walk[-1:, :1]])
+    score = SequenceScore(evaluator, fps=20.0, margin=2)
+    score.update(long[None], torch.tensor([2 * t]), [[(0, t, 0), (t, 2 * t, 0)]])
+    assert score.compute()["segment_accuracy"] == 1.0

@@ -2,8 +2,10 @@
 
 - Per-segment recognition: each segment (start, end, action) of a motion is cut out, less
   ``margin`` frames on each side that borders another segment (the transition itself
-  belongs to neither action), and the evaluator classifies it; the score is the fraction
-  of segments whose top class is their action.
+  belongs to neither action), turned and moved as the evaluator's training crops are
+  (:func:`posegpt.body.canonicalize_joints`: its first frame facing +z above the origin;
+  a long motion's later segments face wherever the motion has turned), and the evaluator
+  classifies it; the score is the fraction of segments whose top class is their action.
 - Transition smoothness: the joint acceleration |p(t+1) - 2 p(t) + p(t-1)| * fps², in
   m/s², of the fastest joint in each frame; a boundary's peak is its largest value within
   ``window`` frames of the switch. Peaks are compared with the same per-frame acceleration
@@ -24,7 +26,7 @@ import torch
 from torchmetrics import Metric
 from torchmetrics.utilities import dim_zero_cat
 
-from posegpt.body import NUM_JOINTS
+from posegpt.body import NUM_JOINTS, canonicalize_joints
 from posegpt.errors import ConfigError
 from posegpt.metrics.protocol import MotionPool
 from posegpt.models.evaluator import MotionEvaluator
@@ -107,7 +109,7 @@ class SequenceScore(Metric):
                 hi = end - (self.margin if i < last else 0)
                 if hi - lo < 2:  # too short once its transitions are cut: keep it whole
                     lo, hi = start, end
-                crops.append(motion[lo:hi])
+                crops.append(canonicalize_joints(motion[lo:hi]))
                 actions.append(action)
         return crops, actions
 
