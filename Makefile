@@ -25,9 +25,13 @@ test: $(STAMP)
 test-all: $(STAMP)
 	WANDB_MODE=disabled $(PYTHON) -m pytest -m "slow or not slow"
 
+# lint-imports of $(PYTHON)'s environment: the layer contracts of pyproject.toml
+LINT_IMPORTS := $(PYTHON) -c "from importlinter.cli import lint_imports_command; lint_imports_command()"
+
 lint: $(STAMP)
 	$(PYTHON) -m ruff check .
 	$(PYTHON) -m ruff format --check .
+	$(LINT_IMPORTS) --no-logo
 	$(PYTHON) -m posegpt.utils.strip_notebooks --check notebooks/*.ipynb
 
 format: $(STAMP)

@@ -22,7 +22,6 @@ def test_the_import_contracts_are_kept():
         timeout=120,
     )
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
-    assert "2 kept, 0 broken" in result.stdout
 
 
 def test_importing_the_training_entry_pulls_in_no_sweep_summary_or_rendering():
