@@ -48,8 +48,8 @@ def _evaluator_file(tmp: Path) -> Path:
 def _parts(cache: Path, gru: Path, num: int, frames: int) -> dict[str, float]:
     """One repetition's pieces, timed in this process; also writes the motions file."""
     from posegpt.data.synthetic import SyntheticDataModule
-    from posegpt.metrics.motion_set import RealClips
-    from posegpt.metrics.protocol import ProtocolSettings, evaluate_features, score_set
+    from posegpt.evaluation.motion_set import RealClips
+    from posegpt.evaluation.protocol import ProtocolSettings, evaluate_features, score_set
     from posegpt.models.evaluator import load_a2m_evaluator
 
     datamodule = SyntheticDataModule(cache_dir=str(cache / "synthetic"), fps=20, seq_len=frames)

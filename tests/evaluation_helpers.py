@@ -11,8 +11,8 @@ import torch
 from posegpt.data.batch import MotionBatch
 from posegpt.data.clips import Clip
 from posegpt.data.datamodule import MotionDataset
+from posegpt.evaluation.motion_set import MotionSet
 from posegpt.metrics.generated import GeneratedMotionScore
-from posegpt.metrics.motion_set import MotionSet
 from posegpt.models.classifier import ActionClassifier
 from posegpt.models.evaluator import MotionEvaluator
 

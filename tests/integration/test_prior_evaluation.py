@@ -1,6 +1,6 @@
 """The prior stage scored by an evaluator: val/fid and val/accuracy_generated in training
 (and checkpoint selection by val/fid), and its checkpoints through eval.py's generation
-and forecasting protocols (the seams of posegpt.metrics.protocol)."""
+and forecasting protocols (the seams of posegpt.evaluation.protocol)."""
 
 import json
 
@@ -13,8 +13,8 @@ from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import ConfigError
+from posegpt.evaluation.protocol import ForecastingStage, GeneratingStage
 from posegpt.metrics.generated import GeneratedMotionScore
-from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
 from posegpt.stages import prior as prior_module
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.prior import PriorStage

@@ -251,7 +251,7 @@ def test_forecast_ade_does_not_jump_where_the_observed_frames_end_mid_step(
     ADE at N=11 lies within noise of the interpolation of N=10 and N=12 (with the padding
     encoded as a frozen pose it would stand apart on a trained model; a model trained for
     a test's seconds only bounds it)."""
-    from posegpt.metrics.protocol import run_forecast_protocol
+    from posegpt.evaluation.protocol import run_forecast_protocol
     from tests.conftest import TINY_VQ, prior_overrides, train_in
 
     root = tmp_path_factory.mktemp("forecast_f4")

@@ -118,7 +118,7 @@ def test_bad_input_and_too_few_samples():
 def test_multi_hot_diversity_is_over_motions_multimodality_over_labels():
     """A motion with three labels counts once for diversity (expanded, it would weigh three
     times and its copies pair at distance zero), once per label for multimodality."""
-    from posegpt.metrics.protocol import ProtocolSettings, score_set
+    from posegpt.evaluation.protocol import ProtocolSettings, score_set
 
     # m0 at the origin with labels {0, 1, 2}; m1 at distance 5 (label 0); m2 at 10 (label 1)
     features = torch.tensor([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from posegpt.errors import CheckpointError, ConfigError
-from posegpt.metrics.motion_set import read_motion_set
+from posegpt.evaluation.motion_set import read_motion_set
 from posegpt.models.classifier import ActionClassifier
 from posegpt.models.evaluator import MotionEvaluator, load_a2m_evaluator, to_frame
 

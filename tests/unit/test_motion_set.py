@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from posegpt.errors import BadInputError
-from posegpt.metrics.motion_set import pad_after_length, read_motion_set
+from posegpt.evaluation.motion_set import pad_after_length, read_motion_set
 
 
 def _write(path, **arrays):

@@ -6,10 +6,8 @@ import torch
 
 from posegpt.data.batch import collate_motion
 from posegpt.errors import BadInputError, ConfigError
-from posegpt.metrics.diversity import Diversity
-from posegpt.metrics.foot_skating import foot_skating
-from posegpt.metrics.motion_set import MotionSet, RealClips
-from posegpt.metrics.protocol import (
+from posegpt.evaluation.motion_set import MotionSet, RealClips
+from posegpt.evaluation.protocol import (
     ProtocolSettings,
     chunk_seed,
     evaluate_features,
@@ -20,6 +18,8 @@ from posegpt.metrics.protocol import (
     set_skating,
     summarize,
 )
+from posegpt.metrics.diversity import Diversity
+from posegpt.metrics.foot_skating import foot_skating
 from tests.evaluation_helpers import StillForecaster, clip_dataset, motion_set, tiny_evaluator
 
 SETTINGS = ProtocolSettings(num_samples=40, repetitions=3, batch_size=16)

@@ -1,4 +1,5 @@
-"""Reconstruction errors (posegpt.metrics.reconstruction) against a plain numpy loop."""
+"""Reconstruction errors (posegpt.metrics.reconstruction) against a plain numpy loop, and
+their per-class table (posegpt.reports.reconstruction)."""
 
 import math
 
@@ -10,8 +11,8 @@ from posegpt.metrics.reconstruction import (
     ERRORS,
     ReconstructionError,
     joint_errors,
-    per_class_table,
 )
+from posegpt.reports.reconstruction import per_class_table
 
 
 def _numpy_errors(pred: np.ndarray, true: np.ndarray) -> dict[str, float]:

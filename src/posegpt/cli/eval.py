@@ -3,9 +3,9 @@
 - ``ckpt=<classifier or VQ ckpt>``: the stage's own test step on ``split`` (accuracy per
   class and the confusion; reconstruction errors per class, codebook usage, foot skating);
 - ``ckpt=<prior ckpt>``: the generation protocol on motions it generates (a
-  :class:`~posegpt.metrics.protocol.GeneratingStage`); ``eval.task=forecast``: the
+  :class:`~posegpt.evaluation.protocol.GeneratingStage`); ``eval.task=forecast``: the
   forecasting protocol; ``eval.task=sequence``: sequences of actions
-  (:mod:`posegpt.metrics.sequence`);
+  (:mod:`posegpt.evaluation.sequence`);
 - ``motions=<npz>``: the generation protocol on any model's motions, against the real
   clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
 - only an ``evaluator``: the real row (two independent draws of real clips).
@@ -23,8 +23,8 @@ from omegaconf import DictConfig
 
 from posegpt.data.datamodule import MotionDataset, build_datamodule, prepared_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
-from posegpt.metrics.motion_set import RealClips, read_motion_set
-from posegpt.metrics.protocol import (
+from posegpt.evaluation.motion_set import RealClips, read_motion_set
+from posegpt.evaluation.protocol import (
     ForecastingStage,
     GeneratedSource,
     GeneratingStage,
@@ -35,14 +35,14 @@ from posegpt.metrics.protocol import (
     run_forecast_protocol,
     run_generation_protocol,
 )
-from posegpt.metrics.report import (
+from posegpt.evaluation.sequence import run_sequence_protocol
+from posegpt.models.evaluator import FRAMES, MotionEvaluator, build_evaluator
+from posegpt.reports.eval_results import (
     flat_scalars,
     forecast_report,
     generation_report,
     sequence_report,
 )
-from posegpt.metrics.sequence import run_sequence_protocol
-from posegpt.models.evaluator import FRAMES, MotionEvaluator, build_evaluator
 from posegpt.stages.base import Stage, run_test_step
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.classifier import ClassifierStage

@@ -30,9 +30,8 @@ from posegpt.cli.eval import evaluate
 from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
-from posegpt.metrics.foot_skating import skating_rows
-from posegpt.metrics.pipeline_report import PANELS, TITLES, StageRun, write_report, write_summary
-from posegpt.sweeps.launch import check_pipeline_config
+from posegpt.reports.pipeline import PANELS, TITLES, StageRun, write_report, write_summary
+from posegpt.reports.reconstruction import skating_rows
 from posegpt.tracking.dashboards import step_loggers
 from posegpt.utils.checkpoints import read_checkpoint
 from posegpt.utils.compose import (
@@ -44,6 +43,7 @@ from posegpt.utils.compose import (
     split_overrides,
 )
 from posegpt.utils.config import to_primitive
+from posegpt.utils.config_checks import check_pipeline_config
 from posegpt.viz.curves import epoch_values, plot_curves, read_metrics_csv
 
 log = logging.getLogger(__name__)

@@ -16,12 +16,13 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from posegpt.errors import ConfigError, find_user_error, report_user_errors
-from posegpt.sweeps.launch import check_launch, check_train_config
+from posegpt.sweeps.launch import check_launch
 from posegpt.sweeps.runs import read_json_object
 from posegpt.tracking.callbacks import ConfigInCheckpoint
 from posegpt.tracking.dashboards import best_values, finishing_wandb, scalar_values
 from posegpt.utils.checkpoints import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
+from posegpt.utils.config_checks import check_train_config
 from posegpt.utils.precision import training_precision
 
 log = logging.getLogger(__name__)
@@ -179,9 +180,10 @@ def train_main(
     :func:`posegpt.cli.pipeline.run_pipeline`), then return ``cfg.optimized_metric`` for
     sweepers (:func:`sweep_value`).
 
-    A sweep whose jobs would each re-run the sweep, and a metric this run cannot log, are
-    refused first (:mod:`posegpt.sweeps.launch`); a run that fails, an optimized metric
-    never logged included, leaves a ``summary.json`` saying so."""
+    A sweep whose jobs would each re-run the sweep (:mod:`posegpt.sweeps.launch`), and a
+    metric this run cannot log (:mod:`posegpt.utils.config_checks`), are refused first; a
+    run that fails, an optimized metric never logged included, leaves a ``summary.json``
+    saying so."""
     check_launch(cfg)
     try:
         check_train_config(cfg)

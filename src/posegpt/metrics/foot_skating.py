@@ -21,7 +21,6 @@ samples over all samples. Motions without contact add nothing to the first.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -31,18 +30,8 @@ from posegpt.body import NUM_JOINTS, smpl_skeleton
 
 FOOT_JOINTS = ("left_ankle", "right_ankle", "left_foot", "right_foot")
 CONTACT_HEIGHT = 0.05  # metres above the joint's lowest height in the motion
-# Table headers of the results (-> : closer to real motions is better).
-COLUMNS = {
-    "foot_skating_cm_s": "Foot skating (cm/s) →",
-    "contact_fraction": "Foot contact (fraction) →",
-}
-# What the columns mean, for the notes under tables.
-DEFINITION = (
-    "Foot skating: the mean horizontal speed of the ankles and toes between consecutive "
-    "frames in which they touch the ground (less than "
-    f"{100 * CONTACT_HEIGHT:g} cm above their lowest in the motion); foot contact: the "
-    "fraction of (joint, frame pair) samples in contact."
-)
+# The keys of foot_skating and FootSkating.compute.
+RESULTS = ("foot_skating_cm_s", "contact_fraction")
 
 
 def foot_indices() -> list[int]:
@@ -123,24 +112,3 @@ class FootSkating(Metric):
     def compute(self) -> dict[str, torch.Tensor]:
         """``foot_skating_cm_s`` (NaN without contact) and ``contact_fraction``."""
         return _results(self.speed, self.contacts, self.samples)
-
-
-def skating_table(rows: Mapping[str, Mapping[str, float]]) -> str:
-    """Markdown: one row per entry of ``rows`` (name -> :func:`foot_skating`'s values)."""
-    lines = ["| | " + " | ".join(COLUMNS.values()) + " |", "| --- |" + " --- |" * len(COLUMNS)]
-    for name, values in rows.items():
-        cells = [
-            f"{values[k]:.3f}" if values[k] is not None and math.isfinite(values[k]) else "-"
-            for k in COLUMNS
-        ]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def skating_rows(results: Mapping[str, Any]) -> dict[str, dict[str, float]]:
-    """The foot skating of a VQ's reconstruction results (``real_<key>`` for the clips,
-    ``<key>`` for their reconstructions) as rows of :func:`skating_table`."""
-    return {
-        "Real clips": {k: results[f"real_{k}"] for k in COLUMNS},
-        "Reconstructed": {k: results[k] for k in COLUMNS},
-    }

@@ -8,7 +8,8 @@ than a short one, as in the VQ stage's validation metrics.
 
 :class:`ReconstructionScore` gathers everything a VQ is scored on (these errors, its
 codebook usage, and the foot skating of the reconstructions and of the clips): eval.py's
-``ckpt=<vq ckpt>`` and the VQ stage's test step both report it.
+``ckpt=<vq ckpt>`` and the VQ stage's test step both report it
+(:mod:`posegpt.reports.reconstruction` writes its markdown).
 """
 
 from __future__ import annotations
@@ -23,9 +24,8 @@ from torchmetrics import Metric
 
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.foot_skating import COLUMNS as SKATING
-from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
-from posegpt.metrics.foot_skating import FootSkating, skating_rows, skating_table
+from posegpt.metrics.foot_skating import RESULTS as SKATING
+from posegpt.metrics.foot_skating import FootSkating
 
 ERRORS = ("mpjpe", "mpjpe_aligned", "root")
 
@@ -178,35 +178,3 @@ def reconstruction_scalars(results: dict[str, Any]) -> dict[str, float]:
         *(f"real_{k}" for k in SKATING),
     ]
     return {k: results[k] for k in keys if math.isfinite(results[k])}
-
-
-def per_class_table(results: dict[str, Any], class_names: Sequence[str]) -> str:
-    """Markdown: one row per class that has clips, then the whole split."""
-    lines = [
-        "| class | clips | MPJPE (mm) ↓ | pelvis-aligned (mm) ↓ | root (mm) ↓ |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for name in class_names:
-        row = results["per_class"][name]
-        if row["clips"]:
-            cells = [f"{row[f'{k}_mm']:.1f}" for k in ERRORS]
-            lines.append(f"| {name} | {row['clips']} | " + " | ".join(cells) + " |")
-    cells = [f"{results[f'{k}_mm']:.1f}" for k in ERRORS]
-    lines.append(f"| all | {results['num_clips']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def reconstruction_report(results: dict[str, Any], class_names: Sequence[str], split: str) -> str:
-    """Markdown of a VQ's results on ``split``: the per-class errors, the codebook use, and
-    the foot skating of the clips and of their reconstructions."""
-    markdown = per_class_table(results, class_names) + (
-        f"\n\nCodebook usage {results['codebook_usage']:.3f}, perplexity "
-        f"{results['perplexity']:.1f} ({results['num_frames']} frames of {results['num_clips']} "
-        f"clips, split {split})."
-    )
-    if results["bypass"]:
-        markdown += " Quantizer bypassed (model.vq.quantizer.bypass=true): no quantization."
-    return markdown + (
-        f"\n\n{skating_table(skating_rows(results))}\n\n{SKATING_DEFINITION} → : closer to "
-        "the real clips is better."
-    )

@@ -20,7 +20,7 @@ Its test step (``train.py test=true``) runs the same code on the test split: ``t
 ``test/accuracy_generated`` of one motion generated per test clip against the test clips.
 
 For evaluation, :meth:`PriorStage.motion_generator` and :meth:`PriorStage.forecaster`
-are the seams of :mod:`posegpt.metrics.protocol` (``eval.py ckpt=<prior ckpt>``).
+are the seams of :mod:`posegpt.evaluation.protocol` (``eval.py ckpt=<prior ckpt>``).
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ from posegpt.data.batch import MotionBatch
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.data.tokens import TokenBatch, TokenDataset, cache_key, collate_tokens, encode_dataset
 from posegpt.errors import CheckpointError, ConfigError
+from posegpt.evaluation.protocol import Forecaster, MotionGenerator
+from posegpt.evaluation.sequence import SequenceGenerator
 from posegpt.metrics.generated import GeneratedMotionScore
-from posegpt.metrics.protocol import Forecaster, MotionGenerator
-from posegpt.metrics.sequence import SequenceGenerator
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT

@@ -36,13 +36,10 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import ConfigError
-from posegpt.metrics.reconstruction import (
-    ReconstructionScore,
-    reconstruction_report,
-    reconstruction_scalars,
-)
+from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
+from posegpt.reports.reconstruction import reconstruction_report
 from posegpt.stages.base import Stage
 from posegpt.utils.modes import evaluating
 

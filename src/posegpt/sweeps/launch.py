@@ -24,48 +24,12 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from posegpt.errors import ConfigError, PosegptError, exit_on
 from posegpt.sweeps.runs import OPTUNA_SWEEPER
+from posegpt.utils.config_checks import check_train_config
+from posegpt.utils.device import trainer_devices, trainer_nodes
 
 SLURM_LAUNCHER = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
-# What stage=pipeline returns (posegpt.cli.pipeline.run_pipeline): the protocol's
-# eval/<metric> and each stage's <stage>/<metric>.
-PIPELINE_PREFIXES = ("eval/", "classifier/", "vq/", "prior/")
-# The evaluator stage=pipeline loads from the checkpoint of the classifier it trains.
-PIPELINE_EVALUATOR = "posegpt.models.evaluator.load_classifier_evaluator"
-# What a prior logs only with an evaluator (stage.module.evaluator).
-GENERATED_SCORES = ("val/fid", "val/accuracy_generated")
 # Strategies whose ranks are started from inside the job's process (no command re-run).
 IN_PROCESS_STARTS = ("spawn", "fork", "notebook")
-
-
-def _visible_devices(accelerator: str) -> int:
-    """What ``devices=auto`` (or -1) means for ``accelerator`` on this machine."""
-    import torch
-
-    if accelerator in ("gpu", "cuda", "auto") and torch.cuda.is_available():
-        return torch.cuda.device_count()
-    return 1
-
-
-def trainer_devices(trainer: DictConfig) -> int:
-    """The number of devices (ranks per node) a trainer config asks for."""
-    devices: Any = trainer.get("devices", "auto")
-    accelerator = str(trainer.get("accelerator", "auto"))
-    if isinstance(devices, ListConfig | list | tuple):
-        return len(devices)
-    if isinstance(devices, str):
-        text = devices.strip()
-        if text in ("auto", "-1"):
-            return _visible_devices(accelerator)
-        if "," in text:  # a list of device ids, "0,1" or "0,"
-            return len([d for d in text.split(",") if d.strip()])
-        devices = int(text)
-    devices = int(devices)
-    return _visible_devices(accelerator) if devices == -1 else devices
-
-
-def trainer_nodes(trainer: DictConfig) -> int:
-    """The number of nodes a trainer config asks for."""
-    return int(trainer.get("num_nodes", 1) or 1)
 
 
 def _strategy_name(trainer: DictConfig) -> str:
@@ -170,79 +134,6 @@ def _refuse_local_relaunch(cfg: DictConfig, launcher: str) -> None:
         )
 
 
-def check_train_config(cfg: DictConfig) -> None:
-    """train.py's checks before any data is built: an eval.py experiment (its ``eval``
-    settings) given to train.py, and an ``optimized_metric`` the run can never log."""
-    if "eval" in cfg:
-        choice = _choice(cfg, "experiment") or "<it>"
-        raise ConfigError(
-            f"experiment={choice} is an eval.py experiment (it sets eval.*, which train.py "
-            f"does not read): run python eval.py -m experiment={choice} ckpt=<checkpoint>"
-        )
-    name = cfg.get("optimized_metric")
-    if not name:
-        return
-    stage = cfg.stage.get("name")
-    if stage == "pipeline":
-        logged = str(name).startswith(PIPELINE_PREFIXES)
-        forms = "eval/<metric> (eval/fid, ...) or <stage>/<metric> (vq/val/mpjpe_mm, ...)"
-    else:
-        prefixes = ("train/", "val/", "test/") if cfg.get("test") else ("train/", "val/")
-        logged = str(name).startswith(prefixes)
-        forms = "train/<metric>, val/<metric>, or with test=true test/<metric>"
-    if not logged:
-        raise ConfigError(f"optimized_metric={name}: stage={stage} never logs it; it gives {forms}")
-    if stage == "prior" and name in GENERATED_SCORES and not cfg.stage.module.get("evaluator"):
-        raise ConfigError(
-            f"optimized_metric={name} needs an evaluator to score generated motions: "
-            "stage.module.evaluator (e.g. +evaluator@stage.module.evaluator=classifier "
-            "stage.module.evaluator.ckpt=<classifier ckpt>)"
-        )
-
-
-def check_pipeline_config(cfg: DictConfig) -> None:
-    """stage=pipeline's checks before anything runs: it neither resumes nor spreads over
-    devices, it reports the generation protocol, and an evaluator other than the
-    classifier it trains needs its checkpoint."""
-    if cfg.get("ckpt_path"):
-        raise ConfigError(
-            "ckpt_path: the pipeline does not resume; resume the stage that stopped alone "
-            "(python train.py stage=<stage> <its overrides> ckpt_path=...) and feed it on by hand"
-        )
-    processes = trainer_devices(cfg.trainer) * trainer_nodes(cfg.trainer)
-    if processes > 1:
-        raise ConfigError(
-            f"trainer.devices x trainer.num_nodes = {processes}: the pipeline runs in one "
-            "process on one device (trainer=cpu or trainer=gpu); for multi-device training "
-            "run the stages one by one (python train.py stage=<stage> trainer=ddp ...)"
-        )
-    if int(cfg.pipeline.samples_per_action) < 0:
-        raise ConfigError(
-            f"pipeline.samples_per_action must be 0 or more, got {cfg.pipeline.samples_per_action}"
-        )
-    if cfg.pipeline.evaluation.get("eval", {}).get("task", "generation") != "generation":
-        raise ConfigError(
-            "pipeline.evaluation.eval.task: the pipeline reports the generation protocol; "
-            "score forecasting on the prior's checkpoint afterwards (python eval.py "
-            "ckpt=<pipeline dir>/prior/checkpoints/... eval.task=forecast)"
-        )
-    evaluator = cfg.pipeline.evaluator
-    if not evaluator.get("ckpt") and evaluator.get("_target_") != PIPELINE_EVALUATOR:
-        raise ConfigError(
-            f"pipeline.evaluator.ckpt: {evaluator.get('_target_')} needs its checkpoint (only "
-            "the classifier evaluator defaults to the classifier stage's)"
-        )
-
-
-def _choice(cfg: DictConfig, group: str) -> str | None:
-    """The option of config group ``group`` this run composed (None when unknown)."""
-    if "hydra" in cfg:  # a sweep's config, before Hydra's own is set
-        return OmegaConf.select(cfg, f"hydra.runtime.choices.{group}")
-    if not HydraConfig.initialized():
-        return None
-    return HydraConfig.get().runtime.choices.get(group)
-
-
 def check_optuna(cfg: DictConfig) -> None:
     """hparams_search=optuna needs a metric the run returns and a direction to optimize it
     (stage=pipeline monitors none: both are the user's to set)."""
@@ -261,7 +152,7 @@ def check_optuna(cfg: DictConfig) -> None:
 
 def check_sweep(cfg: DictConfig) -> None:
     """A train.py sweep's checks on its composed config (``cfg.hydra`` included), before
-    any job: :func:`check_train_config`, the launcher's (:func:`check_slurm_devices`
+    any job: :func:`~posegpt.utils.config_checks.check_train_config`, the launcher's (:func:`check_slurm_devices`
     under launcher=slurm; no rank re-running the sweep under a local launcher) and,
     under Optuna, :func:`check_optuna`. Each job checks its own config again."""
     if cfg.get("task_name") != "train":

@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 
 from posegpt.errors import BadInputError
-from posegpt.metrics.report import flat_scalars
+from posegpt.reports.eval_results import flat_scalars
 
 COMPLETED = "completed"
 FAILED = "failed"

@@ -38,12 +38,18 @@ from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import MotionDataset, prepared_datamodule
 from posegpt.errors import BadInputError, ConfigError
+from posegpt.evaluation.motion_set import (
+    MotionSet,
+    RealClips,
+    Seed,
+    pad_after_length,
+    read_motion_set,
+)
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
 from posegpt.metrics.fid import FrechetDistance
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.forecast import ForecastMetrics
-from posegpt.metrics.motion_set import MotionSet, RealClips, Seed, pad_after_length, read_motion_set
 from posegpt.models.evaluator import MotionEvaluator
 
 log = logging.getLogger(__name__)
@@ -95,8 +101,8 @@ class ForecastingStage(Protocol):
 
 
 class MotionPool(Protocol):
-    """Where the real motions come from: a :class:`~posegpt.metrics.motion_set.RealClips`
-    or a :class:`~posegpt.metrics.motion_set.MotionSet` (a reference file)."""
+    """Where the real motions come from: a :class:`~posegpt.evaluation.motion_set.RealClips`
+    or a :class:`~posegpt.evaluation.motion_set.MotionSet` (a reference file)."""
 
     def __len__(self) -> int: ...
 

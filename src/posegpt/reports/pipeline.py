@@ -11,10 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
-from posegpt.metrics.foot_skating import skating_table
 from posegpt.metrics.reconstruction import reconstruction_scalars
-from posegpt.metrics.report import GENERATION_COLUMNS, flat_scalars, json_safe, markdown_table
+from posegpt.reports.eval_results import GENERATION_COLUMNS, flat_scalars, json_safe
+from posegpt.reports.tables import SKATING_DEFINITION, markdown_table, skating_table
 from posegpt.utils.filenames import slug
 
 # Curves per stage: one panel per group of keys.

@@ -1,4 +1,6 @@
-"""Protocol results as files and logged scalars: metrics.json, metrics.md, the run's loggers."""
+"""eval.py's results as files and logged scalars: metrics.json and metrics.md of the
+generation, forecasting and sequence protocols (:mod:`posegpt.evaluation`), and the run's
+loggers."""
 
 from __future__ import annotations
 
@@ -11,10 +13,9 @@ from typing import Any
 
 from lightning.pytorch.loggers import Logger
 
-from posegpt.metrics.foot_skating import COLUMNS as SKATING_COLUMNS
-from posegpt.metrics.foot_skating import DEFINITION as SKATING_DEFINITION
-from posegpt.metrics.protocol import ForecastResult, ProtocolResult, ProtocolSettings
+from posegpt.evaluation.protocol import ForecastResult, ProtocolResult, ProtocolSettings
 from posegpt.models.evaluator import MotionEvaluator
+from posegpt.reports.tables import SKATING_COLUMNS, SKATING_DEFINITION, markdown_table
 
 # Column headers: arrows say which way is better (-> : closer to the real row).
 GENERATION_COLUMNS = {
@@ -37,30 +38,6 @@ def json_safe(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
-
-
-def format_summary(summary: Mapping[str, float]) -> str:
-    """``mean ± ci95`` with three decimals ('-' when undefined)."""
-    mean, ci95 = summary["mean"], summary["ci95"]
-    if not math.isfinite(mean):
-        return "-"
-    return f"{mean:.3f} ± {ci95:.3f}"
-
-
-def markdown_table(
-    rows: Mapping[str, Mapping[str, Mapping[str, float]]], columns: Mapping[str, str]
-) -> str:
-    """A table with one row per entry of ``rows`` (name -> metric -> summary), the
-    columns of ``columns`` that some row has."""
-    shown = [key for key in columns if any(key in row for row in rows.values())]
-    lines = [
-        "| | " + " | ".join(columns[key] for key in shown) + " |",
-        "| --- |" + " --- |" * len(shown),
-    ]
-    for name, row in rows.items():
-        cells = [format_summary(row[key]) if key in row else "" for key in shown]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 def write_results(out: Path, results: Mapping[str, Any], markdown: str) -> tuple[Path, Path]:
