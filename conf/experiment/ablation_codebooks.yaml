@@ -5,7 +5,7 @@
 # model size; every job gets its own run dir and checkpoints:
 #   python train.py -m experiment=ablation_codebooks data=babel model=paper
 #   python train.py -m experiment=ablation_codebooks model.vq.quantizer.num_codebooks=1,8
-#   python -m posegpt.summarize logs/train/ablation_codebooks/multirun-<date>_<time>-<id>
+#   python -m posegpt.cli.summarize logs/train/ablation_codebooks/multirun-<date>_<time>-<id>
 # A VQ is scored by its reconstruction (val/mpjpe_mm). Its effect on generation needs a
 # prior per VQ: train one on each job's checkpoint (the checkpoint column of summary.csv), e.g.
 #   python train.py -m stage=prior data=babel model=paper vq_ckpt=<multirun>/0/checkpoints/last.ckpt,<multirun>/1/checkpoints/last.ckpt

@@ -6,7 +6,7 @@
 # the checkpoint's (data=<name> scores another):
 #   python eval.py -m experiment=ablation_observed_frames ckpt=<prior run>/checkpoints/last.ckpt
 #   python eval.py -m experiment=ablation_observed_frames eval.observed_frames=10,40 ckpt=...
-#   python -m posegpt.summarize logs/eval/forecast_observed_frames/multirun-<date>_<time>-<id>
+#   python -m posegpt.cli.summarize logs/eval/forecast_observed_frames/multirun-<date>_<time>-<id>
 # This is an eval.py experiment (eval.py has no evaluator by default: forecasting needs
 # none); train.py refuses it, naming the eval.py command.
 run_name: forecast_observed_frames

@@ -13,7 +13,7 @@
 # Continuing a study is explicit: name its storage and study on the command line
 # (hydra.sweeper.storage=sqlite:///<old multirun dir>/optuna.db hydra.sweeper.study_name=<its
 # name>; the new trials are the jobs of the new multirun folder). Every trial is a job of the
-# multirun folder, so python -m posegpt.summarize <it> tabulates them.
+# multirun folder, so python -m posegpt.cli.summarize <it> tabulates them.
 # The value a trial returns is the best value of optimized_metric (train.yaml's key:
 # stage.monitor by default) over the run, the best checkpoint's (summary.json best/<metric>),
 # or its last value when no checkpoint callback monitors it. stage=pipeline monitors none:

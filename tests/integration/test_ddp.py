@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from posegpt.cli.train import train
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA
 

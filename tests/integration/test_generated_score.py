@@ -6,7 +6,7 @@ import torch
 
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.models.classifier import ActionClassifier
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from tests.evaluation_helpers import motion_set
 
 

@@ -21,7 +21,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.evaluator import load_classifier_evaluator
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.vq import VQStage
-from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.checkpoint_io import checkpoint_config
 from posegpt.utils.config import build_module
 from posegpt.utils.config_checks import PIPELINE_EVALUATOR
 from tests.conftest import ROOT, TINY_DATA

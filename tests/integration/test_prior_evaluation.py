@@ -16,9 +16,9 @@ from posegpt.errors import ConfigError
 from posegpt.evaluation.protocol import ForecastingStage, GeneratingStage
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.stages import prior as prior_module
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator

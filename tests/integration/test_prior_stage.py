@@ -15,7 +15,7 @@ from posegpt.data.tokens import TokenDataset, cache_key, copy_seed, encode_datas
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.tokens import masked_nll
 from posegpt.models.gpt import MotionGPT
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, TINY_DATA

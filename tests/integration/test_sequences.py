@@ -14,7 +14,7 @@ from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.sampling.long import window_plan
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from tests.conftest import prior_overrides
 
 

@@ -14,10 +14,10 @@ from posegpt.cli.train import train
 from posegpt.data.datamodule import build_datamodule
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.reconstruction import reconstruction_scalars
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.utils.optim import OptimSettings
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides

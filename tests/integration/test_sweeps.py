@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from posegpt.summarize import collect_runs, main
-from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.cli.summarize import main
+from posegpt.sweeps.runs import collect_runs
+from posegpt.utils.checkpoint_io import checkpoint_config
 from tests.conftest import ROOT, TINY_DATA
 from tests.helpers import execute_notebook
 

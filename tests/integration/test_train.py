@@ -14,7 +14,7 @@ from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.export.npz import read_samples
-from posegpt.utils.checkpoints import checkpoint_config, read_checkpoint
+from posegpt.utils.checkpoint_io import checkpoint_config, read_checkpoint
 from tests.conftest import TINY_DATA
 
 FAST = [

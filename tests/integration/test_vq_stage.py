@@ -17,7 +17,7 @@ from posegpt.errors import ConfigError
 from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.reconstruction import ReconstructionError
 from posegpt.stages.base import run_test_step
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage, target_joints
 from posegpt.utils.config import build_module

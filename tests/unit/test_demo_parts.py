@@ -17,8 +17,8 @@ import torch
 
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
-from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.prior_choice import demo_checkpoint
 from posegpt.demo.state import Settings
 from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request

@@ -1,4 +1,4 @@
-"""collect_runs and python -m posegpt.summarize on multirun folders laid out as Hydra and
+"""collect_runs and python -m posegpt.cli.summarize on multirun folders laid out as Hydra and
 train.py / eval.py write them: completed, failed and unfinished jobs, eval results."""
 
 import csv
@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from posegpt.cli.summarize import main
 from posegpt.errors import BadInputError
-from posegpt.summarize import collect_runs, latest_multirun, main, swept_keys
-from posegpt.sweeps.runs import default_metric
+from posegpt.sweeps.runs import collect_runs, default_metric, latest_multirun, swept_keys
 from tests.conftest import ROOT
 
 
@@ -268,7 +268,7 @@ def test_latest_multirun(tmp_path, monkeypatch):
 
 def test_python_dash_m_entry_point(multirun):
     proc = subprocess.run(
-        [sys.executable, "-m", "posegpt.summarize", str(multirun), "--metric", "val/mpjpe_mm"],
+        [sys.executable, "-m", "posegpt.cli.summarize", str(multirun), "--metric", "val/mpjpe_mm"],
         cwd=ROOT,
         capture_output=True,
         text=True,

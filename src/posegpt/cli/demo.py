@@ -8,12 +8,12 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from posegpt.data.retarget import Rig
-from posegpt.demo.checkpoints import demo_checkpoint
+from posegpt.demo.prior_choice import demo_checkpoint
 from posegpt.demo.server import create_app, serve
 from posegpt.demo.state import Demo, Settings
 from posegpt.demo.validation import Limits
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
 from posegpt.utils.device import resolve_device

@@ -44,8 +44,8 @@ from posegpt.reports.eval_results import (
     sequence_report,
 )
 from posegpt.stages.base import Stage, run_test_step
-from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.classifier import ClassifierStage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
 from posegpt.tracking.dashboards import publish_results

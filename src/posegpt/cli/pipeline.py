@@ -33,7 +33,7 @@ from posegpt.cli.train import train
 from posegpt.reports.pipeline import PANELS, TITLES, StageRun, write_report, write_summary
 from posegpt.reports.reconstruction import skating_rows
 from posegpt.tracking.dashboards import step_loggers
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.utils.compose import (
     compose_config,
     force_override,

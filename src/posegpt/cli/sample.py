@@ -17,8 +17,8 @@ from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import read_motion
 from posegpt.sampling.actions import resolve_action
-from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.generation import generate_motions, observed_clip
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
 from posegpt.viz.samples import Motions, write_motions

@@ -1,6 +1,7 @@
-"""The body of ``python -m posegpt.summarize <multirun dir> [--out DIR] [--metric NAME]
-[--mode min|max]``:
-summary.md, summary.csv and summary.png of a sweep (see :mod:`posegpt.sweeps`)."""
+"""``python -m posegpt.cli.summarize <multirun dir> [--out DIR] [--metric NAME]
+[--mode min|max]``: summary.md, summary.csv and summary.png of a sweep (see
+:mod:`posegpt.sweeps`; :func:`posegpt.sweeps.runs.collect_runs` reads the jobs of a
+multirun folder, notebooks/sweep_analysis.ipynb uses it)."""
 
 from __future__ import annotations
 
@@ -47,10 +48,10 @@ def summarize(
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """The command line of ``python -m posegpt.summarize``: the multirun folder, and
+    """The command line of ``python -m posegpt.cli.summarize``: the multirun folder, and
     ``--out``, ``--metric`` and ``--mode`` (see :func:`summarize`)."""
     parser = argparse.ArgumentParser(
-        prog="python -m posegpt.summarize",
+        prog="python -m posegpt.cli.summarize",
         description="Summarize a Hydra multirun folder: summary.md, summary.csv (one row "
         "per job: overrides, final metrics, status) and summary.png (the metric against "
         "the swept parameters).",
@@ -77,3 +78,7 @@ def main(argv: Sequence[str] | None = None) -> SummaryFiles:
     files = summarize(args.multirun_dir, args.out, args.metric, args.mode)
     print(f"wrote {files.markdown}, {files.csv} and {files.plot}")
     return files
+
+
+if __name__ == "__main__":
+    main()

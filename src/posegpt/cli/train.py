@@ -20,7 +20,7 @@ from posegpt.sweeps.launch import check_launch
 from posegpt.sweeps.runs import read_json_object
 from posegpt.tracking.callbacks import ConfigInCheckpoint
 from posegpt.tracking.dashboards import best_values, finishing_wandb, scalar_values
-from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.checkpoint_io import checkpoint_config
 from posegpt.utils.config import build_group, build_module, flat_config, flatten, to_primitive
 from posegpt.utils.config_checks import check_train_config
 from posegpt.utils.precision import training_precision

@@ -33,7 +33,7 @@ from posegpt.body.transforms import root_to_origin
 from posegpt.data.humanact12 import UPRIGHT
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.models.classifier import ActionClassifier
-from posegpt.utils.checkpoints import read_checkpoint, stored_config
+from posegpt.utils.checkpoint_io import read_checkpoint, stored_config
 
 HIDDEN_INITS = ("randn", "zeros")
 

@@ -53,7 +53,7 @@ from posegpt.sampling.logits import check_settings
 from posegpt.sampling.long import generate_long
 from posegpt.sampling.motion import Generated, generate, latent_steps
 from posegpt.stages.base import Stage
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.vq import VQStage
 
 log = logging.getLogger(__name__)

@@ -1,2 +1,2 @@
 """Sweeps: the launch checks of ``train.py -m`` and the jobs of a multirun folder
-(``python -m posegpt.summarize`` writes their summary)."""
+(``python -m posegpt.cli.summarize`` writes their summary)."""

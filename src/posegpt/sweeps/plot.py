@@ -1,7 +1,7 @@
 """A sweep's metric against its swept parameters, one panel per parameter.
 
 Built on ``matplotlib.figure.Figure`` (no pyplot, no backend switch), so the same figure
-is saved by ``python -m posegpt.summarize`` and shown inline in a notebook.
+is saved by ``python -m posegpt.cli.summarize`` and shown inline in a notebook.
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
 from posegpt.models.quantizer import codebook_stats
 from posegpt.reports.eval_results import log_results, write_results
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 
 log = logging.getLogger(__name__)
 

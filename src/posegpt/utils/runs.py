@@ -14,7 +14,7 @@ from pathlib import Path
 import yaml
 
 from posegpt.errors import CheckpointError, ConfigError
-from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.checkpoint_io import checkpoint_config
 
 
 def run_checkpoint(run_dir: Path) -> Path | None:

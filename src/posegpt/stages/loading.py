@@ -8,7 +8,7 @@ from typing import Any
 import lightning as L
 from hydra.utils import get_class
 
-from posegpt.utils.checkpoints import checkpoint_config
+from posegpt.utils.checkpoint_io import checkpoint_config
 
 
 def load_stage(path: str | Path, key: str = "ckpt") -> tuple[L.LightningModule, dict[str, Any]]:
