@@ -1,6 +1,6 @@
 """The prior stage scored by an evaluator: val/fid and val/accuracy_generated in training
 (and checkpoint selection by val/fid), and its checkpoints through eval.py's generation
-and forecasting protocols (the seams of posegpt.metrics.protocol)."""
+and forecasting protocols (the seams of posegpt.evaluation.protocol)."""
 
 import json
 
@@ -13,12 +13,12 @@ from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import ConfigError
+from posegpt.evaluation.protocol import ForecastingStage, GeneratingStage
 from posegpt.metrics.generated import GeneratedMotionScore
-from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
 from posegpt.stages import prior as prior_module
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator

@@ -26,8 +26,8 @@ import uvicorn
 
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.retarget import Rig
-from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
+from posegpt.demo.prior_choice import demo_checkpoint
 from posegpt.demo.server import check_allowed_hosts, create_app
 from posegpt.demo.state import Settings
 from posegpt.demo.uploads import parse_upload

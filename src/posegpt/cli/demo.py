@@ -8,12 +8,12 @@ from pathlib import Path
 from omegaconf import DictConfig, ListConfig
 
 from posegpt.data.retarget import Rig
-from posegpt.demo.checkpoints import demo_checkpoint
+from posegpt.demo.prior_choice import demo_checkpoint
 from posegpt.demo.server import check_allowed_hosts, create_app, serve
 from posegpt.demo.state import Demo, Settings
 from posegpt.demo.validation import Limits, check_positive_number
 from posegpt.errors import CheckpointError, report_user_errors
-from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
 from posegpt.utils.device import resolve_device

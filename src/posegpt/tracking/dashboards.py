@@ -37,9 +37,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from posegpt.errors import ConfigError, in_multirun
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.report import log_results, write_results
 from posegpt.models.quantizer import codebook_stats
-from posegpt.utils.checkpoints import read_checkpoint
+from posegpt.reports.eval_results import log_results, write_results
+from posegpt.utils.checkpoint_io import read_checkpoint
 
 log = logging.getLogger(__name__)
 
