@@ -34,8 +34,8 @@ max_length: 12000
 window: null
 context: null
 blend: 8
-# Context frames of a window that begins at a switch of action (null: context): fewer let
-# the new action take over sooner.
+# Context frames of a window that begins at a switch of action, 1 to context (null:
+# context): fewer let the new action take over sooner.
 switch_context: null
 # An npz motion to continue: `poses` (T, 72) axis-angle or `rot6d` (T, 24, 6), `trans`
 # (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.

@@ -196,6 +196,19 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     bvh = (out / "sample_000_jump.bvh").read_text()
     assert bvh.startswith("HIERARCHY\nROOT pelvis") and "Frames: 23" in bvh
 
+    # a switch context past the context would send windows longer than the trained 32
+    proc = cli(
+        "sample.py",
+        f"ckpt={prior_run / 'checkpoints' / 'last.ckpt'}",
+        "actions=[walk:40,run:20]",
+        "switch_context=24",
+        "render=none",
+        f"out={tmp_path / 'refused'}",
+        env=env,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: switch_context=24 must be")
+
     # in process (no interpreter start-up): from scratch, every action in turn
     from posegpt.cli.sample import sample
 
@@ -242,6 +255,12 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         ([f"ckpt={prior}", "observed_frames=3"], "observed_frames needs observed="),
         ([f"ckpt={prior}", "action=[walk,run]"], "this data has one label per clip"),
         ([f"ckpt={prior}", "top_p=0"], "top_p must be in"),
+        # windows of the trained 32 frames with 16 of context: a switch can start from 16 at most
+        (
+            [f"ckpt={prior}", "actions=[walk:40,run:20]", "switch_context=24"],
+            "switch_context=24 must be from 1 to the context (16 frames)",
+        ),
+        ([f"ckpt={prior}", "actions=[walk:40,run:20]", "switch_context=0"], "switch_context=0"),
     ):
         with pytest.raises(SystemExit) as stop:
             sample(compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"]))

@@ -11,7 +11,7 @@ from posegpt.body.rotations import matrix_to_rot6d
 from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling import long as long_motion
-from posegpt.sampling.long import _fade, generate_long, switch_frames, window_plan
+from posegpt.sampling.long import _fade, check_windows, generate_long, switch_frames, window_plan
 from tests.unit.test_generate import NET
 
 
@@ -27,6 +27,31 @@ def test_windows_cover_the_motion_within_their_length_and_begin_at_every_switch(
     assert switch_frames(labels) == [2, 3]
     hot = torch.nn.functional.one_hot(labels, 3)
     assert switch_frames(hot) == [2, 3]
+
+
+def test_a_switch_context_must_fit_the_window():
+    """A window at a switch adds up to window - context frames after its switch_context:
+    more than the context would pass the window (24 + 24 = 48 of 32), none would start
+    the new action at the origin."""
+    check_windows(32, 8)
+    check_windows(32, 8, None)
+    check_windows(32, 8, 1)
+    check_windows(32, 8, 8)
+    for bad in (24, 9, 0, -1):
+        with pytest.raises(
+            ConfigError, match=f"switch_context={bad} must be from 1 to the context"
+        ):
+            check_windows(32, 8, bad)
+
+
+def test_a_bad_switch_context_is_refused_before_any_window(monkeypatch):
+    vq = instantiate(NET).eval()
+    gpt = MotionGPT(2, 16, 3, width=32, num_layers=1, heads=2, head_dim=8, ff_dim=64).eval()
+    monkeypatch.setattr(long_motion, "generate", None)  # never reached
+    labels = torch.tensor([[0] * 30 + [2] * 34])
+    for bad in (24, 0):
+        with pytest.raises(ConfigError, match=f"switch_context={bad}"):
+            generate_long(gpt, vq, labels, 64, window=32, context=8, switch_context=bad)
 
 
 def test_the_fade_moves_from_the_old_frames_to_the_new_ones():

@@ -45,6 +45,21 @@ from posegpt.sampling.motion import Generated, generate
 DEFAULT_BLEND = 8  # frames over which a window fades into the next
 
 
+def check_windows(window: int, context: int, switch_context: int | None = None) -> None:
+    """Refuse a context outside the window, and a switch context a window cannot hold: a
+    window that begins at a switch adds up to ``window - context`` frames after its
+    ``switch_context``, so more than ``context`` would take it past the ``window`` frames
+    the prior covers, and none would start the new action at the origin, facing +z."""
+    if not 0 < context < window:
+        raise ConfigError(f"the context ({context} frames) must be within the window ({window})")
+    if switch_context is not None and not 0 < switch_context <= context:
+        raise ConfigError(
+            f"switch_context={switch_context} must be from 1 to the context ({context} "
+            f"frames): a window at a switch adds up to {window - context} frames to it and "
+            f"must fit in the {window}-frame window (null: the context)"
+        )
+
+
 def window_plan(
     total: int, window: int, context: int, switches: list[int], start: int = 0
 ) -> list[tuple[int, int]]:
@@ -52,8 +67,7 @@ def window_plan(
     ``start`` frames already: the first window (``start = 0``) adds up to ``window``
     frames, each later one up to ``window - context`` after its context, and a window
     begins at every switch."""
-    if not 0 < context < window:
-        raise ConfigError(f"the context ({context} frames) must be within the window ({window})")
+    check_windows(window, context)
     cuts = sorted({s for s in switches if start < s < total})
     plan = []
     begin = start
@@ -118,10 +132,11 @@ def generate_long(
     :func:`posegpt.sampling.generate` (canonical, temperature, top_k, top_p, guidance,
     generator, use_cache, precision). The returned indices are the windows' grids, each in
     its own window's frame, one after the other. switch_context: the context frames of a
-    window that begins at a switch of action (None: ``context``): fewer let the new
-    action take over sooner. progress: called with (frames made, ``total``) after each
+    window that begins at a switch of action, 1 to ``context`` (None: ``context``): fewer
+    let the new action take over sooner. progress: called with (frames made, ``total``) after each
     window (a server's progress bar).
     """
+    check_windows(window, context, switch_context)
     if frame_action is not None and frame_action.shape[1] != total:
         raise ConfigError(f"frame_action covers {frame_action.shape[1]} frames, not {total}")
     b = frame_action.shape[0] if frame_action is not None else batch
