@@ -278,22 +278,27 @@ def test_forecast_ade_does_not_jump_where_the_observed_frames_end_mid_step(
     assert abs(ade[11]["mean"] - (ade[10]["mean"] + ade[12]["mean"]) / 2) < noise
 
 
-def test_fit_leaves_no_warnings_filter_behind(tiny_vq_ckpt, tmp_path, recwarn):
-    """The frozen VQ's eval-mode warning is ignored during a fit only: no process-wide
-    filter outlives it, however many fits run."""
+def test_a_fit_has_no_module_in_eval_mode_and_leaves_the_frozen_vq_as_it_was(
+    tiny_vq_ckpt, tmp_path, recwarn
+):
+    """The frozen VQ's mode follows the stage's (so Lightning finds no module left in eval
+    mode, and no warnings filter is needed), while every use of it runs in eval mode: its
+    weights and codebook statistics come out of a fit unchanged."""
     import warnings
 
     import lightning as L
 
     before = list(warnings.filters)
     _, config = load_stage(tiny_vq_ckpt)
-    for _ in range(2):
+    for tokens in ("cache", "online"):
         stage = PriorStage(
             TINY_PRIOR, str(tiny_vq_ckpt), num_classes=12, token_cache_dir=str(tmp_path)
         )
+        assert stage.vq.training and stage.vq.net.training
+        frozen = {k: v.clone() for k, v in stage.vq.state_dict().items()}
         trainer = L.Trainer(
             accelerator="cpu",
-            max_steps=1,
+            max_steps=2,
             limit_val_batches=1,
             num_sanity_val_steps=0,
             logger=False,
@@ -302,6 +307,8 @@ def test_fit_leaves_no_warnings_filter_behind(tiny_vq_ckpt, tmp_path, recwarn):
             enable_model_summary=False,
             default_root_dir=tmp_path,
         )
-        trainer.fit(stage, datamodule=build_datamodule(config["data"]))
+        trainer.fit(stage, datamodule=build_datamodule({**config["data"], "tokens": tokens}))
+        for key, value in stage.vq.state_dict().items():
+            assert torch.equal(value, frozen[key]), (tokens, key)
     assert warnings.filters == before
     assert not [w for w in recwarn if "in eval mode" in str(w.message)]

@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import torch
 from hydra.utils import instantiate
-from lightning.pytorch.utilities.warnings import PossibleUserWarning
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.skeleton import NUM_JOINTS
@@ -149,8 +148,10 @@ class PriorStage(Stage):
             self.hparams.update(vq_net=dict(vq.hparams.net), vq_data=vq_data)
         else:
             vq = self._rebuild_vq(vq_net)  # its weights come with this stage's checkpoint
-        # frozen, in eval mode (VQStage.encode / decode also make sure of it)
-        self.vq = vq.eval().requires_grad_(False)
+        # frozen; its mode follows the stage's as every submodule's does (Lightning warns of
+        # modules left in eval mode), and VQStage.encode / decode and the samplers run it in
+        # eval mode whatever its mode, so its dropout and codebook updates stay off
+        self.vq = vq.train().requires_grad_(False)
         q = vq.net.quantizer
         self.gpt: MotionGPT = instantiate(
             net,
@@ -165,7 +166,6 @@ class PriorStage(Stage):
         self.generated_score: GeneratedMotionScore | None = None
         self._scoring = False
         self._scored_in_fit = False
-        self._eval_mode_filter: tuple | None = None
 
     def trained_module(self) -> torch.nn.Module:
         """The GPT: the VQ stays frozen."""
@@ -297,7 +297,6 @@ class PriorStage(Stage):
             self.generated_score = score
 
     def on_fit_start(self) -> None:
-        self._ignore_eval_mode_warning()
         self._scored_in_fit = False
 
     def _prepare_training_data(self) -> None:
@@ -335,33 +334,6 @@ class PriorStage(Stage):
             if tokens is None:
                 raise RuntimeError(f"token cache {path} missing after rank 0 built it")
         datamodule.serve_train_items(tokens, collate_tokens)
-
-    def _ignore_eval_mode_warning(self) -> None:
-        """The frozen VQ is in eval mode on purpose: Lightning's warning about modules in
-        eval mode, which it gives once between on_fit_start and on_train_start, is ignored
-        in that window only (a process-wide filter would outlive the fit)."""
-        frozen = sum(1 for _ in self.vq.modules())
-        before = list(warnings.filters)
-        warnings.filterwarnings(
-            "ignore",
-            message=rf"Found {frozen} module\(s\) in eval mode",
-            category=PossibleUserWarning,
-        )
-        added = warnings.filters[0]
-        self._eval_mode_filter = None if added in before else added
-
-    def _drop_eval_mode_filter(self) -> None:
-        """Remove the filter :meth:`_ignore_eval_mode_warning` added, if still there."""
-        if self._eval_mode_filter in warnings.filters:
-            warnings.filters.remove(self._eval_mode_filter)
-        self._eval_mode_filter = None
-
-    def on_train_start(self) -> None:
-        self._drop_eval_mode_filter()
-
-    def teardown(self, stage: str) -> None:
-        """Also after a fit that stopped before training started."""
-        self._drop_eval_mode_filter()
 
     def tokenize(self, batch: MotionBatch | TokenBatch) -> TokenBatch:
         """Index grids of a batch: cached ones as they are, motion encoded by the VQ."""
