@@ -33,7 +33,7 @@ from common import bf16_skipped
 from omegaconf import OmegaConf
 
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling import sample_indices
+from posegpt.sampling import SamplingSettings, sample_indices
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,6 +54,7 @@ def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True, preci
     """A closure that samples (batch, steps) grids and returns its wall-clock seconds."""
     action = torch.arange(batch) % 12
     length = torch.full((batch,), 2 * steps)
+    sampling = SamplingSettings(use_cache=use_cache, precision=precision)
 
     def run() -> float:
         start = time.perf_counter()
@@ -62,9 +63,8 @@ def runner(gpt: MotionGPT, batch: int, steps: int, use_cache: bool = True, preci
             steps,
             action,
             length,
+            sampling=sampling,
             generator=torch.Generator().manual_seed(0),
-            use_cache=use_cache,
-            precision=precision,
         )
         return time.perf_counter() - start
 

@@ -13,6 +13,8 @@ defaults:
   - data: null
   - evaluator: null
   - logger: csv
+  # how the generating stage draws (sampling.temperature=..., ...): conf/sampling/default.yaml
+  - sampling: default
   - experiment: null
   - optional local: default
 
@@ -68,12 +70,3 @@ eval:
     num_sequences: 100
     segments: 3
     segment_frames: 64
-  # Passed to the generating stage's motion_generator / forecaster (as sample.py's keys:
-  # temperature > 0, top_k and top_p (null: no cut), classifier-free guidance (1 = off),
-  # precision of the cached decoding steps).
-  sampling:
-    temperature: 1.0
-    top_k: null
-    top_p: null
-    guidance: 1.0
-    precision: "32"  # or bf16: see conf/sample.yaml

@@ -2,12 +2,15 @@
 #   python sample.py num_samples=8 action=jump            real clips of data=... (reference motions)
 #   python sample.py ckpt=<prior ckpt> action=jump num_samples=4 length=80
 #   python sample.py ckpt=<prior ckpt> action=turn observed=clip.npz observed_frames=10
+#   python sample.py ckpt=<prior ckpt> action=jump sampling.temperature=0.8 sampling.top_k=50
 # ckpt=null draws reference motions from the dataset; a prior checkpoint samples new ones.
 defaults:
   - _self_
   - hydra: default
   - paths: default
   - data: synthetic
+  # temperature, top_k, top_p, guidance, precision, use_cache: conf/sampling/default.yaml
+  - sampling: default
   - optional local: default
 
 task_name: sample
@@ -41,15 +44,6 @@ switch_context: null
 # (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.
 observed: null
 observed_frames: null
-# Sampling: temperature > 0, top_k (null: all codes), top_p (null: no nucleus cut),
-# guidance (classifier-free; 1 = off; needs a prior trained with cond_dropout > 0).
-temperature: 1.0
-top_k: null
-top_p: null
-guidance: 1.0
-# Precision of the KV-cached decoding steps: "32" (the model's own) | bf16 (faster on CPUs
-# with AVX512-BF16; the logits move slightly, so a seed's draws differ).
-precision: "32"
 # auto (cuda when available) | cpu | cuda
 device: auto
 # Where samples.npz and the renderings go.

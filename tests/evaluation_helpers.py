@@ -99,8 +99,8 @@ class NoiseStage(L.LightningModule):
             torch.randn(num_classes, 1, 24, 3, generator=torch.Generator().manual_seed(0))
         )
 
-    def motion_generator(self, temperature: float = 1.0, **sampling):
-        scale = temperature
+    def motion_generator(self, sampling):
+        scale = sampling.temperature
 
         def generate(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
             g = torch.Generator().manual_seed(seed)
@@ -109,7 +109,7 @@ class NoiseStage(L.LightningModule):
 
         return generate
 
-    def forecaster(self, **sampling):
+    def forecaster(self, sampling):
         return StillForecaster()
 
 

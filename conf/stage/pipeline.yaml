@@ -34,7 +34,7 @@ pipeline:
   # pipeline.prior.stage.module.evaluator names another evaluator.
   score_prior: true
   # Merged over eval.py's config (conf/eval.yaml): the protocol's settings. Keys not
-  # listed here take a + (e.g. +pipeline.evaluation.eval.sampling.top_p=0.95).
+  # listed here take a + (e.g. +pipeline.evaluation.sampling.top_p=0.95).
   evaluation:
     split: test
     eval:

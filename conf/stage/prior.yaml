@@ -1,6 +1,11 @@
 # @package _global_
 # The GPT prior over the indices of a frozen VQ (PoseGPT's second stage).
 #   python train.py stage=prior data=synthetic model=tiny vq_ckpt=<stage=vq run>/checkpoints/last.ckpt
+defaults:
+  # how the scoring and the sample videos draw: stage.module.sampling.temperature=..., ...
+  # (conf/sampling/default.yaml, the sampling: block of sample.py and eval.py)
+  - /sampling@stage.module.sampling: default
+  - _self_
 stage:
   name: prior
   monitor: val/loss
@@ -51,10 +56,8 @@ callbacks:
   sample_videos:
     _target_: posegpt.viz.callbacks.SampleVideos
     every_n_epochs: ${model.prior_optim.video_every_n_epochs}
-    # frames per sample (null: data.seq_len); one video per action, the first max_actions
+    # frames per sample (null: data.seq_len); one video per action, the first max_actions,
+    # drawn with stage.module.sampling
     length: null
     max_actions: 12
-    temperature: 1.0
-    top_k: null
-    top_p: null
     seed: ${seed}

@@ -169,9 +169,9 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         "length=23",
         f"observed={clip}",
         "observed_frames=5",
-        "temperature=0.9",
-        "top_k=20",
-        "top_p=0.9",
+        "sampling.temperature=0.9",
+        "sampling.top_k=20",
+        "sampling.top_p=0.9",
         "seed=3",
         "format=bvh",
         f"out={out}",
@@ -195,7 +195,6 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     ]
     bvh = (out / "sample_000_jump.bvh").read_text()
     assert bvh.startswith("HIERARCHY\nROOT pelvis") and "Frames: 23" in bvh
-
     # a switch context past the context would send windows longer than the trained 32
     proc = cli(
         "sample.py",
@@ -246,7 +245,7 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     assert "Frames: 77" in (sequence / "sample_000_walk.bvh").read_text()
     for overrides, message in (
         ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
-        ([f"ckpt={prior}", "guidance=-1"], "guidance must be non-negative"),
+        ([f"ckpt={prior}", "sampling.guidance=-1"], "sampling.guidance must be non-negative"),
         ([f"ckpt={prior}", "length=20000"], "length=20000 exceeds max_length=12000 frames"),
         ([f"ckpt={prior}", "actions=[walk:10,fly:2s]"], "actions: 'fly:2s': action='fly'"),
         ([f"ckpt={prior}", "actions=[walk:0]"], "the duration must be at least one frame"),
@@ -254,7 +253,7 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         ([f"ckpt={prior}", "actions=[walk:10000,run:3000]"], "13000 frames in all"),
         ([f"ckpt={prior}", "observed_frames=3"], "observed_frames needs observed="),
         ([f"ckpt={prior}", "action=[walk,run]"], "this data has one label per clip"),
-        ([f"ckpt={prior}", "top_p=0"], "top_p must be in"),
+        ([f"ckpt={prior}", "sampling.top_p=0"], "sampling.top_p must be in"),
         # windows of the trained 32 frames with 16 of context: a switch can start from 16 at most
         (
             [f"ckpt={prior}", "actions=[walk:40,run:20]", "switch_context=24"],

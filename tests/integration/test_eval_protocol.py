@@ -125,7 +125,7 @@ def test_generating_and_forecasting_checkpoints_through_the_stage_seams(
     results = evaluate(
         compose_cfg(
             "eval",
-            [f"ckpt={ckpt}", *evaluator, *PROTOCOL, "eval.sampling.temperature=0.5", f"out={out}"],
+            [f"ckpt={ckpt}", *evaluator, *PROTOCOL, "sampling.temperature=0.5", f"out={out}"],
         )
     )
     assert results["metrics"]["fid"]["mean"] > results["real"]["fid"]["mean"]
@@ -137,7 +137,7 @@ def test_generating_and_forecasting_checkpoints_through_the_stage_seams(
     louder = evaluate(
         compose_cfg(
             "eval",
-            [f"ckpt={ckpt}", *evaluator, *PROTOCOL, "eval.sampling.temperature=2.0"],
+            [f"ckpt={ckpt}", *evaluator, *PROTOCOL, "sampling.temperature=2.0"],
             run="gen2",
         )
     )

@@ -79,7 +79,7 @@ def test_command_line_overrides_reach_every_stage(compose_cfg, tmp_path):
         "data.seq_len=48",
         "pipeline.vq.trainer.max_epochs=3",
         "+pipeline.prior.trainer.limit_train_batches=2",
-        "+pipeline.prior.callbacks.sample_videos.top_k=5",
+        "+pipeline.prior.stage.module.sampling.top_k=5",
     ]
     cfg = compose_cfg("train", overrides)
     stages = {}
@@ -94,8 +94,8 @@ def test_command_line_overrides_reach_every_stage(compose_cfg, tmp_path):
     assert {stages[n].data.batch_size for n in stages} == {8}
     assert {stages[n].data.seq_len for n in stages} == {48}
     assert [stages[n].trainer.limit_train_batches for n in stages] == [None, None, 2]
-    videos = stages["prior"].callbacks.sample_videos
-    assert videos.top_k == 5 and videos.max_actions == 12  # merged into the stage file's
+    sampling = stages["prior"].stage.module.sampling
+    assert sampling.top_k == 5 and sampling.temperature == 1.0  # merged into the stage file's
     # composed again from the overrides alone: the experiment's epochs
     untouched = stage_config(cfg, "classifier", tmp_path / "classifier", overrides[:1])
     assert OmegaConf.to_container(untouched, resolve=True)["trainer"]["max_epochs"] == 6

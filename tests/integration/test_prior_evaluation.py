@@ -15,8 +15,10 @@ from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.protocol import ForecastingStage, GeneratingStage
-from posegpt.stages import prior as prior_module
+from posegpt.sampling.settings import SamplingSettings
+from posegpt.stages import inference
 from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.inference import PriorSampler
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.checkpoints import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
@@ -66,17 +68,14 @@ def test_seams_generate_and_forecast(scored_prior, monkeypatch, caplog):
     stage, config = load_stage(run / "checkpoints" / "last.ckpt")
     # the VQ rebuilt from the prior's checkpoint keeps its own config (causal encoder)
     assert stage.vq.hparams.net == stage.hparams.vq_net and stage.vq.hparams.net["causal"]
-    assert isinstance(stage, GeneratingStage) and isinstance(stage, ForecastingStage)
-    generate = stage.motion_generator(temperature=0.9, top_k=20)
+    prior = stage.sampler()
+    assert isinstance(prior, GeneratingStage) and isinstance(prior, ForecastingStage)
+    generate = prior.motion_generator(SamplingSettings(temperature=0.9, top_k=20))
     action, length = torch.tensor([0, 4, 11]), torch.tensor([20, 32, 9])
     joints = generate(action, length, 3)
     assert joints.shape == (3, 32, 24, 3) and torch.isfinite(joints).all()
     assert torch.equal(generate(action, length, 3), joints)  # the seed fixes every draw
     assert not torch.equal(generate(action, length, 4), joints)
-    with pytest.raises(ConfigError, match="unknown key"):
-        stage.motion_generator(temprature=1.0)
-    with pytest.raises(ConfigError, match="temperature must be positive"):
-        stage.motion_generator(temperature=0.0)
 
     dataset = build_datamodule(config["data"]).dataset("val")
     clips = collate_motion([dataset[i] for i in range(2)])
@@ -91,8 +90,8 @@ def test_seams_generate_and_forecast(scored_prior, monkeypatch, caplog):
         clips.fps,
     )
     total = torch.tensor([20, 25])
-    monkeypatch.setattr(prior_module, "FORECAST_CHUNK", 2)  # chunks of 20 and 25 frames
-    futures = stage.forecaster()(observed, total, 3, 0)
+    monkeypatch.setattr(inference, "FORECAST_CHUNK", 2)  # chunks of 20 and 25 frames
+    futures = prior.forecaster()(observed, total, 3, 0)
     assert futures.shape == (2, 3, 25, 24, 3)
     assert torch.equal(futures[0, :, 20:], futures[0, :, 19:20].expand(-1, 5, -1, -1))
     expected = observed.joints()
@@ -120,7 +119,7 @@ def test_eval_py_scores_a_prior_checkpoint(
                 "evaluator.hidden_init=zeros",
                 "eval.num_samples=16",
                 "eval.repetitions=2",
-                "eval.sampling.top_p=0.9",
+                "sampling.top_p=0.9",
                 f"out={out}",
             ],
         )
@@ -136,7 +135,7 @@ def test_eval_py_scores_a_prior_checkpoint(
     assert stored["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
     assert stored["metrics"]["fid"]["mean"] > 0 and results["num_samples"] == 16
     assert "| last |" in (out / "metrics.md").read_text()
-    assert stored["config"]["eval"]["sampling"]["top_p"] == 0.9
+    assert stored["config"]["sampling"]["top_p"] == 0.9
 
     out = tmp_path / "forecast"
     evaluate(
@@ -192,12 +191,13 @@ def test_the_trained_length_is_kept_and_longer_requests_are_refused(scored_prior
     stage, _ = load_stage(ckpt)
     assert stage.trained_frames == 32 < stage.gpt.max_frames
     action = torch.tensor([0, 3])
-    motion = stage.sample_motions(action, torch.tensor([32, 20]))
+    prior = stage.sampler()
+    motion = prior.sample_motions(action, torch.tensor([32, 20]))
     assert motion.rotmat.shape[1] == 32
     with pytest.raises(ConfigError, match="33 frames exceed the 32 the prior was trained on"):
-        stage.sample_motions(action, torch.tensor([33, 20]))
+        prior.sample_motions(action, torch.tensor([33, 20]))
     with pytest.raises(ConfigError, match="the 32 the prior was trained on"):
-        stage.motion_generator()(action, torch.tensor([20, 40]), 0)
+        prior.motion_generator()(action, torch.tensor([20, 40]), 0)
 
     # a checkpoint from before the length was kept loads, accepts up to max_frames, warns
     old = read_checkpoint(ckpt)
@@ -206,7 +206,7 @@ def test_the_trained_length_is_kept_and_longer_requests_are_refused(scored_prior
     stage, _ = load_stage(tmp_path / "old.ckpt")
     assert stage.trained_frames is None
     with pytest.warns(UserWarning, match="no trained length"):
-        motion = stage.sample_motions(action, torch.tensor([40, 20]))
+        motion = stage.sampler().sample_motions(action, torch.tensor([40, 20]))
     assert motion.rotmat.shape[1] == 40
 
 
@@ -218,30 +218,30 @@ def test_sample_and_eval_default_to_the_trained_length(
     run, _ = scored_prior
     ckpt = run / "checkpoints" / "last.ckpt"
     lengths = []
-    sample_motions = PriorStage.sample_motions
+    sample_motions = PriorSampler.sample_motions
 
     def recording(self, action, length, **kwargs):
         lengths.append(int(length.max()))
         return sample_motions(self, action, length, **kwargs)
 
-    monkeypatch.setattr(PriorStage, "sample_motions", recording)
+    monkeypatch.setattr(PriorSampler, "sample_motions", recording)
     common = [f"ckpt={ckpt}", "num_samples=2", "render=none"]
     sample(compose_cfg("sample", [*common, f"out={tmp_path / 'default'}"], run="s1"))
     assert lengths == [32]
     # longer: sliding windows of the trained 32 frames, never one call past them
     sequences = []
-    sample_sequence = PriorStage.sample_sequence
+    sample_sequence = PriorSampler.sample_sequence
 
     def windows(self, frame_action, total, **kwargs):
         sequences.append(total)
         return sample_sequence(self, frame_action, total, **kwargs)
 
-    monkeypatch.setattr(PriorStage, "sample_sequence", windows)
+    monkeypatch.setattr(PriorSampler, "sample_sequence", windows)
     sample(compose_cfg("sample", [*common, "length=40", f"out={tmp_path / 'long'}"], run="s2"))
     assert sequences == [40] and lengths == [32]
     with pytest.raises(ConfigError, match="40 frames exceed the 32 the prior was trained on"):
         stage, _ = load_stage(ckpt)
-        stage.sample_motions(torch.tensor([0]), torch.tensor([40]))
+        stage.sampler().sample_motions(torch.tensor([0]), torch.tensor([40]))
 
     # data=synthetic alone crops at its own seq_len (120): scored at the trained 32 instead
     lengths.clear()

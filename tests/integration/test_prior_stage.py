@@ -87,7 +87,7 @@ def test_prior_stage_trains_on_cached_tokens_logs_renders_and_reloads(
     )
     for key, value in stage.vq.state_dict().items():
         assert torch.equal(alone.vq.state_dict()[key], value), key
-    motion = alone.sample_motions(
+    motion = alone.sampler().sample_motions(
         torch.tensor([0, 5]), torch.tensor([21, 30]), generator=torch.Generator().manual_seed(0)
     )
     assert motion.rotmat.shape == (2, 30, 24, 3, 3) and motion.trans.shape == (2, 30, 3)
@@ -159,14 +159,14 @@ def test_token_cache_key_follows_the_vq_and_the_data(stage_and_data, tmp_path):
 
 def test_generation_has_the_requested_lengths(stage_and_data):
     stage, _ = stage_and_data
-    motion = stage.sample_motions(
+    motion = stage.sampler().sample_motions(
         torch.tensor([3, 7]), torch.tensor([33, 50]), generator=torch.Generator().manual_seed(1)
     )
     assert motion.rotmat.shape == (2, 50, 24, 3, 3) and motion.length.tolist() == [33, 50]
     assert motion.indices.shape == (2, 25, 2)
     assert torch.equal(motion.rotmat[0, 33:], motion.rotmat[0, 32:33].expand(17, -1, -1, -1))
     with pytest.raises(ConfigError, match="exceeds what the models cover"):
-        stage.sample_motions(torch.tensor([0]), torch.tensor([129]))
+        stage.sampler().sample_motions(torch.tensor([0]), torch.tensor([129]))
 
 
 @pytest.mark.parametrize("frames", [1, 7])
@@ -182,7 +182,7 @@ def test_observed_frames_are_reproduced_and_continued(stage_and_data, frames):
     )
     rot6d = matrix_to_rot6d(rotmat)
     observed = (rot6d[:frames].expand(3, -1, -1, -1), trans[:frames].expand(3, -1, -1))
-    motion = stage.sample_motions(
+    motion = stage.sampler().sample_motions(
         torch.tensor([2, 2, 2]),
         torch.tensor([40, 40, 31]),
         observed=observed,
@@ -215,7 +215,7 @@ def test_observed_frames_are_reproduced_and_continued(stage_and_data, frames):
     assert gap.max() < 1.0
     if frames > 1:
         with pytest.raises(ConfigError, match="observed frames exceed the shortest length"):
-            stage.sample_motions(
+            stage.sampler().sample_motions(
                 torch.tensor([2]),
                 torch.tensor([frames - 1]),
                 observed=(observed[0][:1], observed[1][:1]),
@@ -265,7 +265,7 @@ def test_forecast_ade_does_not_jump_where_the_observed_frames_end_mid_step(
     ade = {}
     for n in (10, 11, 12):
         result = run_forecast_protocol(
-            stage.forecaster(),
+            stage.sampler().forecaster(),
             dataset,
             observed_frames=n,
             samples_per_input=5,

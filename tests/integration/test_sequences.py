@@ -63,12 +63,12 @@ def test_eval_py_scores_sequences_and_long_motion_has_no_seam(
 
     # one action for 200 frames from a prior trained on 32-frame crops: windows of 32 with
     # 16 context frames; the motion's joints never jump at a shift more than within windows
-    stage, _ = load_stage(ckpt)
+    prior = load_stage(ckpt)[0].sampler()
     labels = torch.zeros(2, 200, dtype=torch.long)
-    motion = stage.sample_sequence(labels, 200, generator=torch.Generator().manual_seed(0))
+    motion = prior.sample_sequence(labels, 200, generator=torch.Generator().manual_seed(0))
     joints = forward_kinematics_matrix(motion.rotmat, motion.trans)
     jump = (joints[:, 1:] - joints[:, :-1]).norm(dim=-1).amax(-1)  # (B, T - 1)
-    window, context = stage.window()
+    window, context = prior.windows()
     shifts = [begin for begin, _ in window_plan(200, window, context, [])[1:]]
     at_shifts = jump[:, [s - 1 for s in shifts]]
     inside = jump[:, [t for t in range(199) if t + 1 not in shifts]]

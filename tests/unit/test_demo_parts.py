@@ -24,6 +24,7 @@ from posegpt.demo.uploads import parse_upload
 from posegpt.demo.validation import Limits, Model, RequestError, parse_request
 from posegpt.errors import BadInputError, CheckpointError, ConfigError
 from posegpt.export.bvh import write_bvh
+from posegpt.sampling.settings import SamplingSettings
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 MODEL = Model(["walk", "jump", "wave"], 20.0, guidance=False)
@@ -41,7 +42,9 @@ def test_one_action_is_an_action_and_a_length():
     request = parse_request(body(("jump", 2.5), num_samples=3, seed=7), MODEL, LIMITS, None)
     assert request["action"] == 1 and request["length"] == 50 and request["actions"] is None
     assert request["num_samples"] == 3 and request["seed"] == 7
-    assert request["temperature"] == 1.0 and request["top_k"] is None
+    assert request["sampling"] == SamplingSettings()
+    hot = parse_request(body(("jump", 1), temperature=2, top_k=5), MODEL, LIMITS, None)
+    assert hot["sampling"] == SamplingSettings(temperature=2, top_k=5)
 
 
 def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():

@@ -78,9 +78,12 @@ def test_sample_videos_are_named_by_slugs_and_titled_by_names(tmp_path, monkeypa
         hparams=SimpleNamespace(class_names=names, multi_label=False, num_classes=len(names)),
         device=torch.device("cpu"),
         fps=30.0,
-        sample_motions=lambda action, length, generator, **settings: SimpleNamespace(
-            rotmat=torch.eye(3).expand(len(action), frames, 24, 3, 3).clone(),
-            trans=torch.zeros(len(action), frames, 3),
+        sampling=None,
+        sampler=lambda: SimpleNamespace(
+            sample_motions=lambda action, length, sampling, generator: SimpleNamespace(
+                rotmat=torch.eye(3).expand(len(action), frames, 24, 3, 3).clone(),
+                trans=torch.zeros(len(action), frames, 3),
+            )
         ),
     )
     trainer = SimpleNamespace(

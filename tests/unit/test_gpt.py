@@ -18,7 +18,7 @@ from posegpt.models.fast_cpu import (
 )
 from posegpt.models.gpt import HEADS, MotionGPT
 from posegpt.models.transformer import TransformerBlock
-from posegpt.sampling import sample_indices
+from posegpt.sampling import SamplingSettings, sample_indices
 from posegpt.utils.optim import parameter_groups
 
 K, V, ACTIONS = 2, 16, 5
@@ -103,14 +103,18 @@ def test_cached_decoding_matches_full_recompute_and_the_training_pass(head, cond
 def test_same_samples_with_and_without_the_cache_for_a_seed(head):
     gpt = tiny_gpt(head)
     action, length = torch.tensor([1, 2]), torch.tensor([20, 40])
-    draw = partial(sample_indices, gpt, 12, action, length, temperature=1.3, top_k=10, top_p=0.95)
+    settings = {"temperature": 1.3, "top_k": 10, "top_p": 0.95}
+    draw = partial(sample_indices, gpt, 12, action, length)
     runs = [
-        draw(generator=torch.Generator().manual_seed(7), use_cache=use_cache)
+        draw(
+            sampling=SamplingSettings(**settings, use_cache=use_cache),
+            generator=torch.Generator().manual_seed(7),
+        )
         for use_cache in (True, False)
     ]
     assert runs[0].shape == (2, 12, K) and runs[0].max() < V
     assert torch.equal(runs[0], runs[1])
-    again = draw(generator=torch.Generator().manual_seed(7))
+    again = draw(sampling=SamplingSettings(**settings), generator=torch.Generator().manual_seed(7))
     assert torch.equal(again, runs[0])
     other = sample_indices(gpt, 12, action, length, generator=torch.Generator().manual_seed(8))
     assert not torch.equal(other, runs[0])
@@ -271,14 +275,17 @@ def test_bfloat16_decoding_stays_close_to_float32():
     torch.testing.assert_close(cached, full, atol=0.05, rtol=0)
     assert not torch.allclose(cached, full, atol=1e-6, rtol=0)  # bfloat16 did the products
     torch.testing.assert_close(torch.cat([first, torch.stack(rest, 1)], 1), full, atol=0.05, rtol=0)
+    bf16 = SamplingSettings(precision="bf16")
     out = sample_indices(
-        gpt, 7, action, length, generator=torch.Generator().manual_seed(0), precision="bf16"
+        gpt, 7, action, length, sampling=bf16, generator=torch.Generator().manual_seed(0)
     )
     assert out.shape == (3, 7, K)
     with pytest.raises(ConfigError, match="precision"):
-        sample_indices(gpt, 7, action, length, precision="16")
+        SamplingSettings(precision="16")
     # "32" is the model's own precision, whatever it is; Hydra's int 32 is accepted
-    double = sample_indices(gpt.double(), 7, action, length, precision=32)
+    double = sample_indices(
+        gpt.double(), 7, action, length, sampling=SamplingSettings(precision=32)
+    )
     assert double.shape == (3, 7, K)
 
 
@@ -297,9 +304,8 @@ def test_sampling_under_autocast_draws_what_it_draws_without(batch):
                         6,
                         action,
                         length,
-                        guidance=2.0,
+                        sampling=SamplingSettings(guidance=2.0, precision=precision),
                         generator=torch.Generator().manual_seed(0),
-                        precision=precision,
                     )
                 )
         assert torch.equal(*draws), precision
@@ -373,12 +379,13 @@ def test_guidance_mixes_conditioned_and_null_logits():
         5,
         torch.tensor([1, 2]),
         torch.tensor([9, 9]),
-        guidance=3.0,
+        sampling=SamplingSettings(guidance=3.0),
         generator=torch.Generator().manual_seed(0),
     )
     assert out.shape == (2, 5, K)
     with pytest.raises(ValueError, match="cond_dropout"):
-        sample_indices(tiny_gpt(), 5, torch.tensor([1]), torch.tensor([9]), guidance=2.0)
+        guided = SamplingSettings(guidance=2.0)
+        sample_indices(tiny_gpt(), 5, torch.tensor([1]), torch.tensor([9]), sampling=guided)
 
 
 def test_bad_settings_are_refused():
@@ -392,8 +399,6 @@ def test_bad_settings_are_refused():
         sample_indices(tiny_gpt(), 25, torch.tensor([0]), torch.tensor([9]))
     with pytest.raises(ValueError, match="max_steps"):
         tiny_gpt()(grid(1, 26), torch.tensor([0]), torch.tensor([9]))
-    with pytest.raises(ValueError, match="temperature"):
-        sample_indices(tiny_gpt(), 3, torch.tensor([0]), torch.tensor([9]), temperature=0)
 
 
 def test_init_and_weight_parameter_groups():

@@ -12,6 +12,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling import long as long_motion
 from posegpt.sampling.long import _fade, check_windows, generate_long, switch_frames, window_plan
+from posegpt.sampling.settings import SamplingSettings
 from tests.unit.test_generate import NET
 
 
@@ -127,7 +128,7 @@ def test_within_one_window_it_is_the_plain_generation_and_the_cache_changes_noth
         100,
         window=32,
         context=8,
-        use_cache=False,
+        sampling=SamplingSettings(use_cache=False),
         generator=torch.Generator().manual_seed(5),
     )
     assert torch.equal(cached.indices, recomputed.indices)

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling import sample_indices
+from posegpt.sampling import SamplingSettings, sample_indices
 from posegpt.utils import precision
 from tests.conftest import ROOT
 
@@ -73,7 +73,8 @@ def test_bf16_sampling_falls_back_to_float32_where_emulated(emulated):
 
     def draw(setting: str) -> torch.Tensor:
         generator = torch.Generator().manual_seed(0)
-        return sample_indices(gpt, 10, action, length, generator=generator, precision=setting)
+        sampling = SamplingSettings(precision=setting)
+        return sample_indices(gpt, 10, action, length, sampling=sampling, generator=generator)
 
     with pytest.warns(RuntimeWarning, match="precision=bf16.*no native bfloat16"):
         fallback = draw("bf16")

@@ -1,4 +1,5 @@
-"""Logit filters and draws against straightforward references."""
+"""Logit filters and draws against straightforward references; the sampling settings'
+one check."""
 
 import math
 
@@ -6,8 +7,8 @@ import pytest
 import torch
 
 from posegpt.errors import ConfigError
-from posegpt.sampling import Picker, draw, filter_logits
-from posegpt.stages.prior import sampling_settings
+from posegpt.sampling import SAMPLING_KEYS, Picker, SamplingSettings, draw, filter_logits
+from posegpt.utils.compose import compose_config
 
 
 def test_top_k_keeps_the_k_largest():
@@ -50,11 +51,11 @@ def test_draw_follows_the_distribution_and_never_picks_zero_probability():
 def test_picker_guidance_mixes_each_pair_and_repeats_the_draw():
     cond = torch.tensor([[0.0, 1.0, 0.0]])
     null = torch.tensor([[0.0, 0.0, 1.0]])
-    pick = Picker(guidance=30.0, generator=torch.Generator().manual_seed(0))
+    pick = Picker(SamplingSettings(guidance=30.0), torch.Generator().manual_seed(0))
     out = pick(torch.cat([cond, null]))
     # null + 30 (cond - null) = (0, 30, -29): index 1 all but surely
     assert out.tolist() == [1, 1]
-    assert math.isclose(pick.guidance, 30.0)
+    assert math.isclose(pick.sampling.guidance, 30.0)
 
 
 @pytest.mark.parametrize(
@@ -64,15 +65,32 @@ def test_picker_guidance_mixes_each_pair_and_repeats_the_draw():
         ({"top_k": 0}, "top_k"),
         ({"top_p": 1.5}, "top_p"),
         ({"guidance": -1.0}, "guidance"),
+        ({"temperature": "hot"}, "temperature"),
+        ({"top_k": 2.5}, "top_k"),
+        ({"use_cache": "yes"}, "use_cache"),
     ],
 )
 def test_bad_settings_name_their_key(kwargs, key):
-    with pytest.raises(ConfigError, match=key):
-        Picker(**kwargs)
+    with pytest.raises(ConfigError, match=f"^{key} "):
+        SamplingSettings(**kwargs)
+    with pytest.raises(ConfigError, match=rf"^stage\.module\.sampling\.{key} "):
+        SamplingSettings.from_config(kwargs, "stage.module.sampling")
+
+
+def test_a_sampling_block_fills_in_defaults_and_refuses_unknown_keys() -> None:
+    assert SamplingSettings.from_config(None) == SamplingSettings()
+    assert SamplingSettings.from_config({"top_k": 5}) == SamplingSettings(top_k=5)
+    with pytest.raises(ConfigError, match="sampling: unknown key.* temprature; the sampling"):
+        SamplingSettings.from_config({"temprature": 1.0})
+    # the config block has exactly the type's keys, with its defaults
+    block = compose_config("sample").sampling
+    assert tuple(block) == SAMPLING_KEYS
+    assert SamplingSettings.from_config(block) == SamplingSettings()
 
 
 def test_precision_setting_accepts_hydras_int_and_refuses_others() -> None:
-    assert sampling_settings({"precision": 32})["precision"] == "32"  # precision=32 on the CLI
-    assert sampling_settings({"precision": "bf16"})["precision"] == "bf16"
+    assert SamplingSettings.from_config({"precision": 32}).precision == "32"  # precision=32
+    assert SamplingSettings(precision="bf16").dtype == torch.bfloat16
+    assert SamplingSettings().dtype is None
     with pytest.raises(ConfigError, match="precision"):
-        sampling_settings({"precision": "fp8"})
+        SamplingSettings.from_config({"precision": "fp8"})

@@ -2,10 +2,11 @@
 
 - ``ckpt=<classifier or VQ ckpt>``: the stage's own test step on ``split`` (accuracy per
   class and the confusion; reconstruction errors per class, codebook usage, foot skating);
-- ``ckpt=<prior ckpt>``: the generation protocol on motions it generates (a
-  :class:`~posegpt.metrics.protocol.GeneratingStage`); ``eval.task=forecast``: the
-  forecasting protocol; ``eval.task=sequence``: sequences of actions
-  (:mod:`posegpt.metrics.sequence`);
+- ``ckpt=<prior ckpt>``: the generation protocol on motions it generates (its
+  :class:`~posegpt.stages.inference.PriorSampler`, or any stage that is a
+  :class:`~posegpt.metrics.protocol.GeneratingStage`), drawn with the ``sampling:``
+  block; ``eval.task=forecast``: the forecasting protocol; ``eval.task=sequence``:
+  sequences of actions (:mod:`posegpt.metrics.sequence`);
 - ``motions=<npz>``: the generation protocol on any model's motions, against the real
   clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
 - only an ``evaluator``: the real row (two independent draws of real clips).
@@ -43,9 +44,11 @@ from posegpt.metrics.report import (
 )
 from posegpt.metrics.sequence import run_sequence_protocol
 from posegpt.models.evaluator import FRAMES, MotionEvaluator, build_evaluator
+from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.base import Stage, run_test_step
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.classifier import ClassifierStage
+from posegpt.stages.inference import PriorSampler
 from posegpt.stages.prior import PriorStage
 from posegpt.stages.vq import VQStage
 from posegpt.tracking.dashboards import publish_results
@@ -107,11 +110,11 @@ def _split(cfg: DictConfig, stored: dict[str, Any]) -> MotionDataset:
     return prepared_datamodule(data_cfg, f"ckpt={cfg.ckpt}").dataset(cfg.split)
 
 
-def run_forecast(cfg: DictConfig, module: ForecastingStage, stored: dict, name: str) -> dict:
+def run_forecast(cfg: DictConfig, model: ForecastingStage, stored: dict, name: str) -> dict:
     """``eval.task=forecast``: best-of-N ADE / FDE and APD on the held-out clips of ``split``."""
     e = cfg.eval
     result = run_forecast_protocol(
-        module.forecaster(**to_primitive(e.sampling)),
+        model.forecaster(SamplingSettings.from_config(cfg.sampling)),
         _split(cfg, stored),
         observed_frames=int(e.observed_frames),
         samples_per_input=int(e.samples_per_input),
@@ -125,14 +128,14 @@ def run_forecast(cfg: DictConfig, module: ForecastingStage, stored: dict, name: 
 
 
 def run_sequences(
-    cfg: DictConfig, module: PriorStage, evaluator: MotionEvaluator, stored: dict, name: str
+    cfg: DictConfig, prior: PriorSampler, evaluator: MotionEvaluator, stored: dict, name: str
 ) -> dict:
     """``eval.task=sequence``: per-segment recognition and the switches' peak accelerations."""
     metrics = run_sequence_protocol(
-        module.sequence_generator(**to_primitive(cfg.eval.sampling)),
+        prior.sequence_generator(SamplingSettings.from_config(cfg.sampling)),
         evaluator,
-        RealClips(_split(cfg, stored), module.fps),
-        module.fps,
+        RealClips(_split(cfg, stored), prior.fps),
+        prior.fps,
         cfg.eval.sequence,
         int(cfg.eval.batch_size),
         int(cfg.seed),
@@ -154,6 +157,7 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.eval.task != "generation" and not cfg.get("ckpt"):
         raise ConfigError(f"eval.task={cfg.eval.task} scores a model: give ckpt=<its checkpoint>")
     ProtocolSettings.from_config(cfg.eval)  # the protocol's numbers, checked before any data
+    SamplingSettings.from_config(cfg.get("sampling"))
 
 
 @report_user_errors
@@ -171,8 +175,10 @@ def evaluate(cfg: DictConfig) -> dict:
         name = cfg.get("name") or Path(cfg.motions).stem
         return run_generation(cfg, evaluator, from_motion_set(motions), name, None, len(motions))
     module, stored = load_stage(cfg.ckpt)
-    needs = {"forecast": ForecastingStage, "sequence": PriorStage}.get(cfg.eval.task, object)
-    if not isinstance(module, needs):
+    # a prior generates through its sampler (over its own modules); another stage, itself
+    model = module.sampler() if isinstance(module, PriorStage) else module
+    needs = {"forecast": ForecastingStage, "sequence": PriorSampler}.get(cfg.eval.task, object)
+    if not isinstance(model, needs):
         raise CheckpointError(
             f"ckpt={cfg.ckpt}: a {type(module).__name__} checkpoint cannot "
             f"{'forecast' if cfg.eval.task == 'forecast' else 'make sequences'} "
@@ -180,19 +186,20 @@ def evaluate(cfg: DictConfig) -> dict:
         )
     if isinstance(module, ClassifierStage | VQStage):
         return score_stage(cfg, module, stored)
+    module.to(device)  # in place: the sampler's modules with it
     name = cfg.get("name") or Path(cfg.ckpt).stem
-    if isinstance(module, PriorStage) and cfg.get("data"):
+    if isinstance(model, PriorSampler) and cfg.get("data"):
         cfg = copy.deepcopy(cfg)
-        cfg.data.seq_len = module.scoring_crop(int(cfg.data.seq_len))
+        cfg.data.seq_len = model.scoring_crop(int(cfg.data.seq_len))
     if cfg.eval.task == "forecast":
-        return run_forecast(cfg, module.to(device), stored, name)
-    if not isinstance(module, GeneratingStage):
+        return run_forecast(cfg, model, stored, name)
+    if not isinstance(model, GeneratingStage):
         raise CheckpointError(
             f"ckpt={cfg.ckpt}: {type(module).__name__} neither scores nor generates"
         )
     evaluator = build_evaluator(cfg.get("evaluator"), device)
     if cfg.eval.task == "sequence":
-        return run_sequences(cfg, module.to(device), evaluator, stored, name)
-    generator = module.to(device).motion_generator(**to_primitive(cfg.eval.sampling))
+        return run_sequences(cfg, model, evaluator, stored, name)
+    generator = model.motion_generator(SamplingSettings.from_config(cfg.sampling))
     source = from_generator(generator, int(cfg.eval.batch_size))
     return run_generation(cfg, evaluator, source, name, fallback_data=stored.get("data"))

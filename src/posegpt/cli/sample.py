@@ -17,6 +17,7 @@ from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import read_motion
 from posegpt.sampling.actions import resolve_action
+from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.checkpoints import load_stage
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
@@ -43,6 +44,7 @@ def observed_frames(cfg: DictConfig, fps: float) -> tuple[torch.Tensor, torch.Te
 
 def check_config(cfg: DictConfig) -> None:
     """The settings' own checks (before any checkpoint or data is read)."""
+    SamplingSettings.from_config(cfg.get("sampling"))
     if cfg.num_samples < 1:
         raise ConfigError(f"num_samples must be at least 1, got {cfg.num_samples}")
     if cfg.render not in ("gif", "mp4", "none"):
@@ -64,7 +66,9 @@ def sample(cfg: DictConfig) -> Path:
                 "(sample.py takes a stage=prior checkpoint)"
             )
         with torch.no_grad():
-            motions = generate_motions(module, stored, cfg, observed_frames(cfg, module.fps))
+            sampling = SamplingSettings.from_config(cfg.get("sampling"))
+            observed = observed_frames(cfg, module.fps)
+            motions = generate_motions(module, stored, cfg, sampling, observed)
             return write_motions(motions, cfg.out, cfg.render, cfg.format)
     if cfg.get("observed"):
         raise ConfigError(

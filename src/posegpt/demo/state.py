@@ -176,7 +176,9 @@ class Demo:
             job.progress = 0.95 * done / total
 
         with torch.no_grad():
-            motions = generate_motions(self.module, self.stored, request, observed, progress)
+            motions = generate_motions(
+                self.module, self.stored, request, request["sampling"], observed, progress
+            )
         write_motions(motions, job.folder, render="none", fmt="bvh")
         start = 0 if observed is None else int(observed[0].shape[0])
         joints = forward_kinematics_matrix(motions.rotmat, motions.trans)

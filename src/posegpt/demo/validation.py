@@ -1,6 +1,7 @@
 """Checking the demo's generate requests: a JSON body checked against the model and the
 limits, turned into the request mapping of
-:func:`posegpt.stages.generation.generate_motions`; the errors the server answers with.
+:func:`posegpt.stages.generation.generate_motions` and its
+:class:`~posegpt.sampling.settings.SamplingSettings`; the errors the server answers with.
 
 A body: ``{"actions": [{"action": "walk", "seconds": 2}, ...], "seed": 0,
 "num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from posegpt.errors import BadInputError, ConfigError
+from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
 
 class RequestError(BadInputError):
@@ -114,8 +116,9 @@ def parse_request(
     body: Any, model: Model, limits: Limits, observed_frames: int | None
 ) -> dict[str, Any]:
     """The generation request of a JSON body (see the module docstring), refused with a
-    RequestError naming the key. ``observed_frames``: the frames of the upload the body
-    names (None without one), whose count is checked here."""
+    RequestError naming the key; its ``sampling`` is the body's settings within the
+    demo's bounds (absent ones the defaults). ``observed_frames``: the frames of the
+    upload the body names (None without one), whose count is checked here."""
     if not isinstance(body, dict):
         raise RequestError("the request must be a JSON object")
     segments = _segments(body, model, limits)
@@ -128,17 +131,19 @@ def parse_request(
             f"{total} frames in all ({total / model.fps:.1f} s at {model.fps:g} fps) exceed "
             f"the limit of {limits.max_frames} ({limits.max_frames / model.fps:.0f} s)"
         )
-    guidance = _number(body, "guidance", 1.0, 0, 20)
-    if guidance != 1 and not model.guidance:
+    default = DEFAULT_SAMPLING
+    sampling = SamplingSettings(
+        temperature=_number(body, "temperature", default.temperature, 0.01, 10),
+        top_k=_whole(body, "top_k", default.top_k, 1, 1 << 20),
+        top_p=_number(body, "top_p", default.top_p, 1e-6, 1),
+        guidance=_number(body, "guidance", default.guidance, 0, 20),
+    )
+    if sampling.guided and not model.guidance:
         raise RequestError("guidance: this prior was trained without cond_dropout; keep it at 1")
     request = {
         "num_samples": _whole(body, "num_samples", 1, 1, limits.max_samples),
         "seed": _whole(body, "seed", 0, 0, 2**31 - 1),
-        "temperature": _number(body, "temperature", 1.0, 0.01, 10),
-        "top_k": _whole(body, "top_k", None, 1, 1 << 20),
-        "top_p": _number(body, "top_p", None, 1e-6, 1),
-        "guidance": guidance,
-        "precision": "32",
+        "sampling": sampling,
         "max_length": limits.max_frames,
         "blend": 8,
         "observed_frames": start or None,

@@ -81,17 +81,18 @@ class Forecaster(Protocol):
 class GeneratingStage(Protocol):
     """A stage whose checkpoints ``eval.py ckpt=...`` scores by the generation protocol.
 
-    ``sampling`` holds ``eval.sampling`` (temperature, top_k, ...: the stage's own keys).
-    """
+    ``sampling``: eval.py's ``sampling:`` block, a
+    :class:`posegpt.sampling.settings.SamplingSettings`. A prior stage generates through
+    its sampler (``PriorStage.sampler()``), which is one."""
 
-    def motion_generator(self, **sampling: Any) -> MotionGenerator: ...
+    def motion_generator(self, sampling: Any) -> MotionGenerator: ...
 
 
 @runtime_checkable
 class ForecastingStage(Protocol):
     """A stage whose checkpoints ``eval.py ckpt=... eval.task=forecast`` scores."""
 
-    def forecaster(self, **sampling: Any) -> Forecaster: ...
+    def forecaster(self, sampling: Any) -> Forecaster: ...
 
 
 class MotionPool(Protocol):

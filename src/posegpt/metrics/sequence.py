@@ -154,7 +154,7 @@ class SequenceScore(Metric):
 
 class SequenceGenerator(Protocol):
     """What ``eval.task=sequence`` scores: the label of every frame (N, T) and a seed ->
-    joints (N, T, 24, 3) in metres (``PriorStage.sequence_generator``)."""
+    joints (N, T, 24, 3) in metres (``PriorSampler.sequence_generator``)."""
 
     def __call__(self, frame_action: torch.Tensor, seed: int) -> torch.Tensor: ...
 

@@ -2,7 +2,7 @@
 
 The prior's transformer is converted by :func:`posegpt.models.fast_cpu.fast_decoding` on
 the first call (in place; the same parameters and outputs), so each cached step runs the
-fused single-position path, in the precision of ``precision=``.
+fused single-position path, in the precision of the settings' ``precision``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ import torch
 from posegpt.errors import ConfigError
 from posegpt.models.fast_cpu import fast_decoding
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling.logits import Picker, decoding_dtype
+from posegpt.sampling.logits import Picker
+from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 from posegpt.utils.modes import evaluating
 from posegpt.utils.precision import bf16_emulated, warn_bf16_fallback
 
@@ -26,28 +27,21 @@ def sample_indices(
     prefix: torch.Tensor | None = None,
     *,
     batch: int | None = None,
-    temperature: float = 1.0,
-    top_k: int | None = None,
-    top_p: float | None = None,
-    guidance: float = 1.0,
+    sampling: SamplingSettings = DEFAULT_SAMPLING,
     generator: torch.Generator | None = None,
-    use_cache: bool = True,
-    precision: str = "32",
 ) -> torch.Tensor:
     """Index grids (B, steps, K) drawn step by step (in eval mode, whatever gpt's mode).
 
     action: (B,) labels or (B, C) multi-hot; length: (B,) target lengths in frames;
     prefix: (B, P, K) known first steps, kept as they are (P <= steps); batch: B when
-    nothing else gives it. temperature, top_k, top_p shape each draw; guidance != 1 mixes
-    the conditioned and null-action logits (needs a prior trained with cond_dropout > 0);
-    generator makes the draws reproducible. use_cache=False recomputes every position at
-    every step (the reference cost the KV cache removes; same results). precision: '32'
-    (the model's own precision) or 'bf16': the cached steps' layers and KV cache in
-    bfloat16 (faster on CPUs with AVX512-BF16 at large batches, slower at batch 1; the
-    logits move slightly, so the draws of a seed differ from float32's; figures:
-    benchmarks/RESULTS.md; float32, with a warning, on a CPU that only
-    emulates bfloat16: see :mod:`posegpt.utils.precision`). An enclosing autocast is
-    switched off.
+    nothing else gives it. sampling: temperature, top_k, top_p shape each draw; guidance
+    != 1 mixes the conditioned and null-action logits (needs a prior trained with
+    cond_dropout > 0); use_cache=False recomputes every position at every step (the
+    reference cost the KV cache removes; same results); precision 'bf16' runs the cached
+    steps' layers and KV cache in bfloat16 (faster on CPUs with AVX512-BF16 at large
+    batches, slower at batch 1; figures: benchmarks/RESULTS.md; float32, with a warning,
+    on a CPU that only emulates bfloat16: see :mod:`posegpt.utils.precision`).
+    generator makes the draws reproducible. An enclosing autocast is switched off.
     """
     given = [t for t in (action, length, prefix) if t is not None]
     b = given[0].shape[0] if given else batch
@@ -57,22 +51,22 @@ def sample_indices(
         raise ConfigError(
             f"sample_indices: {steps} steps exceed model.prior.max_steps={gpt.max_steps}"
         )
-    if guidance != 1.0 and gpt.cond_dropout == 0:
+    if sampling.guided and gpt.cond_dropout == 0:
         raise ConfigError(
             "guidance needs a prior trained with model.prior.cond_dropout > 0 (its null "
             "action is untrained otherwise)"
         )
-    pick = Picker(temperature, top_k, top_p, guidance, generator)
+    pick = Picker(sampling, generator)
     fast_decoding(gpt)
-    dtype = decoding_dtype(precision)
+    dtype = sampling.dtype
     device = gpt.start.device
     if dtype == torch.bfloat16 and bf16_emulated(device):
-        warn_bf16_fallback(f"precision={precision}")
+        warn_bf16_fallback(f"precision={sampling.precision}")
         dtype = None
-    # autocast off (a validation step under bf16-mixed samples too): precision= decides
+    # autocast off (a validation step under bf16-mixed samples too): precision decides
     with evaluating(gpt), torch.autocast(device.type, enabled=False):
         cond = gpt.condition(action, length, b)
-        if pick.guided:
+        if sampling.guided:
             drop = torch.ones(b, dtype=torch.bool, device=device)
             cond = torch.cat([cond, gpt.condition(action, length, b, drop)])
         rows = cond.shape[0]
@@ -83,7 +77,7 @@ def sample_indices(
             if known > steps:
                 raise ConfigError(f"sample_indices: a prefix of {known} steps exceeds {steps}")
             grid[:, :known] = prefix.repeat(rows // b, 1, 1)
-        cache = gpt.new_cache(steps, dtype) if use_cache else None
+        cache = gpt.new_cache(steps, dtype) if sampling.use_cache else None
         for t in range(known, steps):
             grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
     return grid[:b]

@@ -4,37 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from posegpt.errors import ConfigError
-
-# sampling's ``precision`` setting -> the dtype of the KV-cached steps (None: the model's)
-PRECISIONS = {"32": None, "bf16": torch.bfloat16}
-
-
-def decoding_dtype(precision: str | int) -> torch.dtype | None:
-    """The dtype of the cached decoding steps for sampling's ``precision`` setting ('32',
-    or Hydra's int 32: None, the model's own; 'bf16': bfloat16); refuses anything else."""
-    if str(precision) not in PRECISIONS:
-        raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-    return PRECISIONS[str(precision)]
-
-
-def check_settings(
-    temperature: float,
-    top_k: int | None,
-    top_p: float | None,
-    guidance: float,
-    precision: str = "32",
-) -> None:
-    """Refuse settings that cannot sample, naming the key."""
-    if not temperature > 0:
-        raise ConfigError(f"temperature must be positive, got {temperature}")
-    if top_k is not None and top_k < 1:
-        raise ConfigError(f"top_k must be at least 1 (or null for all), got {top_k}")
-    if top_p is not None and not 0 < top_p <= 1:
-        raise ConfigError(f"top_p must be in (0, 1] (or null), got {top_p}")
-    if not guidance >= 0:
-        raise ConfigError(f"guidance must be non-negative, got {guidance}")
-    decoding_dtype(precision)
+from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
 
 def filter_logits(
@@ -71,26 +41,20 @@ class Picker:
 
     def __init__(
         self,
-        temperature: float = 1.0,
-        top_k: int | None = None,
-        top_p: float | None = None,
-        guidance: float = 1.0,
+        sampling: SamplingSettings = DEFAULT_SAMPLING,
         generator: torch.Generator | None = None,
     ) -> None:
-        check_settings(temperature, top_k, top_p, guidance)
-        self.temperature, self.top_k, self.top_p = temperature, top_k, top_p
-        self.guided = guidance != 1.0
-        self.guidance = guidance
-        self.generator = generator
+        self.sampling, self.generator = sampling, generator
 
     def __call__(self, logits: torch.Tensor) -> torch.Tensor:
         """Logits (B, ..., V) -> indices (B, ...)."""
-        if self.guided:
+        s = self.sampling
+        if s.guided:
             cond, null = logits.chunk(2)
-            logits = null + self.guidance * (cond - null)
-        logits = filter_logits(logits, self.temperature, self.top_k, self.top_p)
+            logits = null + s.guidance * (cond - null)
+        logits = filter_logits(logits, s.temperature, s.top_k, s.top_p)
         idx = draw(logits.softmax(-1), self.generator)
-        return torch.cat([idx, idx]) if self.guided else idx
+        return torch.cat([idx, idx]) if s.guided else idx
 
 
 def draw(probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -41,6 +41,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
 from posegpt.sampling.motion import Generated, generate
+from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
 DEFAULT_BLEND = 8  # frames over which a window fades into the next
 
@@ -118,7 +119,9 @@ def generate_long(
     per_step: bool = False,
     switch_context: int | None = None,
     progress: Callable[[int, int], None] | None = None,
-    **sampling,
+    canonical: bool = True,
+    sampling: SamplingSettings = DEFAULT_SAMPLING,
+    generator: torch.Generator | None = None,
 ) -> Generated:
     """Motions (B, total frames) in sliding windows (see the module docstring).
 
@@ -128,13 +131,12 @@ def generate_long(
     frames faded at each shift (at most ``context``); observed: (rot6d (B, N, 24, 6),
     trans (B, N, 3)) frames the motion starts with; per_step: condition a prior trained on
     per-step labels on the label of every latent step of a window (its context's
-    included), else each window on the action at its first new frame. Other keywords go to
-    :func:`posegpt.sampling.generate` (canonical, temperature, top_k, top_p, guidance,
-    generator, use_cache, precision). The returned indices are the windows' grids, each in
-    its own window's frame, one after the other. switch_context: the context frames of a
-    window that begins at a switch of action, 1 to ``context`` (None: ``context``): fewer
-    let the new action take over sooner. progress: called with (frames made, ``total``) after each
-    window (a server's progress bar).
+    included), else each window on the action at its first new frame. switch_context: the
+    context frames of a window that begins at a switch of action, 1 to ``context`` (None:
+    ``context``): fewer let the new action take over sooner. progress: called with
+    (frames made, ``total``) after each window (a server's progress bar). canonical,
+    sampling, generator: as :func:`posegpt.sampling.generate`. The returned indices are
+    the windows' grids, each in its own window's frame, one after the other.
     """
     check_windows(window, context, switch_context)
     if frame_action is not None and frame_action.shape[1] != total:
@@ -167,7 +169,17 @@ def generate_long(
                 trans[:, begin - c : begin].clone(),
             )
         length = torch.full((b,), c + end - begin, device=device)
-        out = generate(gpt, vq, action, length, observed=start, keep_observed=False, **sampling)
+        out = generate(
+            gpt,
+            vq,
+            action,
+            length,
+            observed=start,
+            canonical=canonical,
+            sampling=sampling,
+            generator=generator,
+            keep_observed=False,
+        )
         grids.append(out.indices)
         if c and begin > given:
             k = min(blend, c, begin - given)  # the observed frames stay as given

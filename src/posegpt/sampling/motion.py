@@ -30,6 +30,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
 from posegpt.sampling.indices import sample_indices
+from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 from posegpt.utils.modes import evaluating
 
 log = logging.getLogger(__name__)
@@ -83,20 +84,15 @@ def generate(
     *,
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     canonical: bool = True,
-    temperature: float = 1.0,
-    top_k: int | None = None,
-    top_p: float | None = None,
-    guidance: float = 1.0,
+    sampling: SamplingSettings = DEFAULT_SAMPLING,
     generator: torch.Generator | None = None,
-    use_cache: bool = True,
-    precision: str = "32",
     keep_observed: bool = True,
 ) -> Generated:
     """Sample motions of the given actions (B,) or (B, C) and lengths (B,) in frames.
 
     observed: (rot6d (B, N, 24, 6), trans (B, N, 3)), the first N frames of every sample
     (N = 1: an initial pose). canonical: the VQ's training data was canonicalised
-    (``data.canonicalize``). The sampling settings are those of
+    (``data.canonicalize``). ``sampling`` and ``generator`` go to
     :func:`posegpt.sampling.sample_indices`. ``keep_observed``: the first N frames are the
     observed ones as given (False: the VQ's decoding of them, which the sliding windows of
     :mod:`posegpt.sampling.long` blend with the motion they continue).
@@ -128,13 +124,8 @@ def generate(
         None if action is None else action.to(device),
         length,
         prefix,
-        temperature=temperature,
-        top_k=top_k,
-        top_p=top_p,
-        guidance=guidance,
+        sampling=sampling,
         generator=generator,
-        use_cache=use_cache,
-        precision=precision,
     )
     valid = torch.arange(steps, device=device)[None] < -(-length[:, None] // factor)
     with evaluating(vq):

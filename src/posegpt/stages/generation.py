@@ -1,8 +1,10 @@
 """Motions from a prior stage as users ask for them: ``sample.py`` and the demo server.
 
 A request is a mapping of the keys of ``conf/sample.yaml`` (``action`` or ``actions``,
-``length``, ``num_samples``, ``seed``, ``max_length``, the sliding-window keys and the
-sampling keys); :func:`generate_motions` turns it into :class:`posegpt.viz.samples.Motions`.
+``length``, ``num_samples``, ``seed``, ``max_length``, ``device`` and the sliding-window
+keys); with its :class:`~posegpt.sampling.settings.SamplingSettings` (the ``sampling:``
+block), :func:`generate_motions` turns it into :class:`posegpt.viz.samples.Motions`
+through the prior's :class:`~posegpt.stages.inference.PriorSampler`.
 """
 
 from __future__ import annotations
@@ -16,12 +18,11 @@ from posegpt.body.rotations import axis_angle_to_rot6d, rot6d_to_axis_angle
 from posegpt.body.transforms import resample
 from posegpt.errors import ConfigError
 from posegpt.sampling.actions import frame_actions, parse_action_sequence, resolve_actions
-from posegpt.sampling.logits import check_settings
+from posegpt.sampling.settings import SamplingSettings
+from posegpt.stages.inference import PriorSampler
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.device import resolve_device
 from posegpt.viz.samples import Motions
-
-SAMPLING_KEYS = ("temperature", "top_k", "top_p", "guidance", "precision")
 
 
 def observed_clip(
@@ -47,28 +48,28 @@ def observed_clip(
 
 
 def requested_frames(
-    module: PriorStage, stored: Mapping, request: Mapping[str, Any], start: int, num: int
+    prior: PriorSampler, stored: Mapping, request: Mapping[str, Any], start: int, num: int
 ) -> tuple[torch.Tensor, torch.Tensor | None, int]:
     """The samples' labels (N,) or (N, C), the label of every frame for ``actions=[...]``
     (else None), and the frames in all (``start`` observed ones included)."""
-    hp, class_names = module.hparams, module.class_names
+    class_names = prior.class_names
     if not request.get("actions"):
-        frames = request.get("length") or module.trained_frames or stored["data"]["seq_len"]
+        frames = request.get("length") or prior.trained_frames or stored["data"]["seq_len"]
         if frames > request["max_length"]:
             raise ConfigError(f"length={frames} exceeds max_length={request['max_length']} frames")
         return (
-            resolve_actions(request.get("action"), class_names, hp.multi_label, num),
+            resolve_actions(request.get("action"), class_names, prior.multi_label, num),
             None,
             frames,
         )
     if request.get("action") is not None or request.get("length"):
         raise ConfigError("give actions=[...] or action= and length=, not both")
     segments = parse_action_sequence(
-        request["actions"], class_names, module.fps, request["max_length"] - start
+        request["actions"], class_names, prior.fps, request["max_length"] - start
     )
     per_frame = frame_actions(segments)
     per_frame = torch.cat([per_frame[:1].expand(start), per_frame])  # observed: the first
-    if hp.multi_label:
+    if prior.multi_label:
         per_frame = torch.nn.functional.one_hot(per_frame, len(class_names)).float()
     per_frame = per_frame.expand(num, *per_frame.shape).clone()
     return per_frame[:, 0], per_frame, per_frame.shape[1]
@@ -78,46 +79,48 @@ def generate_motions(
     module: PriorStage,
     stored: Mapping,
     request: Mapping[str, Any],
+    sampling: SamplingSettings,
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Motions:
-    """``request['num_samples']`` motions from a prior stage: of one length within its
-    training crops, or past them and for ``actions=[...]`` in sliding windows, continuing
-    ``observed`` (rot6d (K, 24, 6), trans (K, 3) at the prior's fps) when given.
-    ``stored``: the checkpoint's config (its crop length is the default length);
-    ``progress(frames done, frames in all)`` is called as windows complete."""
-    check_settings(*(request[k] for k in SAMPLING_KEYS))
+    """``request['num_samples']`` motions from a prior stage, drawn with ``sampling``: of
+    one length within its training crops, or past them and for ``actions=[...]`` in
+    sliding windows, continuing ``observed`` (rot6d (K, 24, 6), trans (K, 3) at the
+    prior's fps) when given. ``stored``: the checkpoint's config (its crop length is the
+    default length); ``progress(frames done, frames in all)`` is called as windows
+    complete. The window keys are checked whether or not windows are needed."""
+    device = resolve_device(request["device"])
+    prior = module.to(device).sampler()
+    keys = ("window", "context", "switch_context")
+    window, context = prior.windows(*(request.get(k) for k in keys))
     num = request["num_samples"]
     start = 0 if observed is None else observed[0].shape[0]
-    action, frame_action, frames = requested_frames(module, stored, request, start, num)
+    action, frame_action, frames = requested_frames(prior, stored, request, start, num)
     if start > frames:
         raise ConfigError(f"length={frames} is shorter than the {start} observed frames")
-    device = resolve_device(request["device"])
-    module = module.to(device)
     if observed is not None:
         observed = tuple(x.to(device).expand(num, *x.shape) for x in observed)
-    sampling = {k: request[k] for k in SAMPLING_KEYS}
     generator = torch.Generator(device=device).manual_seed(request["seed"])
-    if frame_action is None and frames <= module.window()[0]:
+    if frame_action is None and frames <= prior.windows()[0]:
         lengths = torch.full((num,), frames, device=device)
-        motion = module.sample_motions(
-            action.to(device), lengths, observed=observed, generator=generator, **sampling
+        motion = prior.sample_motions(
+            action.to(device), lengths, observed=observed, sampling=sampling, generator=generator
         )
     else:
         labels = frame_action
         if labels is None:  # one action, past the trained length
             labels = action[:, None].expand(num, frames, *action.shape[1:])
-        motion = module.sample_sequence(
+        motion = prior.sample_sequence(
             labels.to(device),
             frames,
-            window=request.get("window"),
-            context=request.get("context"),
-            blend=request["blend"],
+            window=window,
+            context=context,
             switch_context=request.get("switch_context"),
+            blend=request["blend"],
             observed=observed,
+            sampling=sampling,
             generator=generator,
             progress=progress,
-            **sampling,
         )
     if progress is not None:
         progress(frames, frames)
@@ -126,7 +129,7 @@ def generate_motions(
         motion.trans.cpu(),
         action,
         motion.length.cpu(),
-        module.fps,
-        module.class_names,
+        prior.fps,
+        prior.class_names,
         frame_action,
     )

@@ -2,86 +2,45 @@
 
 The VQ comes from ``vq_ckpt`` (a stage=vq checkpoint) and is frozen; its weights are
 stored in the prior's checkpoints, which therefore sample on their own. Training batches
-are VQ indices: encoded at every step (``data.tokens=online``) or, by default, encoded
-once into a cache of ``data.token_copies`` augmented crops per clip
-(``data.tokens=cache``, see :mod:`posegpt.data.tokens`). Validation encodes the
+are VQ indices, encoded at every step (``data.tokens=online``) or once into a cache
+(``data.tokens=cache``: :mod:`posegpt.stages.token_cache`); validation encodes the
 validation clips (centre crops) in both modes, so its figures compare across them.
 
-Loss: cross-entropy of every index of every valid step. Logs ``train/loss``,
-``val/loss``, ``val/token_accuracy`` and ``val/perplexity``. With an ``evaluator``, it
-also generates one motion per validation clip (its label and length) at the first
+Loss: cross-entropy of every index of every valid step. Logs ``train/loss``, ``val/loss``,
+``val/token_accuracy`` and ``val/perplexity``. With an ``evaluator``, it also generates one
+motion per validation clip (its label and length, drawn with ``sampling``) at the first
 validation of a fit, every ``score_every_n_epochs`` epochs and after the last, and logs
-their FID against the validation clips and the evaluator's accuracy on them
-(``val/fid``, ``val/accuracy_generated``), which checkpoint selection can monitor
-(``stage.monitor=val/fid stage.mode=min``).
+their FID against the validation clips and the evaluator's accuracy on them (``val/fid``,
+``val/accuracy_generated``: ``stage.monitor=val/fid stage.mode=min`` selects by it). Its
+test step (``train.py test=true``) does the same on the test split (``test/...``).
 
-Its test step (``train.py test=true``) runs the same code on the test split: ``test/loss``,
-``test/token_accuracy``, ``test/perplexity`` and, with an evaluator, ``test/fid`` and
-``test/accuracy_generated`` of one motion generated per test clip against the test clips.
-
-For evaluation, :meth:`PriorStage.motion_generator` and :meth:`PriorStage.forecaster`
-are the seams of :mod:`posegpt.metrics.protocol` (``eval.py ckpt=<prior ckpt>``).
+Generation is :class:`posegpt.stages.inference.PriorSampler` (:meth:`PriorStage.sampler`),
+which the scoring, sample.py, eval.py and the demo use.
 """
 
 from __future__ import annotations
 
-import logging
-import time
-import warnings
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from hydra.utils import instantiate
 
-from posegpt.body.kinematics import forward_kinematics_matrix
-from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch
 from posegpt.data.datamodule import MotionDataModule
-from posegpt.data.tokens import TokenBatch, TokenDataset, cache_key, collate_tokens, encode_dataset
+from posegpt.data.tokens import TokenBatch
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
-from posegpt.metrics.protocol import Forecaster, MotionGenerator
-from posegpt.metrics.sequence import SequenceGenerator
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
-from posegpt.sampling.logits import check_settings
-from posegpt.sampling.long import generate_long
-from posegpt.sampling.motion import Generated, generate, latent_steps
+from posegpt.sampling.motion import latent_steps
+from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.base import Stage
 from posegpt.stages.checkpoints import load_stage
+from posegpt.stages.inference import PriorSampler
+from posegpt.stages.token_cache import serve_cached_tokens
 from posegpt.stages.vq import VQStage
-
-log = logging.getLogger(__name__)
-
-# Motions the forecaster generates per call of the sampler.
-FORECAST_CHUNK = 256
-# The sampling settings the seams take (eval.sampling.*), with their defaults.
-SAMPLING_DEFAULTS = {
-    "temperature": 1.0,
-    "top_k": None,
-    "top_p": None,
-    "guidance": 1.0,
-    "precision": "32",
-}
-
-
-def sampling_settings(sampling: Mapping[str, Any]) -> dict[str, Any]:
-    """The sampling settings with defaults filled in, checked (unknown keys and values
-    that cannot sample are refused, naming them)."""
-    unknown = sorted(set(sampling) - set(SAMPLING_DEFAULTS))
-    if unknown:
-        raise ConfigError(
-            f"sampling: unknown key(s) {', '.join(unknown)}; the prior takes "
-            f"{', '.join(SAMPLING_DEFAULTS)}"
-        )
-    settings = {**SAMPLING_DEFAULTS, **sampling}
-    settings["precision"] = str(settings["precision"])  # Hydra reads precision=32 as an int
-    check_settings(**settings)
-    return settings
 
 
 class PriorStage(Stage):
@@ -114,6 +73,9 @@ class PriorStage(Stage):
             labels, e.g. ``data.transitions=true`` or BABEL's ``data.frame_labels=true``:
             the prior sees transitions), not one label per clip; needs
             ``data.tokens=online`` (cached tokens keep no per-frame labels).
+        sampling: the ``sampling:`` block (:class:`~posegpt.sampling.settings.SamplingSettings`)
+            the scoring and the sample videos draw with; None: the defaults (as for a
+            checkpoint saved before it was kept).
     """
 
     def __init__(
@@ -132,6 +94,7 @@ class PriorStage(Stage):
         vq_data: dict[str, Any] | None = None,
         trained_frames: int | None = None,
         per_step_labels: bool = False,
+        sampling: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(optim)
         if evaluator is not None and score_every_n_epochs < 1:
@@ -142,6 +105,7 @@ class PriorStage(Stage):
             raise ConfigError(
                 f"stage.module.score_batches must be at least 1 (or null: all), got {score_batches}"
             )
+        self.sampling = SamplingSettings.from_config(sampling, "stage.module.sampling")
         self.save_hyperparameters()
         if vq_net is None:
             vq, vq_data = self._load_vq(vq_ckpt)
@@ -213,39 +177,20 @@ class PriorStage(Stage):
         """The length of the crops the prior was trained on; None when not recorded."""
         return self.hparams.get("trained_frames")
 
-    def scoring_crop(self, seq_len: int) -> int:
-        """The crop length to score this prior on for data cropping ``seq_len`` frames: at
-        most what it was trained on (a data config's own seq_len, e.g. synthetic's 120, is
-        no request for motions longer than its training crops)."""
-        trained = self.trained_frames
-        if trained is None or seq_len <= trained:
-            return seq_len
-        log.info(
-            "data.seq_len=%d exceeds the %d frames the prior was trained on: scoring crops of %d",
-            seq_len,
-            trained,
-            trained,
+    def sampler(self) -> PriorSampler:
+        """The generation of this prior: its own GPT and VQ (on their device) with what
+        they were trained on; sample.py, eval.py, the demo and the scoring here use it."""
+        hp = self.hparams
+        return PriorSampler(
+            self.gpt,
+            self.vq.net,
+            fps=self.fps,
+            class_names=self.class_names,
+            multi_label=bool(hp.multi_label),
+            trained_frames=self.trained_frames,
+            canonical=bool(hp.vq_data.get("canonicalize", True)),
+            per_step=bool(hp.get("per_step_labels")),
         )
-        return trained
-
-    def _check_length(self, frames: int) -> None:
-        """Refuse motions longer than the training crops (their position and length
-        embeddings were never trained); without a recorded length, warn instead."""
-        trained = self.trained_frames
-        if trained is None:
-            warnings.warn(
-                "this prior has no trained length (a checkpoint from before it was kept, or "
-                f"an untrained prior): accepting {frames} frames, up to model.prior.max_frames="
-                f"{self.gpt.max_frames}, although past its training crops the position and "
-                "length embeddings are untrained",
-                stacklevel=3,
-            )
-        elif frames > trained:
-            raise ConfigError(
-                f"{frames} frames exceed the {trained} the prior was trained on (its "
-                "data.seq_len): past them its position and length embeddings are untrained; "
-                f"ask for {trained} frames or fewer"
-            )
 
     def _check_data(self, datamodule: MotionDataModule) -> None:
         factor = self.vq.net.downsample
@@ -261,13 +206,18 @@ class PriorStage(Stage):
             )
 
     def setup(self, stage: str) -> None:
-        """At fit or test start: build the evaluator that scores generated motions, if
-        configured; at fit start, check that checkpoint selection only monitors what this
-        stage logs, and prepare the training data (:meth:`_prepare_training_data`: before
-        Lightning first builds the training loader, which the optimizer's schedule does to
-        count the steps)."""
+        """At fit start: check the data against the VQ, keep its crop length and, with
+        ``data.tokens=cache``, serve the cached tokens (before Lightning first builds the
+        training loader, which the optimizer's schedule does to count the steps). At fit or
+        test start: build the evaluator that scores generated motions, if configured (and
+        refuse a fit monitoring scores that nothing computes)."""
         if stage == "fit":
-            self._prepare_training_data()
+            datamodule = self.trainer.datamodule
+            self._check_data(datamodule)
+            self.hparams.trained_frames = datamodule.seq_len
+            if datamodule.tokens == "cache":
+                serve_cached_tokens(self.trainer, self.vq, datamodule, self.hparams.token_cache_dir)
+            self._scored_in_fit = False
         if stage not in ("fit", "test"):
             return
         hp = self.hparams
@@ -295,45 +245,6 @@ class PriorStage(Stage):
                     f"{evaluator.fps:g} fps motions, the prior makes {self.fps:g} fps"
                 )
             self.generated_score = score
-
-    def on_fit_start(self) -> None:
-        self._scored_in_fit = False
-
-    def _prepare_training_data(self) -> None:
-        """Check the data against the VQ; with ``data.tokens=cache``, encode the training
-        set (rank 0, once per VQ and data, on the training device; the other ranks wait)
-        and serve it."""
-        datamodule = self.trainer.datamodule
-        self._check_data(datamodule)
-        self.hparams.trained_frames = datamodule.seq_len
-        if datamodule.tokens != "cache":
-            return
-        device = self.trainer.strategy.root_device
-        self.vq.to(device)
-        dataset = datamodule.dataset("train")
-        copies = datamodule.token_copies
-        key = cache_key(self.vq, dataset, copies, datamodule.seed)
-        path = Path(self.hparams.token_cache_dir) / f"tokens-{key}.npz"
-        tokens = None
-        if self.trainer.is_global_zero:
-            tokens = TokenDataset.load(path, key)
-            if tokens is None:
-                start = time.perf_counter()
-                tokens = encode_dataset(dataset, self.vq.encode, copies, datamodule.seed, device)
-                tokens.save(path, key)
-                log.info(
-                    "encoded %d training clips x %d copies in %.1f s -> %s",
-                    len(dataset),
-                    copies,
-                    time.perf_counter() - start,
-                    path,
-                )
-        self.trainer.strategy.barrier()
-        if tokens is None:
-            tokens = TokenDataset.load(path, key)
-            if tokens is None:
-                raise RuntimeError(f"token cache {path} missing after rank 0 built it")
-        datamodule.serve_train_items(tokens, collate_tokens)
 
     def tokenize(self, batch: MotionBatch | TokenBatch) -> TokenBatch:
         """Index grids of a batch: cached ones as they are, motion encoded by the VQ."""
@@ -408,7 +319,7 @@ class PriorStage(Stage):
         if not score.real_complete:
             score.update(batch.joints(), batch.length, real=True)
         seed = int(np.random.SeedSequence([self.global_rank, batch_idx]).generate_state(1)[0] >> 1)
-        joints = self.motion_generator()(batch.action, batch.length, seed)
+        joints = self.sampler().motion_generator(self.sampling)(batch.action, batch.length, seed)
         score.update(joints[:, : batch.num_frames], batch.length, batch.action)
 
     def on_validation_epoch_end(self) -> None:
@@ -434,132 +345,3 @@ class PriorStage(Stage):
             self.log(f"{split}/accuracy_generated", scores["accuracy_generated"])
             self.generated_score.reset(real=split == "test")
             self._scoring = False
-
-    def sample_motions(
-        self, action: torch.Tensor | None, length: torch.Tensor, **kwargs: Any
-    ) -> Generated:
-        """Motions of actions (B,) or (B, C) and lengths (B,) frames; keyword arguments as
-        :func:`posegpt.sampling.generate` (observed frames, temperature, top_k, top_p,
-        guidance, generator, precision). Lengths past :attr:`trained_frames` are refused."""
-        self._check_length(int(length.max()))
-        return generate(
-            self.gpt,
-            self.vq.net,
-            action,
-            length,
-            canonical=self.hparams.vq_data.get("canonicalize", True),
-            **kwargs,
-        )
-
-    def window(self) -> tuple[int, int]:
-        """The sliding windows' frames and context of :meth:`sample_sequence` by default:
-        the trained crop length (else what the models cover) and half of it, rounded down
-        to whole latent steps."""
-        f = self.vq.net.downsample
-        window = self.trained_frames or min(self.gpt.max_frames, self.vq.net.max_frames)
-        return window, max(f, window // 2 // f * f)
-
-    def sample_sequence(
-        self,
-        frame_action: torch.Tensor | None,
-        total: int,
-        *,
-        window: int | None = None,
-        context: int | None = None,
-        batch: int | None = None,
-        **kwargs: Any,
-    ) -> Generated:
-        """Motions of ``total`` frames whatever the trained length, with the label of every
-        frame ``frame_action`` (B, total) or (B, total, C), in sliding windows
-        (:func:`posegpt.sampling.long.generate_long`; ``window`` and ``context`` default to
-        :meth:`window`); other keywords as :meth:`sample_motions` (observed frames, blend)."""
-        default_window, default_context = self.window()
-        window = window or default_window
-        self._check_length(window)
-        return generate_long(
-            self.gpt,
-            self.vq.net,
-            frame_action,
-            total,
-            window=window,
-            context=context or min(default_context, window // 2),
-            batch=batch,
-            per_step=bool(self.hparams.get("per_step_labels")),
-            canonical=self.hparams.vq_data.get("canonicalize", True),
-            **kwargs,
-        )
-
-    def motion_generator(self, **sampling: Any) -> MotionGenerator:
-        """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed) ->
-        joints (N, max(length), 24, 3) in metres (forward kinematics of
-        :meth:`sample_motions`), on this stage's device. ``sampling``: temperature,
-        top_k, top_p, guidance, precision (``eval.sampling``)."""
-        settings = sampling_settings(sampling)
-
-        def generate_joints(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
-            device = self.device
-            generator = torch.Generator(device=device).manual_seed(int(seed))
-            motion = self.sample_motions(
-                action.to(device), length.to(device), generator=generator, **settings
-            )
-            with torch.no_grad():
-                return forward_kinematics_matrix(motion.rotmat, motion.trans)
-
-        return generate_joints
-
-    def sequence_generator(self, **sampling: Any) -> SequenceGenerator:
-        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed) -> joints
-        (N, T, 24, 3) in metres of :meth:`sample_sequence`, on this stage's device."""
-        settings = sampling_settings(sampling)
-
-        def generate_joints(frame_action: torch.Tensor, seed: int) -> torch.Tensor:
-            generator = torch.Generator(device=self.device).manual_seed(int(seed))
-            motion = self.sample_sequence(
-                frame_action.to(self.device),
-                frame_action.shape[1],
-                generator=generator,
-                **settings,
-            )
-            with torch.no_grad():
-                return forward_kinematics_matrix(motion.rotmat, motion.trans)
-
-        return generate_joints
-
-    def forecaster(self, **sampling: Any) -> Forecaster:
-        """The forecasting protocol's seam: (observed MotionBatch of K frames, length (B,)
-        total frames, num_samples N, seed) -> joints (B, N, max(length), 24, 3), each
-        sample starting with the observed frames verbatim, in their world frame, and
-        conditioned on the observed clip's label. ``sampling`` as :meth:`motion_generator`.
-        The B x N motions are generated :data:`FORECAST_CHUNK` at a time (the KV cache of a
-        paper-size prior for 256 inputs x 10 samples at once would take gigabytes)."""
-        settings = sampling_settings(sampling)
-
-        def forecast(
-            observed: MotionBatch, length: torch.Tensor, num_samples: int, seed: int
-        ) -> torch.Tensor:
-            if observed.rot6d is None:
-                raise ConfigError("forecasting needs data with SMPL rotations, not joints only")
-            device = self.device
-            action, total, rot6d, trans = (
-                x.to(device).repeat_interleave(num_samples, 0)
-                for x in (observed.action, length, observed.rot6d, observed.trans)
-            )
-            frames = int(length.max())
-            generator = torch.Generator(device=device).manual_seed(int(seed))
-            parts = []
-            for start in range(0, total.shape[0], FORECAST_CHUNK):
-                rows = slice(start, start + FORECAST_CHUNK)
-                motion = self.sample_motions(
-                    action[rows],
-                    total[rows],
-                    observed=(rot6d[rows], trans[rows]),
-                    generator=generator,
-                    **settings,
-                )
-                with torch.no_grad():
-                    joints = forward_kinematics_matrix(motion.rotmat, motion.trans)
-                held = joints[:, -1:].expand(-1, frames - joints.shape[1], -1, -1)
-                parts.append(torch.cat([joints, held], 1))
-            return torch.cat(parts).view(observed.batch_size, num_samples, frames, NUM_JOINTS, 3)
-
-        return forecast

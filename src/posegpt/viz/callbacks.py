@@ -78,13 +78,15 @@ class ReconstructionVideos(VideoCallback):
 
 class SampleVideos(VideoCallback):
     """One generated motion per action (the first ``max_actions``), from the prior stage's
-    ``sample_motions``; writes ``videos/samples_epochXXX_<action>.gif`` (the action's name
-    as :func:`~posegpt.utils.filenames.slug` makes it; the real name is the title).
+    sampler (``sample_motions``, with the stage's ``sampling`` settings:
+    ``stage.module.sampling``); writes ``videos/samples_epochXXX_<action>.gif`` (the
+    action's name as :func:`~posegpt.utils.filenames.slug` makes it; the real name is the
+    title).
 
     Args:
         length: frames per sample (None: the data's crop length ``data.seq_len``).
-        temperature, top_k, top_p: sampling settings; seed: the draws' seed (the same
-            every time, so successive videos show the model changing, not the dice).
+        seed: the draws' seed (the same every time, so successive videos show the model
+            changing, not the dice).
     """
 
     wandb_key = "val/samples"
@@ -94,14 +96,10 @@ class SampleVideos(VideoCallback):
         every_n_epochs: int = 20,
         length: int | None = None,
         max_actions: int = 12,
-        temperature: float = 1.0,
-        top_k: int | None = None,
-        top_p: float | None = None,
         seed: int = 0,
     ) -> None:
         super().__init__(every_n_epochs)
         self.length, self.max_actions = length, max_actions
-        self.settings = {"temperature": temperature, "top_k": top_k, "top_p": top_p}
         self.seed = seed
 
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -115,7 +113,9 @@ class SampleVideos(VideoCallback):
             action = torch.eye(pl_module.hparams.num_classes, device=device)[:count]
         length = torch.full((count,), self.length or trainer.datamodule.seq_len, device=device)
         generator = torch.Generator(device=device).manual_seed(self.seed)
-        motion = pl_module.sample_motions(action, length, generator=generator, **self.settings)
+        motion = pl_module.sampler().sample_motions(
+            action, length, sampling=pl_module.sampling, generator=generator
+        )
         joints = forward_kinematics_matrix(motion.rotmat, motion.trans).cpu().numpy()
         paths = []
         for i, (name, file_name) in enumerate(zip(names, unique_slugs(names), strict=True)):
