@@ -19,7 +19,7 @@ REAL_CLIPS = 256  # real clips drawn for the reference percentile
 
 class SequenceGenerator(Protocol):
     """What ``eval.task=sequence`` scores: the label of every frame (N, T) and a seed ->
-    joints (N, T, 24, 3) in metres (``PriorStage.sequence_generator``)."""
+    joints (N, T, 24, 3) in metres (``PriorSampler.sequence_generator``)."""
 
     def __call__(self, frame_action: torch.Tensor, seed: int) -> torch.Tensor: ...
 
