@@ -1,8 +1,10 @@
 """Retargeting BVH rigs to SMPL: checked against the BVH's own forward kinematics on the
-shared Bandai-Namco clips, and exactly on BVH files of SMPL motions our exporter writes."""
+shared Bandai-Namco clips and on a CMU-style file, exactly on BVH files of SMPL motions our
+exporter writes; one calibration per rig, pooled over a library."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -10,11 +12,15 @@ import pytest
 import torch
 
 from posegpt.body import axis_angle_to_matrix, forward_kinematics_matrix, smpl_skeleton
-from posegpt.data.bvh import read_bvh
-from posegpt.data.retarget import Rig, retarget
+from posegpt.data.bvh import BvhMotion, read_bvh
+from posegpt.data.calibration import RigCalibration
+from posegpt.data.retarget import CalibrationSums, Rig, calibrate, retarget
+from posegpt.data.retarget import _closest_rotation as closest_rotation
+from posegpt.data.retarget import _closest_twist as closest_twist
 from posegpt.data.retarget import _Posed as Posed
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
+from tests.fixtures.cmu import write_cmu_bvh
 
 ROOT = Path(__file__).resolve().parents[2]
 RIGS = ROOT / "conf" / "data" / "rig"
@@ -255,3 +261,191 @@ def test_a_bvh_without_the_rigs_joints_is_refused(tmp_path: Path) -> None:
         BadInputError, match=r"smpl\.bvh: joints \[.*'Hips'.*\] of rig 'bandai_namco'"
     ):
         retarget(motion, Rig.from_file(RIGS / "bandai_namco.yaml"))
+
+
+# --- one calibration per rig ---------------------------------------------------------------
+
+
+def local_rotations(poses: np.ndarray) -> np.ndarray:
+    return axis_angle_to_matrix(torch.from_numpy(poses).double().view(-1, 24, 3)).numpy()
+
+
+def rotation_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees of the rotation between a and b (..., 3, 3)."""
+    rel = np.einsum("...ji,...jk->...ik", a, b)
+    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def bone_errors(motion: BvhMotion, rig: Rig, poses: np.ndarray, trans: np.ndarray) -> dict:
+    """(parent, child) -> degrees per frame between the SMPL bone and the BVH bone, for the
+    mapped bones that have a length in the BVH and are not proportion bones."""
+    joints = joints_of(poses, trans)
+    posed = Posed(motion, rig)
+    out = {}
+    for parent, child in mapped_bones(rig):
+        theirs = posed.at(child) - posed.at(parent)
+        if (parent, child) in PROPORTION_BONES or np.linalg.norm(theirs, axis=-1).min() < 1e-6:
+            continue
+        ours = joints[:, SKELETON.index(child)] - joints[:, SKELETON.index(parent)]
+        out[(parent, child)] = angles(ours, theirs)
+    return out
+
+
+@pytest.fixture(scope="module")
+def bandai_library(bandai_clips: list, bandai_rig: Rig) -> RigCalibration:
+    """The Bandai rig's calibration pooled over the 30 shared clips."""
+    sums = CalibrationSums(bandai_rig)
+    for motion, _, _ in bandai_clips:
+        sums.add(motion)
+    return sums.calibration("the shared Bandai-Namco clips")
+
+
+def bandai_motion(bandai_clips: list, stem: str) -> BvhMotion:
+    return next(m for m, _, _ in bandai_clips if Path(m.path).stem == stem)
+
+
+@needs_bandai
+def test_the_same_pose_maps_alike_in_every_clip(bandai_clips, bandai_rig, bandai_library):
+    """A frame of one clip inserted into another gives the same SMPL local rotations in
+    both with the library's calibration (within 0.5 degrees; here to rounding); with each
+    clip calibrated alone it did not (the elbows differ by more than 10 degrees)."""
+    wave = bandai_motion(bandai_clips, "dataset-2_wave-left-hand_normal_001")
+    walk = bandai_motion(bandai_clips, "dataset-2_walk_active_001")
+    frame, at = 40, 30
+    values = np.concatenate([walk.values[:at], wave.values[frame : frame + 1], walk.values[at:]])
+    mixed = dataclasses.replace(walk, values=values, path="walk with a wave frame")
+    differences = {}
+    for name, calibration in (("library", bandai_library), ("per clip", None)):
+        alone, _ = retarget(wave, bandai_rig, calibration)
+        inside, _ = retarget(mixed, bandai_rig, calibration)
+        differences[name] = rotation_angles(
+            local_rotations(alone)[frame], local_rotations(inside)[at]
+        )
+    assert differences["library"].max() < 0.5
+    elbows = [SKELETON.index(f"{side}_elbow") for side in ("left", "right")]
+    assert differences["per clip"][elbows].max() > 10.0
+
+
+@needs_bandai
+def test_a_limb_that_never_bends_takes_the_library_twist(
+    bandai_clips, bandai_rig, bandai_library
+) -> None:
+    """A clip whose left elbow is held straight (its rotation channels zeroed) defines no
+    twist for the left arm. Alone, the arm's bones still follow the BVH's (the twist is the
+    one closest to the parent's frame, not the identity local rotation that pointed this
+    upper arm 80 degrees off); with the library's calibration the upper arm turns exactly
+    as in the clip it came from, whose elbow bends."""
+    wave = bandai_motion(bandai_clips, "dataset-2_wave-left-hand_normal_001")
+    elbow = wave.index("LowerArm_L")
+    first = sum(len(c) for c in wave.channels[:elbow])
+    columns = [first + i for i, c in enumerate(wave.channels[elbow]) if c.endswith("rotation")]
+    values = wave.values.copy()
+    values[:, columns] = 0.0
+    straight = dataclasses.replace(wave, values=values, path="straight elbow")
+    sources = calibrate(straight, bandai_rig).joints
+    assert "twist closest to left_collar's frame" in sources["left_shoulder"].source
+    assert "twist closest to left_shoulder's frame" in sources["left_elbow"].source
+    errors = bone_errors(straight, bandai_rig, *retarget(straight, bandai_rig))
+    assert ("left_shoulder", "left_elbow") in errors and ("left_elbow", "left_wrist") in errors
+    assert max(e.max() for e in errors.values()) < 1.0
+    shoulder = SKELETON.index("left_shoulder")
+    bent = local_rotations(retarget(wave, bandai_rig, bandai_library)[0])[:, shoulder]
+    held = local_rotations(retarget(straight, bandai_rig, bandai_library)[0])[:, shoulder]
+    assert rotation_angles(bent, held).max() < 1e-3
+
+
+def test_pooled_sums_are_the_calibration_of_the_clips_end_to_end(tmp_path: Path) -> None:
+    """Pooling two clips gives the calibration of one clip holding both clips' frames."""
+    rig = Rig.from_file(RIGS / "cmu.yaml")
+    first, second = (read_bvh(write_cmu_bvh(tmp_path / f"{s}.bvh", seed=s)) for s in (1, 2))
+    sums = CalibrationSums(rig)
+    sums.add(first)
+    sums.add(second)
+    pooled = sums.calibration("two clips")
+    both = dataclasses.replace(first, values=np.concatenate([first.values, second.values]))
+    reference = calibrate(both, rig)
+    assert pooled.joints.keys() == reference.joints.keys()
+    for name, joint in pooled.joints.items():
+        assert np.abs(joint.rotation - reference.joints[name].rotation).max() < 1e-9, name
+        assert (joint.clips, joint.frames) == (2, 120)
+
+
+def test_closest_twist_and_rotation_against_a_search() -> None:
+    """The fallbacks' closed forms: the twist (about a bone mapped onto its target) and the
+    rotation that maximize trace(m @ C), against a fine search over the same family."""
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        m = rng.standard_normal((3, 3))
+        u1, w1 = rng.standard_normal(3), rng.standard_normal(3)
+        best = closest_twist(u1, w1, m)
+        assert np.allclose(best @ (u1 / np.linalg.norm(u1)), w1 / np.linalg.norm(w1))
+        axis = w1 / np.linalg.norm(w1)
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        searched = max(
+            np.trace(m @ (np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k) @ best)
+            for a in np.linspace(-np.pi, np.pi, 3601)
+        )
+        assert np.trace(m @ best) >= searched - 1e-9
+        rotation = closest_rotation(m)
+        assert np.allclose(rotation.T @ rotation, np.eye(3)) and np.linalg.det(rotation) > 0
+        others = axis_angle_to_matrix(torch.from_numpy(rng.standard_normal((2000, 3)))).numpy()
+        assert np.trace(m @ rotation) >= np.einsum("ij,nji->n", m, others).max()
+
+
+# --- a CMU-style rig: bones of no length ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cmu_motion(tmp_path_factory: pytest.TempPathFactory) -> BvhMotion:
+    return read_bvh(write_cmu_bvh(tmp_path_factory.mktemp("cmu") / "cmu.bvh"))
+
+
+def test_a_cmu_style_rig_comes_out_upright_and_exact(cmu_motion: BvhMotion) -> None:
+    """The CMU rig maps spine1 to LowerBack, which sits on Hips (as Neck sits on Spine1):
+    the pelvis' bone walks on to Spine. Every mapped bone with a length points along the
+    BVH's within 1 degree in every frame, and the feet stay below the pelvis, the head
+    above it (mapping spine1 so once turned the body upside down)."""
+    rig = Rig.from_file(RIGS / "cmu.yaml")
+    assert rig.joints["spine1"] == "LowerBack"
+    poses, trans = retarget(cmu_motion, rig)
+    errors = bone_errors(cmu_motion, rig, poses, trans)
+    assert len(errors) == 17
+    assert max(e.max() for e in errors.values()) < 1.0
+    joints = joints_of(poses, trans)
+    pelvis = joints[:, SKELETON.index("pelvis"), 1]
+    feet = ("left_ankle", "right_ankle", "left_foot", "right_foot")
+    assert (joints[:, [SKELETON.index(n) for n in feet], 1].max(1) < pelvis - 0.5).all()
+    assert (joints[:, SKELETON.index("head"), 1] > pelvis + 0.4).all()
+    assert calibrate(cmu_motion, rig).joints["pelvis"].source.startswith("bone to Spine,")
+
+
+def test_a_bone_with_no_length_and_nothing_after_it_is_refused(cmu_motion: BvhMotion) -> None:
+    """Mapping the hand to LeftFingerBase (on the wrist, nothing mapped after it) leaves the
+    wrist's bone without a direction: one line naming the file, rig, joint and the fix."""
+    cfg = {**Rig.from_file(RIGS / "cmu.yaml").__dict__}
+    cfg["joints"] = {**cfg["joints"], "left_hand": "LeftFingerBase"}
+    with pytest.raises(BadInputError) as err:
+        retarget(cmu_motion, Rig.from_config(cfg))
+    assert str(err.value) == (
+        f"{cmu_motion.path}: rig 'cmu': left_wrist's bone (LeftHand -> LeftFingerBase) has "
+        "no length, nor has any joint after it along the chain: map left_hand to a BVH "
+        "joint away from LeftHand"
+    )
+
+
+def test_a_calibration_round_trips_and_belongs_to_its_rig(tmp_path, cmu_motion) -> None:
+    """Written and read back, a calibration retargets exactly as before; applied to another
+    rig, or read from a file that is not one, it is refused naming the file."""
+    rig = Rig.from_file(RIGS / "cmu.yaml")
+    calibration = calibrate(cmu_motion, rig)
+    back = RigCalibration.read(calibration.write(tmp_path / "c.json"))
+    assert back.digest == calibration.digest and back.rig == "cmu"
+    assert all(np.array_equal(back.constants[n], c) for n, c in calibration.constants.items())
+    assert np.array_equal(retarget(cmu_motion, rig, back)[0], retarget(cmu_motion, rig)[0])
+    other = Rig.from_config({**rig.__dict__, "name": "cmu", "up": "z", "forward": "-y"})
+    with pytest.raises(ConfigError, match=r"made for rig 'cmu' \(key \w+\), not for rig 'cmu'"):
+        retarget(cmu_motion, other, back)
+    (tmp_path / "bad.json").write_text('{"rig": "cmu", "rig_key": "x", "joints": {"a": 1}}')
+    with pytest.raises(BadInputError, match=r"bad\.json: not a rig calibration"):
+        RigCalibration.read(tmp_path / "bad.json")

@@ -4,25 +4,38 @@ A BVH rig's rest pose (all rotations zero) need not be a human pose (the Bandai-
 has every bone along its joint's local +X axis), so rotations cannot be copied across.
 What does carry over: a BVH joint's world frame ``R(t)`` and the SMPL joint's world frame
 ``G(t)`` for the same body segment are both rigid on that segment, so ``G(t) = R(t) @ C``
-with one constant rotation ``C`` per joint. ``C`` is found from the motion itself by
-two-vector alignment (the TRIAD method):
+with one constant rotation ``C`` per joint. ``C`` is a property of the rig, so it is found
+once per rig from its motion (:class:`CalibrationSums` pools a whole library; preparation
+stores the result, a :class:`~posegpt.data.calibration.RigCalibration`, with the prepared
+cache) and every clip is retargeted with it: the same BVH pose gives the same SMPL
+rotations in every clip. ``C`` comes from two-vector alignment (the TRIAD method):
 
 - the *primary* vector is the segment's bone, from the joint to the next joint along it
   (the knee to the ankle for ``left_knee``); in the BVH joint's own frame it is constant,
-  and ``C`` maps SMPL's rest bone onto it exactly, so every mapped bone points where the
-  BVH bone points, in every frame;
+  and ``C`` maps SMPL's rest bone onto its mean direction there, so every mapped bone
+  points where the BVH bone points, in every frame. A bone of no length (CMU's
+  ``LowerBack`` and ``Neck`` sit exactly on their parents, OFFSET 0 0 0) is walked on
+  along the chain (:data:`CHAIN`) to the first BVH joint away from the joint (the pelvis'
+  bone then runs to ``Spine``, spine2's joint, and is compared with SMPL's pelvis-to-spine2
+  rest bone); where nothing along the chain has a length, retargeting refuses, naming the
+  rig, the joint and the fix;
 - the *secondary* vector fixes the twist about that bone: the plane of the next bone for
   hinges (thigh and shin for hip and knee, upper arm and forearm for shoulder and elbow,
   shin and foot for the ankle; SMPL's rest limbs are straight, so there the hinge axis is
   the one a bent SMPL knee or elbow has: +x for knees, -y/+y for the left/right elbow in
-  the T-pose), the hip line for pelvis and spine1, the collar line for spine2 and neck,
-  the chest's up axis for the collars. It is averaged over all frames in the BVH joint's
-  frame (weighted by how well defined it is: a straight knee says little), which removes
-  noise.
+  the T-pose), the hip line for pelvis and spine1, the collar line (or, where the collars
+  sit together, the shoulder line) for spine2 and neck, the chest's up axis for the
+  collars. It is summed over all frames in the BVH joint's frame (weighted by how well
+  defined it is: a straight knee says little), which removes noise.
 
+Where no frame defines a twist (a limb that never bends, in a clip retargeted alone, or in
+a whole library), the twist is the one that keeps the joint's SMPL frame closest to its
+parent's over the frames (the largest mean trace of the SMPL local rotation): the bone
+still points exactly where the BVH bone points, and the twist is the smallest on average.
 Joints without a bone of their own (the head, wrists and toes, whose End Sites have no
 length) keep the ``C`` of the joint before them (the neck, elbow, ankle): their SMPL local
-rotation is the BVH local rotation in that frame. SMPL joints with no source (``spine3``
+rotation is the BVH local rotation in that frame; any other mapped joint without a bone
+takes the rotation closest to its parent's frame. SMPL joints with no source (``spine3``
 and the hands for the Bandai rig; any joint a rig file leaves out) get the identity local
 rotation: the chest's rotation is carried by ``spine2`` and ``spine3`` stays straight.
 
@@ -35,8 +48,10 @@ on the floor (y = 0), per clip.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+import hashlib
+import json
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +63,7 @@ from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import matrix_to_axis_angle
 from posegpt.body.skeleton import smpl_skeleton
 from posegpt.data.bvh import BvhMotion
+from posegpt.data.calibration import JointCalibration, RigCalibration
 from posegpt.errors import BadInputError, ConfigError
 
 AXES = {
@@ -139,9 +155,33 @@ FOLLOWS = {
     "right_foot": "right_ankle",
 }
 
+# The next SMPL joint along the spine and each limb: a bone of no length (a BVH joint on
+# its parent) is walked on along it to the first joint that has a length.
+CHAIN = {
+    "spine1": "spine2",
+    "spine2": "spine3",
+    "spine3": "neck",
+    "neck": "head",
+    **{
+        f"{side}_{joint}": f"{side}_{child}"
+        for side in ("left", "right")
+        for joint, child in (
+            ("hip", "knee"),
+            ("knee", "ankle"),
+            ("ankle", "foot"),
+            ("collar", "shoulder"),
+            ("shoulder", "elbow"),
+            ("elbow", "wrist"),
+            ("wrist", "hand"),
+        )
+    },
+}
+
 # A hinge normal this short (|(b - a) x (c - b)| over the bone lengths, i.e. the sine of
-# the bend) in every frame cannot fix a twist.
+# the bend) on average over the frames cannot fix a twist.
 MIN_TWIST_WEIGHT = 1e-3
+# A bone shorter than this (metres) in some frame has no direction of its own.
+MIN_BONE_M = 1e-3
 
 
 @dataclass(frozen=True)
@@ -241,6 +281,18 @@ class Rig:
         return cls.from_config({"name": path.stem, **cfg})
 
     @property
+    def key(self) -> str:
+        """A short hash of what a calibration depends on: the joints, axes and mode (not
+        the name or the unit)."""
+        what = {
+            "joints": sorted(self.joints.items()),
+            "up": self.up,
+            "forward": self.forward,
+            "calibrate": self.calibrate,
+        }
+        return hashlib.sha256(json.dumps(what).encode()).hexdigest()[:16]
+
+    @property
     def frame(self) -> np.ndarray:
         """(3, 3) rotation from the file's axes to the project's (y up, facing +z, left +x)."""
         up, forward = np.array(AXES[self.up]), np.array(AXES[self.forward])
@@ -260,15 +312,36 @@ def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
+def _basis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The orthonormal frame (columns) whose first axis is along a, second towards b."""
+    e1 = _unit(a)
+    e2 = _unit(b - e1 * (e1 @ b))
+    return np.stack([e1, e2, np.cross(e1, e2)], axis=1)
+
+
 def _triad(u1: np.ndarray, u2: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
     """The rotation that maps u1 onto w1 exactly and u2 onto w2's side of that axis."""
+    return _basis(w1, w2) @ _basis(u1, u2).T
 
-    def basis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        e1 = _unit(a)
-        e2 = _unit(b - e1 * (e1 @ b))
-        return np.stack([e1, e2, np.cross(e1, e2)], axis=1)
 
-    return basis(w1, w2) @ basis(u1, u2).T
+def _closest_twist(u1: np.ndarray, w1: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Of the rotations C that map u1 onto w1, the one that maximizes trace(m @ C): with
+    C = Bw Rx(a) Bu^T (Bu, Bw frames whose first axis is u1, w1) the trace is
+    n00 + cos(a) (n11 + n22) + sin(a) (n12 - n21), n = Bu^T m Bw."""
+    helper = np.eye(3)
+    bu = _basis(u1, helper[np.argmin(np.abs(_unit(u1)))])
+    bw = _basis(w1, helper[np.argmin(np.abs(_unit(w1)))])
+    n = bu.T @ m @ bw
+    angle = np.arctan2(n[1, 2] - n[2, 1], n[1, 1] + n[2, 2])
+    c, s = np.cos(angle), np.sin(angle)
+    twist = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return bw @ twist @ bu.T
+
+
+def _closest_rotation(m: np.ndarray) -> np.ndarray:
+    """The rotation C that maximizes trace(m @ C) (m^T projected onto the rotations)."""
+    u, _, vt = np.linalg.svd(m.T)
+    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
 
 
 class _Posed:
@@ -281,6 +354,8 @@ class _Posed:
         self.pos = np.einsum("ij,tkj->tki", frame, pos) * rig.unit_m
         self.bvh = {smpl: motion.index(b) for smpl, b in rig.joints.items()}
         self.path = motion.path
+        self.names = motion.joint_names
+        self.parents = motion.parents
 
     def has(self, *names: str) -> bool:
         return all(n in self.bvh for n in names)
@@ -309,56 +384,232 @@ def _vectors(
     return np.asarray(rest_dir, dtype=np.float64), np.cross(upper, lower)
 
 
-def calibrate(posed: _Posed, index: Mapping[str, int]) -> dict[str, np.ndarray]:
-    """The constant rotation ``C`` (3, 3) per calibrated SMPL joint: ``G(t) = R(t) @ C``."""
-    rest = smpl_skeleton().rest_joints().double().numpy()
-    out: dict[str, np.ndarray] = {}
-    for joint, (primaries, secondaries) in SEGMENTS.items():
-        primary = next((p for p in primaries if posed.has(*p)), None)
-        if primary is None or not posed.has(joint):
-            continue
-        local = posed.rot[:, posed.bvh[joint]]  # (T, 3, 3) the BVH joint's world frame
-        bone = np.einsum("tji,tj->ti", local, posed.at(primary[1]) - posed.at(primary[0]))
-        u1 = rest[index[primary[1]]] - rest[index[primary[0]]]
-        w1 = _unit(bone).mean(0)
-        spec = next((s for s in secondaries if posed.has(*_spec_joints(s))), None)
-        if spec is None:
-            continue
-        u2, v2 = _vectors(spec, rest, posed, index)
-        w2 = np.einsum("tji,tj->ti", local, v2)
-        w2 = w2 - _unit(w1) * (w2 @ _unit(w1))[:, None]
-        total = w2.sum(0)
-        if np.linalg.norm(total) < MIN_TWIST_WEIGHT * len(w2):
-            continue  # the twist is not defined by this clip (e.g. a limb never bends)
-        out[joint] = _triad(u1, u2, w1, total)
-    return out
+def _frame_parent(name: str, mapped: Collection[str]) -> str | None:
+    """The nearest SMPL ancestor of ``name`` that the rig maps: the frame it turns in."""
+    skeleton = smpl_skeleton()
+    parent = skeleton.parents[SMPL_INDEX[name]]
+    while parent >= 0 and skeleton.joint_names[parent] not in mapped:
+        parent = skeleton.parents[parent]
+    return skeleton.joint_names[parent] if parent >= 0 else None
 
 
-def world_rotations(posed: _Posed, rig: Rig) -> np.ndarray:
+def _bvh_path(parents: tuple[int, ...], top: int, bottom: int) -> list[int] | None:
+    """The BVH joints from the child of ``top`` down to ``bottom`` (None: not below it)."""
+    path = []
+    while bottom != top:
+        if bottom < 0:
+            return None
+        path.append(bottom)
+        bottom = parents[bottom]
+    return path[::-1]
+
+
+def _next_mapped(name: str, posed: _Posed) -> str | None:
+    """The next SMPL joint after ``name`` along :data:`CHAIN` that the rig maps."""
+    after = CHAIN.get(name)
+    while after is not None and not posed.has(after):
+        after = CHAIN.get(after)
+    return after
+
+
+def _bone(
+    posed: _Posed, joint: str, rest: np.ndarray, rig: Rig
+) -> tuple[str, np.ndarray, np.ndarray] | None:
+    """The bone of a calibrated joint: the BVH joint it runs to, its direction on SMPL's
+    rest skeleton (3,) and in the BVH, per frame (T, 3); None when the rig maps no joint
+    after ``joint``. A bone of no length is walked on along :data:`CHAIN`, through the BVH
+    joints between the mapped ones, to the first joint away from ``joint``; its rest
+    direction runs to the last mapped joint passed."""
+    primary = next((p for p in SEGMENTS[joint][0] if posed.has(*p)), None)
+    if primary is None:
+        return None
+    start, end = posed.bvh[joint], primary[1]
+    candidates = [(posed.bvh[end], end)]  # (BVH joint, the SMPL joint its rest end is)
+    while candidates:
+        for index, rest_end in candidates:
+            vector = posed.pos[:, index] - posed.pos[:, start]
+            if np.linalg.norm(vector, axis=-1).min() >= MIN_BONE_M:
+                bone = rest[SMPL_INDEX[rest_end]] - rest[SMPL_INDEX[joint]]
+                return posed.names[index], bone, vector
+        after = _next_mapped(end, posed)
+        path = None if after is None else _bvh_path(posed.parents, posed.bvh[end], posed.bvh[after])
+        candidates = [(i, end) for i in path[:-1]] + [(path[-1], after)] if path else []
+        end = after
+    raise BadInputError(
+        f"{posed.path}: rig {rig.name!r}: {joint}'s bone ({posed.names[start]} -> "
+        f"{rig.joints[primary[1]]}) has no length, nor has any joint after it along the "
+        f"chain: map {primary[1]} to a BVH joint away from {posed.names[start]}"
+    )
+
+
+@dataclass
+class _JointSums:
+    """One SMPL joint's sums over frames (see :class:`CalibrationSums`)."""
+
+    relative: np.ndarray  # (3, 3) its BVH world rotation relative to its frame parent's
+    end: str | None = None  # the BVH joint its bone runs to (None: no bone of its own)
+    rest_bone: np.ndarray | None = None  # (3,) that bone on SMPL's rest skeleton
+    bone: np.ndarray | None = None  # (3,) the unit bone in the BVH joint's frame
+    # per secondary of SEGMENTS (by index): its rest direction, its vector in the frame
+    twists: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def merge(self, other: _JointSums, where: str) -> None:
+        """Add another clip's sums of the same joint."""
+        if other.end != self.end:
+            raise BadInputError(
+                f"{where}: the bone runs to {other.end} here, to {self.end} in the clips before"
+            )
+        self.relative = self.relative + other.relative
+        if self.bone is not None:
+            self.bone = self.bone + other.bone
+            for k, (rest_dir, total) in other.twists.items():
+                self.twists[k] = (rest_dir, self.twists[k][1] + total)
+
+
+class CalibrationSums:
+    """What calibrating a rig sums over frames, per SMPL joint: for one clip, or pooled
+    over a library by adding clip after clip (:meth:`add`), then turned into constants
+    (:meth:`calibration`).
+
+    Per joint with a bone: the unit bone and each secondary (twist) vector, in the BVH
+    joint's frame (the projection of the secondary onto the plane normal to the bone is
+    linear, so it follows the summing); per mapped joint, its BVH world rotation relative
+    to its frame parent's (the twist fallback's objective is linear in it too).
+    """
+
+    def __init__(self, rig: Rig) -> None:
+        self.rig = rig
+        self.clips = 0
+        self.frames = 0
+        self.rest = smpl_skeleton().rest_joints().double().numpy()
+        self.frame_parents = {
+            name: _frame_parent(name, rig.joints)
+            for name in smpl_skeleton().joint_names
+            if name in rig.joints
+        }
+        self.joints: dict[str, _JointSums] = {}
+
+    def add(self, motion: BvhMotion) -> None:
+        """Add one clip's sums (BadInputError naming the file when it cannot be used)."""
+        self.rig.check(motion)
+        if motion.num_frames == 0:
+            raise BadInputError(f"{motion.path}: no frames")
+        self._add(_Posed(motion, self.rig))
+
+    def _add(self, posed: _Posed) -> None:
+        clip = {joint: self._joint(posed, joint) for joint in self.frame_parents}
+        for joint, sums in clip.items():
+            if joint in self.joints:
+                self.joints[joint].merge(sums, f"{posed.path}: rig {self.rig.name!r}: {joint}")
+        for joint, sums in clip.items():
+            self.joints.setdefault(joint, sums)
+        self.clips += 1
+        self.frames += len(posed.pos)
+
+    def _joint(self, posed: _Posed, joint: str) -> _JointSums:
+        """One joint's sums over the frames of one clip."""
+        frame = posed.rot[:, posed.bvh[joint]]
+        parent = self.frame_parents[joint]
+        relative = np.zeros((3, 3))
+        if parent is not None:
+            relative = np.einsum("tji,tjk->ik", posed.rot[:, posed.bvh[parent]], frame)
+        bone = _bone(posed, joint, self.rest, self.rig) if joint in SEGMENTS else None
+        if bone is None:
+            return _JointSums(relative)
+        end, rest_bone, vector = bone
+        twists = {}
+        for k, spec in enumerate(SEGMENTS[joint][1]):
+            if posed.has(*_spec_joints(spec)):
+                rest_dir, v2 = _vectors(spec, self.rest, posed, SMPL_INDEX)
+                twists[k] = (rest_dir, np.einsum("tji,tj->i", frame, v2))
+        unit_bone = _unit(np.einsum("tji,tj->ti", frame, vector)).sum(0)
+        return _JointSums(relative, end, rest_bone, unit_bone, twists)
+
+    def _twist(self, sums: _JointSums, bone: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(rest, summed) secondary of the first kind the frames define, or None."""
+        axis = _unit(bone)
+        for k in sorted(sums.twists):
+            rest_dir, total = sums.twists[k]
+            total = total - axis * (axis @ total)
+            if np.linalg.norm(total) >= MIN_TWIST_WEIGHT * self.frames:
+                return rest_dir, total
+        return None
+
+    def calibration(self, where: str) -> RigCalibration:
+        """The constants of the sums so far (parents before children); ``where`` names the
+        clip or library in errors. No clips: a calibration with no joints."""
+        constants: dict[str, np.ndarray] = {}
+        sources: dict[str, str] = {}
+        for joint, sums in self.joints.items():
+            parent = self.frame_parents[joint]
+            if sums.bone is not None:
+                mean = sums.bone / self.frames
+                twist = self._twist(sums, mean)
+                if twist is not None:
+                    constants[joint] = _triad(sums.rest_bone, twist[0], mean, twist[1])
+                    sources[joint] = f"bone to {sums.end}, twist measured"
+                elif parent is not None:
+                    m = constants[parent].T @ sums.relative
+                    constants[joint] = _closest_twist(sums.rest_bone, mean, m)
+                    sources[joint] = f"bone to {sums.end}, twist closest to {parent}'s frame"
+                else:
+                    raise _uncalibrated_pelvis(where, self.rig)
+            elif FOLLOWS.get(joint) in constants:
+                constants[joint] = constants[FOLLOWS[joint]]
+                sources[joint] = f"follows {FOLLOWS[joint]}"
+            elif parent is not None:
+                constants[joint] = _closest_rotation(constants[parent].T @ sums.relative)
+                sources[joint] = f"closest to {parent}'s frame"
+            else:
+                raise _uncalibrated_pelvis(where, self.rig)
+        joints = {
+            name: JointCalibration(c, self.clips, self.frames, sources[name])
+            for name, c in constants.items()
+        }
+        return RigCalibration(self.rig.name, self.rig.key, joints)
+
+
+def _uncalibrated_pelvis(where: str, rig: Rig) -> BadInputError:
+    return BadInputError(
+        f"{where}: rig {rig.name!r}: the pelvis cannot be calibrated (it needs spine1 and "
+        "both hips mapped, and hips that are apart)"
+    )
+
+
+def calibrate(motion: BvhMotion, rig: Rig) -> RigCalibration:
+    """The calibration of one clip alone (a library's: :class:`CalibrationSums`)."""
+    sums = CalibrationSums(rig)
+    sums.add(motion)
+    return sums.calibration(motion.path)
+
+
+def world_rotations(
+    posed: _Posed, rig: Rig, calibration: RigCalibration | None = None
+) -> np.ndarray:
     """SMPL world rotations (T, 24, 3, 3) of the motion, in the project's frame.
 
-    Calibrated joints follow their BVH joint (``R(t) @ C``); the head, wrists and toes take
-    the ``C`` of the joint before them; every other joint (no source, or a twist the clip
-    does not define) keeps its parent's world rotation (identity local rotation).
+    Mapped joints follow their BVH joint (``R(t) @ C``, ``C`` of ``calibration``, or of
+    this clip alone when None); every other joint keeps its parent's world rotation
+    (identity local rotation).
     """
     if rig.calibrate == "rest":
         # The file's rest frames are SMPL's, written in the file's axes: G = F R F^T.
         constants = {name: rig.frame.T for name in posed.bvh}
     else:
-        constants = calibrate(posed, SMPL_INDEX)
+        if calibration is None:
+            sums = CalibrationSums(rig)
+            sums._add(posed)
+            calibration = sums.calibration(posed.path)
+        constants = calibration.constants
     skeleton = smpl_skeleton()
     out = np.empty((len(posed.pos), skeleton.num_joints, 3, 3))
     for j, name in enumerate(skeleton.joint_names):
-        source = constants.get(name, constants.get(FOLLOWS.get(name, "")))
-        if name in posed.bvh and source is not None:
-            out[:, j] = posed.rot[:, posed.bvh[name]] @ source
+        if name in posed.bvh and name in constants:
+            out[:, j] = posed.rot[:, posed.bvh[name]] @ constants[name]
         elif skeleton.parents[j] >= 0:
             out[:, j] = out[:, skeleton.parents[j]]
         else:
-            raise BadInputError(
-                f"{posed.path}: rig {rig.name!r}: the pelvis cannot be calibrated (it needs "
-                "spine1 and both hips mapped, and hips that are apart)"
-            )
+            raise _uncalibrated_pelvis(posed.path, rig)
     return out
 
 
@@ -374,15 +625,23 @@ def leg_length(positions: np.ndarray, index: Mapping[str, int]) -> float:
     return total / 2
 
 
-def retarget(motion: BvhMotion, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+def retarget(
+    motion: BvhMotion, rig: Rig, calibration: RigCalibration | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """SMPL poses (T, 72) axis-angle and root translation (T, 3) in metres, in the
-    project's frame, of a BVH motion, at its own frame rate (see the module docstring)."""
+    project's frame, of a BVH motion, at its own frame rate (see the module docstring).
+
+    ``calibration``: the rig's (a library's, pooled by :class:`CalibrationSums`), so this
+    clip's poses map as every other clip's do; None calibrates from this clip alone.
+    """
     rig.check(motion)
     if motion.num_frames == 0:
         raise BadInputError(f"{motion.path}: no frames")
+    if calibration is not None:
+        calibration.check(rig.name, rig.key, f"the calibration given for {motion.path}")
     skeleton = smpl_skeleton()
     posed = _Posed(motion, rig)
-    world = world_rotations(posed, rig)
+    world = world_rotations(posed, rig, calibration)
     local = world.copy()
     parents = np.array(skeleton.parents[1:])
     local[:, 1:] = np.einsum("tjki,tjkl->tjil", world[:, parents], world[:, 1:])
