@@ -20,12 +20,16 @@ from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.body.transforms import resample
 from posegpt.cli.train import train
 from posegpt.data.bandai_namco import CONTENTS, STYLES
-from posegpt.data.clips import load_clips
-from posegpt.data.datamodule import MotionDataset, build_datamodule
+from posegpt.data.bvh import read_bvh
+from posegpt.data.calibration import RigCalibration
+from posegpt.data.clips import load_clips, read_cache_meta
+from posegpt.data.datamodule import SPLITS, MotionDataset, build_datamodule
+from posegpt.data.retarget import CalibrationSums, retarget
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, SHARED_DATA
+from tests.fixtures.cmu import write_cmu_bvh
 from tests.fixtures.datasets import motion, write_json
 from tests.helpers import raises_user_error
 from tests.integration.test_datasets import STEPS, VQ
@@ -347,6 +351,65 @@ def test_prepare_command_stops_on_a_bad_file_with_one_line(tmp_path, library):
     assert not list((tmp_path / "cache").rglob("*.npz"))
 
 
+# --- one calibration per rig ---------------------------------------------------------------
+
+
+def test_a_motion_rig_is_calibrated_once_over_the_library(compose_cfg, tmp_path):
+    """data/rig=cmu (calibrate: motion) on CMU-style files: one calibration pooled over
+    every file, stored beside the cache, named in the summary, its digest in the cache's
+    settings, and every clip retargeted with it. Another data.fps makes another clip cache
+    from the same stored calibration; a new file pools again (a new digest, a new cache);
+    a file that cannot be read is passed over and counted once, by the preparation."""
+    root = tmp_path / "cmu"
+    paths = [
+        write_cmu_bvh(root / f"{action}_{i:02d}.bvh", frames=60, seed=10 * c + i, fps=30.0)
+        for c, action in enumerate(CLASSES)
+        for i in range(2)
+    ]
+    overrides = ["data=bvh", "data/rig=cmu", f"data.root={root}", CLASS_NAMES]
+    dm = datamodule(compose_cfg, tmp_path, overrides)
+    dm.prepare_data()
+    sums = CalibrationSums(dm.rig)
+    for path in paths:
+        sums.add(read_bvh(path))
+    reference = sums.calibration("the six files").constants
+    stored = json.loads(dm.calibration_path.read_text())
+    pooled = RigCalibration.from_json(stored["calibration"], "stored")
+    assert pooled.constants.keys() == reference.keys()
+    assert all(np.abs(pooled.constants[n] - c).max() < 1e-9 for n, c in reference.items())
+    assert stored["files"] == 6 and stored["passed_over"] == 0
+    assert dm.calibration_path.parent == dm.cache_path.parent
+    assert json.loads(dm.summary_path.read_text())["calibration"] == {
+        "file": str(dm.calibration_path),
+        "digest": pooled.digest,
+        "clips": 6,
+    }
+    assert read_cache_meta(dm.cache_path)["settings"]["calibration"] == pooled.digest
+    for clip in (c for split in SPLITS for c in dm.load_split(split)):
+        poses, trans = retarget(read_bvh(clip.name), dm.rig, pooled)
+        aa, _ = resample(
+            torch.from_numpy(poses).view(-1, 24, 3), torch.from_numpy(trans), SOURCE_FPS, 20
+        )
+        got = axis_angle_to_matrix(torch.from_numpy(clip.poses).view(-1, 24, 3))
+        assert torch.allclose(got, axis_angle_to_matrix(aa), atol=1e-4)
+
+    stamp = dm.calibration_path.stat().st_mtime_ns
+    slower = datamodule(compose_cfg, tmp_path, [*overrides, "data.fps=15"])
+    slower.prepare_data()
+    assert slower.cache_path != dm.cache_path
+    assert dm.calibration_path.stat().st_mtime_ns == stamp
+
+    write_cmu_bvh(root / "jump_07.bvh", frames=60, seed=77, fps=30.0)
+    (root / "walk_08.bvh").write_text("HIERARCHY\nROOT Hips\n")
+    more = datamodule(compose_cfg, tmp_path, [*overrides, "data.on_bad=skip"])
+    more.prepare_data()
+    assert more.library_calibration().clips == 7
+    assert json.loads(more.calibration_path.read_text())["passed_over"] == 1
+    assert more.library_calibration().digest != pooled.digest
+    assert more.cache_path != dm.cache_path
+    assert skipped(json.loads(more.summary_path.read_text())) == {"unreadable file": 1}
+
+
 # --- data=bandai_namco ----------------------------------------------------------------------
 
 
@@ -377,6 +440,7 @@ def test_bandai_namco_sample_prepares_contents_with_styles(compose_cfg, tmp_path
     for info in summary["splits"].values():
         styles.update(info["tags"]["style"])
     assert styles == {"active": 10, "elderly": 10, "normal": 10}
+    assert summary["calibration"]["clips"] == 30  # one calibration, pooled over the clips
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
     assert batch.rot6d.shape[0] == 10 and batch.rot6d.shape[2:] == (24, 6)

@@ -23,6 +23,15 @@ file or a file that lacks a joint of the rig: an error naming it, or with
 has one such clip). The split is seeded and stratified by class (``data.split_fractions``,
 ``data.split_seed``).
 
+Rigs calibrated from the motion (``calibrate: motion``, :mod:`posegpt.data.retarget`) get
+one calibration per rig, pooled over every file under the root that can be read (all
+splits and labels alike: the constant rotations belong to the rig, not to the labels),
+so the same BVH pose maps to the same SMPL rotations in every clip and a limb that never
+bends in one clip takes the library's twist. It is a first pass over the files, stored as
+``<cache_dir>/calibration-<rig>.json`` with its key (the root, the rig, the code) and the
+files it read, reused while they hold (so a change of ``data.fps`` or of the labels does
+not pool again), named in ``summary.json``; its digest is part of the clip cache's key.
+
 Nothing read from the files becomes a path or runs: labels are looked up among the class
 names, tags are strings stored in the cache, the JSON is parsed by ``json.loads``.
 """
@@ -31,8 +40,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import re
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,18 +53,29 @@ import torch
 
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.body.transforms import resample
-from posegpt.data import bvh, retarget
+from posegpt.data import bvh, calibration, retarget
 from posegpt.data.bvh import BvhError, read_bvh
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.clips import Clip, check_split_fractions, stratified_splits
-from posegpt.data.preparation import Preparation, PreparedDataModule, SourceProblem
-from posegpt.data.retarget import Rig
+from posegpt.data.preparation import (
+    CACHE_VERSION,
+    Preparation,
+    PreparedDataModule,
+    SourceProblem,
+    file_state,
+    write_json_atomically,
+)
+from posegpt.data.retarget import CalibrationSums, Rig
 from posegpt.errors import BadInputError, ConfigError
+
+log = logging.getLogger(__name__)
 
 LABEL_SOURCES = ("pattern", "sidecar")
 MAX_SIDECAR_BYTES = 1 << 20
 # a frame rate this close (relative) to a whole number is that number
 FPS_SNAP = 1e-4
 _LINE = re.compile(r"(\d+): (.*)", re.DOTALL)
+_NOT_IN_NAMES = re.compile(r"[^A-Za-z0-9_.-]")
 
 
 def check_class_names(class_names: Any) -> list[str]:
@@ -163,12 +185,14 @@ class BvhDataModule(PreparedDataModule):
         self.label_key = label_key if label_from == "sidecar" else None
         self.split_fractions = [float(f) for f in split_fractions]
         self.split_seed = int(split_seed)
+        self._calibration: RigCalibration | None = None
 
     def classes_for(self, num_classes: int) -> list[str]:
         """The configured class names (a BVH library has no class set of its own)."""
         return self._names
 
     def settings(self) -> dict[str, Any]:
+        library = self.library_calibration()
         return {
             **super().settings(),
             "rig": dataclasses.asdict(self.rig),
@@ -178,10 +202,107 @@ class BvhDataModule(PreparedDataModule):
             "label_key": self.label_key,
             "split_fractions": self.split_fractions,
             "split_seed": self.split_seed,
+            "calibration": None if library is None else library.digest,
         }
 
     def code_files(self) -> list[str]:
-        return [*super().code_files(), bvh.__file__, retarget.__file__]
+        return [*super().code_files(), bvh.__file__, retarget.__file__, calibration.__file__]
+
+    def summary_notes(self) -> dict[str, Any]:
+        library = self.library_calibration()
+        if library is None:
+            return {}
+        return {
+            "calibration": {
+                "file": str(self.calibration_path),
+                "digest": library.digest,
+                "clips": library.clips,
+            }
+        }
+
+    @property
+    def calibration_path(self) -> Path:
+        """Where the rig's library calibration is kept: one file per rig in the cache
+        folder, its key inside (see the module docstring)."""
+        return self.cache_dir / f"calibration-{_NOT_IN_NAMES.sub('_', self.rig.name)}.json"
+
+    def _calibration_key(self) -> dict[str, Any]:
+        return json.loads(
+            json.dumps(
+                {
+                    "dataset": self.dataset_name,
+                    "version": CACHE_VERSION,
+                    "code": self.code_digest(),
+                    "root": str(self.root.resolve()),
+                    "rig": dataclasses.asdict(self.rig),
+                }
+            )
+        )
+
+    def library_calibration(self) -> RigCalibration | None:
+        """The rig's calibration pooled over the library (None for a rig calibrated from
+        its rest pose): the stored one while its key and files hold, else pooled now."""
+        if self.rig.calibrate == "rest":
+            return None
+        if self._calibration is None:
+            self._calibration = self._stored_calibration() or self._pool_calibration()
+        return self._calibration
+
+    def _stored_calibration(self) -> RigCalibration | None:
+        try:
+            stored = json.loads(self.calibration_path.read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(stored, dict) or stored.get("key") != self._calibration_key():
+            return None
+        manifest = stored.get("manifest")
+        if not isinstance(manifest, dict):
+            return None
+        for path, state in manifest.items():
+            if file_state(Path(path)) != state:
+                log.info("%s: %s changed; pooling the calibration again", self.dataset_name, path)
+                return None
+        try:
+            return RigCalibration.from_json(stored.get("calibration"), str(self.calibration_path))
+        except BadInputError:
+            return None
+
+    def _pool_calibration(self) -> RigCalibration:
+        """Pool the calibration over every readable file (a file that cannot be used is
+        passed over here: preparation names or counts it) and store it, unless none was."""
+        start = time.perf_counter()
+        prep = Preparation(self.dataset_name, on_bad="skip")
+        sums = CalibrationSums(self.rig)
+        files = self.bvh_files(prep)
+        passed_over = 0
+        for path in prep.progress(files, len(files), "BVH files pooled for the calibration"):
+            prep.record(path)
+            try:
+                sums.add(read_bvh(path))
+            except BadInputError:
+                passed_over += 1
+        library = sums.calibration(f"data.root={self.root}")
+        if sums.clips:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+            stored = {
+                "key": self._calibration_key(),
+                "manifest": prep.manifest,
+                "files": len(files),
+                "passed_over": passed_over,
+                "seconds": round(time.perf_counter() - start, 2),
+                "calibration": library.to_json(),
+            }
+            write_json_atomically(self.calibration_path, stored)
+            log.info(
+                "%s: rig %r calibrated over %d clips (%d frames) in %.1f s -> %s",
+                self.dataset_name,
+                self.rig.name,
+                sums.clips,
+                sums.frames,
+                stored["seconds"],
+                self.calibration_path,
+            )
+        return library
 
     def bvh_files(self, prep: Preparation) -> list[Path]:
         """The ``.bvh`` files under ``root``, sorted; every folder searched is recorded,
@@ -235,7 +356,7 @@ class BvhDataModule(PreparedDataModule):
         except BadInputError as err:
             raise _problem(err, path, "missing joints") from None
         try:
-            poses, trans = retarget.retarget(motion, self.rig)
+            poses, trans = retarget.retarget(motion, self.rig, self.library_calibration())
         except BadInputError as err:
             raise _problem(err, path, "cannot retarget") from None
         aa, trans = resample(

@@ -122,7 +122,8 @@ class Preparation:
                 last = now
 
 
-def _write_json_atomically(path: Path, payload: dict) -> None:
+def write_json_atomically(path: Path, payload: dict) -> None:
+    """Write ``payload`` as JSON to ``path`` through a temporary file (never half a file)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
@@ -211,10 +212,18 @@ class PreparedDataModule(MotionDataModule):
         return {
             "dataset": self.dataset_name,
             "version": CACHE_VERSION,
-            "code": _code_digest(tuple(self.code_files())),
+            "code": self.code_digest(),
             "root": str(self.root.resolve()),
             **self.settings(),
         }
+
+    def code_digest(self) -> str:
+        """Hash of the code that makes the clips (:meth:`code_files` and ``_CLIP_CODE``)."""
+        return _code_digest(tuple(self.code_files()))
+
+    def summary_notes(self) -> dict[str, Any]:
+        """What ``summary.json`` reports besides the splits (none here)."""
+        return {}
 
     def code_files(self) -> list[str]:
         """The source files besides ``_CLIP_CODE`` whose output the clips hold: the
@@ -248,7 +257,7 @@ class PreparedDataModule(MotionDataModule):
         elif not self.summary_path.exists() or _summary_cache(self.summary_path) != str(
             self.cache_path
         ):
-            _write_json_atomically(self.summary_path, meta["summary"])
+            write_json_atomically(self.summary_path, meta["summary"])
         self._ready = True
 
     def _prepare(self) -> dict:
@@ -295,10 +304,11 @@ class PreparedDataModule(MotionDataModule):
             "fps": self.fps,
             "seconds": round(time.perf_counter() - start, 2),
             "splits": per_split,
+            **self.summary_notes(),
         }
         meta = {"settings": self._full_settings(), "manifest": prep.manifest, "summary": summary}
         save_clips(self.cache_path, clips, splits, meta)
-        _write_json_atomically(self.summary_path, summary)
+        write_json_atomically(self.summary_path, summary)
         log.info(
             "%s: prepared in %.1f s -> %s (%s)",
             self.dataset_name,
