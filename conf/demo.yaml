@@ -35,3 +35,9 @@ demo:
   # Finished requests kept for their downloads, and uploads kept for requests.
   keep_results: 8
   keep_uploads: 8
+  # The library calibration of a rig (rig name -> the file preparing that rig's data
+  # writes, calibration-<rig>.json beside its cache; its summary.json names it): a BVH
+  # upload of that rig is retargeted with it, so its poses map as the training clips'
+  # do. Where the file is absent, an upload is calibrated from its own frames.
+  calibrations:
+    bandai_namco: ${paths.cache_dir}/bandai_namco/calibration-bandai_namco.json

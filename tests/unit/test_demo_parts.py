@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-from posegpt.body.rotations import axis_angle_to_matrix
-from posegpt.data.retarget import Rig
+from posegpt.body.rotations import axis_angle_to_matrix, axis_angle_to_rot6d
+from posegpt.data.bvh import read_bvh
+from posegpt.data.retarget import CalibrationSums, Rig, retarget
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.jobs import Busy, JobQueue
 from posegpt.demo.state import Settings
@@ -141,6 +142,34 @@ def test_a_real_bandai_namco_bvh_upload_is_retargeted(shared_data):
     upload = parse_upload(path.read_bytes(), RIGS, 2**24)
     assert upload.kind == "bvh (bandai_namco)" and upload.rot6d.shape[0] > 10
     assert torch.isfinite(upload.rot6d).all()
+
+
+def test_a_bvh_upload_takes_its_rigs_library_calibration(shared_data, tmp_path):
+    """With its rig's library calibration, a BVH upload is retargeted with it (its poses
+    map as the library's clips do, not as the upload alone would calibrate them);
+    demo.calibrations reads the file, passes over an absent one, refuses one of another rig."""
+    from posegpt.cli.demo import demo_calibrations
+
+    clips = sorted((shared_data / "bandai_namco_2").rglob("*.bvh"))
+    rig = RIGS["bandai_namco"]
+    sums = CalibrationSums(rig)
+    for clip in clips[:3]:
+        sums.add(read_bvh(clip))
+    library = sums.calibration("three clips")
+    data = clips[20].read_bytes()
+    poses, _ = retarget(read_bvh(clips[20]), rig, library)
+    expected = axis_angle_to_rot6d(torch.from_numpy(poses).view(-1, 24, 3))
+    upload = parse_upload(data, RIGS, 2**24, {"bandai_namco": library})
+    assert torch.allclose(upload.rot6d, expected, atol=1e-6)
+    assert not torch.allclose(parse_upload(data, RIGS, 2**24).rot6d, expected, atol=1e-3)
+    path = str(library.write(tmp_path / "calibration-bandai_namco.json"))
+    read = demo_calibrations({"bandai_namco": path, "smpl": None}, RIGS)
+    assert list(read) == ["bandai_namco"] and read["bandai_namco"].digest == library.digest
+    assert demo_calibrations({"bandai_namco": str(tmp_path / "absent.json")}, RIGS) == {}
+    with pytest.raises(ConfigError, match=r"demo\.calibrations\.smpl=.*made for rig 'bandai"):
+        demo_calibrations({"smpl": path}, RIGS)
+    with pytest.raises(ConfigError, match=r"demo\.calibrations\.cmu: no such rig"):
+        demo_calibrations({"cmu": path}, RIGS)
 
 
 @pytest.mark.parametrize(

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig
 
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import Rig
 from posegpt.demo.checkpoints import demo_checkpoint
 from posegpt.demo.server import create_app, serve
@@ -35,7 +38,33 @@ def demo_settings(cfg: DictConfig) -> Settings:
         max_unpacked_bytes=int(d.max_unpacked_mb * 2**20),
     )
     rigs = {name: Rig.from_config(rig) for name, rig in to_primitive(d.rigs).items()}
-    return Settings(limits, d.queue_size, d.keep_results, d.keep_uploads, rigs, cfg.device)
+    calibrations = demo_calibrations(to_primitive(d.get("calibrations")) or {}, rigs)
+    return Settings(
+        limits, d.queue_size, d.keep_results, d.keep_uploads, rigs, cfg.device, calibrations
+    )
+
+
+def demo_calibrations(
+    paths: Mapping[str, Any], rigs: Mapping[str, Rig]
+) -> dict[str, RigCalibration]:
+    """The library calibrations of ``demo.calibrations`` (rig name -> the calibration file
+    preparing that rig's data wrote), checked against the rigs; a rig whose file is absent
+    is calibrated from each upload alone."""
+    out = {}
+    for name, path in paths.items():
+        if name not in rigs:
+            raise ConfigError(
+                f"demo.calibrations.{name}: no such rig in demo.rigs ({', '.join(rigs)})"
+            )
+        if path is None or not Path(path).is_file():
+            log.info(
+                "demo: no calibration file for rig %r (%s): uploads calibrate alone", name, path
+            )
+            continue
+        calibration = RigCalibration.read(path)
+        calibration.check(name, rigs[name].key, f"demo.calibrations.{name}={path}")
+        out[name] = calibration
+    return out
 
 
 @report_user_errors

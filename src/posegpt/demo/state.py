@@ -13,7 +13,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ import torch
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.skeleton import smpl_skeleton
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import Rig
 from posegpt.demo.jobs import Busy, Job, JobQueue
 from posegpt.demo.uploads import parse_upload
@@ -45,7 +46,8 @@ PARSING_AT_ONCE = 2
 @dataclass(frozen=True)
 class Settings:
     """The server's limits, queue size, finished jobs kept, uploads kept, the rigs a BVH
-    upload may have, and the device generation runs on (``conf/demo.yaml``)."""
+    upload may have, the device generation runs on, and the library calibrations of the
+    rigs that have one (``conf/demo.yaml``)."""
 
     limits: Limits
     queue_size: int
@@ -53,6 +55,7 @@ class Settings:
     keep_uploads: int
     rigs: Mapping[str, Rig]
     device: str
+    calibrations: Mapping[str, RigCalibration] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for key in ("queue_size", "keep_results", "keep_uploads"):
@@ -137,7 +140,9 @@ class Demo:
         the rest is freed) and remember it (the newest ``keep_uploads``); its id, frames
         and kind."""
         limits = self.settings.limits
-        upload = parse_upload(data, self.settings.rigs, limits.max_unpacked_bytes)
+        upload = parse_upload(
+            data, self.settings.rigs, limits.max_unpacked_bytes, self.settings.calibrations
+        )
         source_fps = upload.fps or self.model.fps
         keep = math.ceil(limits.max_frames * source_fps / self.model.fps) + 1
         clip = observed_clip(

@@ -1,5 +1,7 @@
 """Observed motion uploaded to the demo: an npz (as ``sample.py`` writes one motion, or
 any ``poses``/``rot6d`` + ``trans`` file) or a BVH of a supported rig, parsed from memory.
+A BVH is retargeted with its rig's library calibration where the demo has one (so its
+poses map as the training clips' do), else calibrated from the upload alone.
 
 Nothing of an upload reaches a path: its bytes are read in memory, its kind is told by
 its content (a zip archive or BVH text), never its name, and an npz is opened without
@@ -21,6 +23,7 @@ from posegpt.body.rotations import axis_angle_to_rot6d
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.bvh import parse_bvh
 from posegpt.data.bvh_library import source_fps
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import Rig, retarget
 from posegpt.data.safe_pickle import read_npy_header
 from posegpt.demo.validation import RequestError
@@ -72,7 +75,7 @@ def _npz(data: bytes, max_unpacked: int) -> Upload:
     return Upload(torch.from_numpy(rot6d), torch.from_numpy(trans), fps, "npz")
 
 
-def _bvh(text: str, rigs: Mapping[str, Rig]) -> Upload:
+def _bvh(text: str, rigs: Mapping[str, Rig], calibrations: Mapping[str, RigCalibration]) -> Upload:
     motion = parse_bvh(text, path="upload")
     problems = []
     for name, rig in rigs.items():
@@ -81,7 +84,7 @@ def _bvh(text: str, rigs: Mapping[str, Rig]) -> Upload:
         except BadInputError as err:
             problems.append(f"{name}: {err}")
             continue
-        poses, trans = retarget(motion, rig)
+        poses, trans = retarget(motion, rig, calibrations.get(name))
         if not (np.isfinite(poses).all() and np.isfinite(trans).all()):
             raise RequestError("upload: NaN or inf in the retargeted BVH motion")
         aa = torch.from_numpy(poses).view(-1, NUM_JOINTS, 3)
@@ -97,9 +100,15 @@ def _bvh(text: str, rigs: Mapping[str, Rig]) -> Upload:
     )
 
 
-def parse_upload(data: bytes, rigs: Mapping[str, Rig], max_unpacked: int) -> Upload:
+def parse_upload(
+    data: bytes,
+    rigs: Mapping[str, Rig],
+    max_unpacked: int,
+    calibrations: Mapping[str, RigCalibration] | None = None,
+) -> Upload:
     """The motion of an upload's bytes (see the module docstring); anything else is
-    refused with a RequestError saying what was expected."""
+    refused with a RequestError saying what was expected. ``calibrations``: rig name ->
+    that rig's library calibration, for the rigs that have one."""
     if not data:
         raise RequestError("upload: the file is empty")
     if data[:4] == b"PK\x03\x04":
@@ -110,7 +119,7 @@ def parse_upload(data: bytes, rigs: Mapping[str, Rig], max_unpacked: int) -> Upl
         text = ""
     if text.lstrip("\ufeff \t\r\n").startswith("HIERARCHY"):
         try:
-            return _bvh(text, rigs)
+            return _bvh(text, rigs, calibrations or {})
         except RequestError:
             raise
         except BadInputError as err:
