@@ -535,6 +535,14 @@ class CalibrationSums:
                 return rest_dir, total
         return None
 
+    def parent_twist(self, joint: str, parent_constant: np.ndarray) -> np.ndarray:
+        """``joint``'s constant with the twist that keeps its SMPL frame closest to its
+        frame parent's (whose constant is ``parent_constant``) over the frames: the
+        fallback where no frame defines the twist (``joint`` must have a bone)."""
+        sums = self.joints[joint]
+        m = parent_constant.T @ sums.relative
+        return _closest_twist(sums.rest_bone, sums.bone / self.frames, m)
+
     def calibration(self, where: str) -> RigCalibration:
         """The constants of the sums so far (parents before children); ``where`` names the
         clip or library in errors. No clips: a calibration with no joints."""
@@ -549,8 +557,7 @@ class CalibrationSums:
                     constants[joint] = _triad(sums.rest_bone, twist[0], mean, twist[1])
                     sources[joint] = f"bone to {sums.end}, twist measured"
                 elif parent is not None:
-                    m = constants[parent].T @ sums.relative
-                    constants[joint] = _closest_twist(sums.rest_bone, mean, m)
+                    constants[joint] = self.parent_twist(joint, constants[parent])
                     sources[joint] = f"bone to {sums.end}, twist closest to {parent}'s frame"
                 else:
                     raise _uncalibrated_pelvis(where, self.rig)
