@@ -13,7 +13,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ import torch
 
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.skeleton import smpl_skeleton
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import Rig
 from posegpt.demo.jobs import Busy, Job, JobQueue
 from posegpt.demo.uploads import parse_upload
@@ -46,8 +47,8 @@ PARSING_AT_ONCE = 2
 @dataclass(frozen=True)
 class Settings:
     """The server's limits, queue size, finished jobs kept, uploads kept, the rigs a BVH
-    upload may have, the device generation runs on, and the seconds a request body may
-    take to arrive (``conf/demo.yaml``)."""
+    upload may have, the device generation runs on, the seconds a request body may take
+    to arrive, and the library calibrations of the rigs that have one (``conf/demo.yaml``)."""
 
     limits: Limits
     queue_size: int
@@ -56,6 +57,7 @@ class Settings:
     rigs: Mapping[str, Rig]
     device: str
     body_timeout_s: float
+    calibrations: Mapping[str, RigCalibration] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for key in ("queue_size", "keep_results", "keep_uploads"):
@@ -150,7 +152,11 @@ class Demo:
         ``keep_uploads``); its id, frames and kind."""
         limits = self.settings.limits
         upload = parse_upload(
-            data, self.settings.rigs, limits.max_unpacked_bytes, self.frames_to_keep
+            data,
+            self.settings.rigs,
+            limits.max_unpacked_bytes,
+            self.frames_to_keep,
+            self.settings.calibrations,
         )
         clip = observed_clip(upload.rot6d, upload.trans, upload.fps, self.model.fps, None, "")
         clip = tuple(x[: limits.max_frames].clone() for x in clip)

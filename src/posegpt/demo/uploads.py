@@ -1,5 +1,7 @@
 """Observed motion uploaded to the demo: an npz (as ``sample.py`` writes one motion, or
 any ``poses``/``rot6d`` + ``trans`` file) or a BVH of a supported rig, parsed from memory.
+A BVH is retargeted with its rig's library calibration where the demo has one (so its
+poses map as the training clips' do), else calibrated from the upload alone.
 
 Nothing of an upload reaches a path: its bytes are read in memory, its kind is told by
 its content (a zip archive or BVH text), never its name, and an npz is opened without
@@ -22,6 +24,7 @@ from posegpt.body.rotations import axis_angle_to_rot6d
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.bvh import parse_bvh
 from posegpt.data.bvh_library import source_fps
+from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import Rig, retarget
 from posegpt.data.safe_pickle import read_npy_header
 from posegpt.demo.validation import RequestError
@@ -107,7 +110,12 @@ def _npz(data: bytes, max_unpacked: int, keep: Keep | None) -> Upload:
     return Upload(torch.from_numpy(rot6d[:frames]), torch.from_numpy(trans[:frames]), fps, "npz")
 
 
-def _bvh(text: str, rigs: Mapping[str, Rig], keep: Keep | None) -> Upload:
+def _bvh(
+    text: str,
+    rigs: Mapping[str, Rig],
+    keep: Keep | None,
+    calibrations: Mapping[str, RigCalibration],
+) -> Upload:
     read = None if keep is None else lambda frame_time: keep(source_fps(frame_time))
     motion = parse_bvh(text, "upload", read)
     problems = []
@@ -117,7 +125,7 @@ def _bvh(text: str, rigs: Mapping[str, Rig], keep: Keep | None) -> Upload:
         except BadInputError as err:
             problems.append(f"{name}: {err}")
             continue
-        poses, trans = retarget(motion, rig)
+        poses, trans = retarget(motion, rig, calibrations.get(name))
         if not (np.isfinite(poses).all() and np.isfinite(trans).all()):
             raise RequestError("upload: NaN or inf in the retargeted BVH motion")
         aa = torch.from_numpy(poses).view(-1, NUM_JOINTS, 3)
@@ -138,13 +146,16 @@ def parse_upload(
     rigs: Mapping[str, Rig],
     max_unpacked: int,
     keep: Keep | None = None,
+    calibrations: Mapping[str, RigCalibration] | None = None,
 ) -> Upload:
     """The motion of an upload's bytes (see the module docstring); anything else is
     refused with a RequestError saying what was expected.
 
-    ``keep`` says how many of the motion's first frames to keep (None: all): a BVH is read and retargeted only that far (its
-    size on the wire says little of what retargeting all of it would take); an npz is cut
-    to them (views: copy what is stored)."""
+    ``keep`` says how many of the motion's first frames to keep (None: all): a BVH is read
+    and retargeted only that far (its size on the wire says little of what retargeting all
+    of it would take); an npz is cut to them (views: copy what is stored).
+    ``calibrations``: rig name -> that rig's library calibration, for the rigs that have
+    one."""
     if not data:
         raise RequestError("upload: the file is empty")
     if data[:4] == b"PK\x03\x04":
@@ -155,7 +166,7 @@ def parse_upload(
         text = ""
     if text.lstrip("\ufeff \t\r\n").startswith("HIERARCHY"):
         try:
-            return _bvh(text, rigs, keep)
+            return _bvh(text, rigs, keep, calibrations or {})
         except RequestError:
             raise
         except BadInputError as err:
