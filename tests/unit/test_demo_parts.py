@@ -176,7 +176,7 @@ def test_a_bvh_upload_takes_its_rigs_library_calibration(shared_data, tmp_path):
     data = clips[20].read_bytes()
     poses, _ = retarget(read_bvh(clips[20]), rig, library)
     expected = axis_angle_to_rot6d(torch.from_numpy(poses).view(-1, 24, 3))
-    upload = parse_upload(data, RIGS, 2**24, {"bandai_namco": library})
+    upload = parse_upload(data, RIGS, 2**24, calibrations={"bandai_namco": library})
     assert torch.allclose(upload.rot6d, expected, atol=1e-6)
     assert not torch.allclose(parse_upload(data, RIGS, 2**24).rot6d, expected, atol=1e-3)
     path = str(library.write(tmp_path / "calibration-bandai_namco.json"))

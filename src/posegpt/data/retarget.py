@@ -345,24 +345,46 @@ def _closest_rotation(m: np.ndarray) -> np.ndarray:
 
 
 class _Posed:
-    """The world frames of a BVH motion's joints that the rig maps, in the project's axes
-    and metres, by SMPL joint name (the file's other joints are not computed)."""
+    """The world frames of a BVH motion's joints that the rig maps and of their ancestors
+    (the file's other joints are not computed), in the project's axes and metres; ``bvh``
+    maps SMPL joint names to BVH joint indices, :meth:`position` / :meth:`rotation` read
+    a BVH joint by index."""
 
     def __init__(self, motion: BvhMotion, rig: Rig) -> None:
-        rot, pos = motion.world_transforms([motion.index(b) for b in rig.joints.values()])
+        mapped = [motion.index(b) for b in rig.joints.values()]
+        needed: set[int] = set()
+        for j in mapped:
+            while j >= 0 and j not in needed:
+                needed.add(j)
+                j = motion.parents[j]
+        order = sorted(needed)
+        rot, pos = motion.world_transforms(order)
         frame = rig.frame
         self.rot = np.einsum("ij,tkjl->tkil", frame, rot)
         self.pos = np.einsum("ij,tkj->tki", frame, pos) * rig.unit_m
-        self.bvh = {smpl: k for k, smpl in enumerate(rig.joints)}
+        self.column = {j: k for k, j in enumerate(order)}
+        self.bvh = {smpl: motion.index(b) for smpl, b in rig.joints.items()}
         self.path = motion.path
         self.names = motion.joint_names
         self.parents = motion.parents
 
+    @property
+    def num_frames(self) -> int:
+        return len(self.pos)
+
     def has(self, *names: str) -> bool:
         return all(n in self.bvh for n in names)
 
+    def position(self, index: int) -> np.ndarray:
+        """(T, 3) world positions of BVH joint ``index`` (a mapped joint or an ancestor)."""
+        return self.pos[:, self.column[index]]
+
+    def rotation(self, index: int) -> np.ndarray:
+        """(T, 3, 3) world rotations of BVH joint ``index``."""
+        return self.rot[:, self.column[index]]
+
     def at(self, name: str) -> np.ndarray:
-        return self.pos[:, self.bvh[name]]
+        return self.position(self.bvh[name])
 
 
 def _spec_joints(spec: tuple) -> tuple[str, ...]:
@@ -428,7 +450,7 @@ def _bone(
     candidates = [(posed.bvh[end], end)]  # (BVH joint, the SMPL joint its rest end is)
     while candidates:
         for index, rest_end in candidates:
-            vector = posed.pos[:, index] - posed.pos[:, start]
+            vector = posed.position(index) - posed.position(start)
             if np.linalg.norm(vector, axis=-1).min() >= MIN_BONE_M:
                 bone = rest[SMPL_INDEX[rest_end]] - rest[SMPL_INDEX[joint]]
                 return posed.names[index], bone, vector
@@ -505,15 +527,15 @@ class CalibrationSums:
         for joint, sums in clip.items():
             self.joints.setdefault(joint, sums)
         self.clips += 1
-        self.frames += len(posed.pos)
+        self.frames += posed.num_frames
 
     def _joint(self, posed: _Posed, joint: str) -> _JointSums:
         """One joint's sums over the frames of one clip."""
-        frame = posed.rot[:, posed.bvh[joint]]
+        frame = posed.rotation(posed.bvh[joint])
         parent = self.frame_parents[joint]
         relative = np.zeros((3, 3))
         if parent is not None:
-            relative = np.einsum("tji,tjk->ik", posed.rot[:, posed.bvh[parent]], frame)
+            relative = np.einsum("tji,tjk->ik", posed.rotation(posed.bvh[parent]), frame)
         bone = _bone(posed, joint, self.rest, self.rig) if joint in SEGMENTS else None
         if bone is None:
             return _JointSums(relative)
@@ -610,10 +632,10 @@ def world_rotations(
             calibration = sums.calibration(posed.path)
         constants = calibration.constants
     skeleton = smpl_skeleton()
-    out = np.empty((len(posed.pos), skeleton.num_joints, 3, 3))
+    out = np.empty((posed.num_frames, skeleton.num_joints, 3, 3))
     for j, name in enumerate(skeleton.joint_names):
         if name in posed.bvh and name in constants:
-            out[:, j] = posed.rot[:, posed.bvh[name]] @ constants[name]
+            out[:, j] = posed.rotation(posed.bvh[name]) @ constants[name]
         elif skeleton.parents[j] >= 0:
             out[:, j] = out[:, skeleton.parents[j]]
         else:
@@ -653,7 +675,7 @@ def retarget(
     local = world.copy()
     parents = np.array(skeleton.parents[1:])
     local[:, 1:] = np.einsum("tjki,tjkl->tjil", world[:, parents], world[:, 1:])
-    bvh_positions = posed.pos[:, [posed.bvh[n] for n in REQUIRED]]
+    bvh_positions = np.stack([posed.at(n) for n in REQUIRED], axis=1)
     bvh_index = {n: i for i, n in enumerate(REQUIRED)}
     rest = skeleton.rest_joints().double().numpy()[None]
     scale = leg_length(rest, SMPL_INDEX) / leg_length(bvh_positions, bvh_index)
