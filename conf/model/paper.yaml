@@ -23,6 +23,12 @@ vq:
   causal: false
   causal_decoder: false
   trajectory: position  # or velocity (integrated ground-plane displacement)
+  # transformer (PoseGPT's mirrored decoder, a linear read-out per frame) or conv
+  # (nearest-neighbour upsampling and dilated residual 1D convolutions: T2M-GPT, MoMask)
+  decoder: transformer
+  conv_width: 512
+  conv_depth: 3
+  conv_dilation_growth: 3
   latent_dim: 256
   quantizer:
     num_codebooks: 2

@@ -171,3 +171,68 @@ def test_encoding_under_bf16_autocast_gives_the_float32_indices():
         indices, bf16_mask = model.encode(rot, trans, valid)
     assert torch.equal(bf16_mask, mask)
     assert torch.equal(indices, expected)
+
+
+@pytest.mark.parametrize("factor", [1, 2, 4, 8])
+def test_the_conv_decoder_decodes_every_factor_and_ignores_padding(factor):
+    torch.manual_seed(0)
+    model = tiny(downsample=factor, decoder="conv", conv_width=24, conv_depth=2).eval()
+    rot, trans = motion(b=1, t=21)
+    out = model(rot, trans, torch.ones(1, 21, dtype=torch.bool))
+    assert out.rot6d.shape == (1, 21, 24, 6) and out.trans.shape == (1, 21, 3)
+    rotmat, dec_trans = model.decode(out.indices, out.latent_valid, 21)
+    assert torch.allclose(rotmat, out.rotmat, atol=1e-5) and torch.allclose(
+        dec_trans, out.trans, atol=1e-5
+    )
+    padded = model(
+        torch.cat([rot, torch.randn(1, 11, 24, 6)], 1),
+        torch.cat([trans, torch.randn(1, 11, 3)], 1),
+        torch.arange(32)[None] < 21,
+    )
+    assert torch.equal(out.indices, padded.indices[:, : out.indices.shape[1]])
+    assert torch.allclose(out.rot6d, padded.rot6d[:, :21], atol=1e-5)
+
+
+def test_a_causal_conv_decoder_decodes_a_prefix_from_its_own_steps():
+    torch.manual_seed(0)
+    model = tiny(
+        downsample=4, decoder="conv", causal=True, causal_decoder=True, conv_width=24
+    ).eval()
+    rot, trans = motion(b=1, t=32)
+    valid = torch.ones(1, 32, dtype=torch.bool)
+    indices, latent_valid = model.encode(rot, trans, valid)
+    later = indices.clone()
+    later[:, 4:] = (later[:, 4:] + 1) % 16  # other codes after step 3
+    a, _ = model.decode(indices, latent_valid, 32)
+    b, _ = model.decode(later, latent_valid, 32)
+    assert torch.equal(a[:, :16], b[:, :16]) and not torch.allclose(a[:, 16:], b[:, 16:])
+
+
+def test_transformer_checkpoints_keep_their_keys_and_conv_ones_have_no_transformer_decoder():
+    plain = set(tiny().state_dict())
+    assert plain == set(tiny(decoder="transformer").state_dict())
+    assert not any(k.startswith("conv_decoder") for k in plain)
+    conv = set(tiny(decoder="conv").state_dict())
+    assert {k for k in conv if k.startswith("conv_decoder")}
+    assert not any(
+        k.startswith(("dec_blocks", "ups", "head", "from_latent", "dec_pos")) for k in conv
+    )
+
+
+def test_a_stored_config_from_before_the_decoder_choice_builds_the_transformer_decoder():
+    """A checkpoint keeps its model config; one written before ``decoder`` existed has no
+    such key, and must rebuild (and load into) the transformer decoder it was trained with."""
+    old = tiny()
+    config = {"width": 32, "num_blocks": 3, "layers_per_block": 1, "heads": 2, "head_dim": 8}
+    config |= {"ff_dim": 64, "dropout": 0.0, "latent_dim": 16, "downsample": 2}
+    config["quantizer"] = {"num_codebooks": 2, "codebook_size": 16}
+    rebuilt = MotionVQ(**config)
+    assert rebuilt.decoder == "transformer"
+    rebuilt.load_state_dict(old.state_dict())  # strict: the same keys and shapes
+
+
+def test_bad_decoder_settings_are_refused():
+    with pytest.raises(ValueError, match="model.vq.decoder must be one of transformer, conv"):
+        tiny(decoder="lstm")
+    with pytest.raises(ValueError, match="model.vq.conv_depth must be a positive integer"):
+        tiny(decoder="conv", conv_depth=0)

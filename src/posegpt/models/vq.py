@@ -6,9 +6,14 @@ E is ``num_blocks`` blocks of transformer layers; time is downsampled x2 after t
 block, and after each following block while the factor is not reached (f in 1, 2, 4, 8).
 A downsampling step merges two consecutive steps (concatenation and a linear map), so a
 causal encoder stays causal: the indices of a prefix never depend on later frames.
-D runs the blocks in reverse order with the mirrored upsampling, and its head maps back to
-6D rotations (through Gram-Schmidt) and the ground-relative translation, in the units of the
-input normalisation (per-feature mean and std of the training data, kept in buffers).
+D (``decoder='transformer'``, PoseGPT's) runs the blocks in reverse order with the mirrored
+upsampling, and its head maps back to 6D rotations (through Gram-Schmidt) and the
+ground-relative translation, in the units of the input normalisation (per-feature mean and
+std of the training data, kept in buffers). ``decoder='conv'`` replaces it with
+:class:`~posegpt.models.conv_decoder.ConvDecoder` (nearest-neighbour upsampling and dilated
+residual 1D convolutions, T2M-GPT's and MoMask's design), whose frames cannot disagree
+with their neighbours the way a per-step linear read-out's can (decoded jitter, sliding
+feet); same outputs, same units.
 ``trajectory='position'`` (the default) predicts the translation directly; with
 ``trajectory='velocity'`` the head gives the root's height and its ground-plane
 displacement per frame, summed over time into the trajectory (a code then describes local
@@ -27,11 +32,13 @@ from torch import nn
 from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.errors import ConfigError
+from posegpt.models.conv_decoder import ConvDecoder
 from posegpt.models.quantizer import ProductQuantizer, QuantizerOutput
 from posegpt.models.transformer import TransformerBlock
 
 FEATURES = NUM_JOINTS * 6 + 3 + 3  # rot6d, translation, root velocity
 OUTPUTS = NUM_JOINTS * 6 + 3
+DECODERS = ("transformer", "conv")
 
 
 def ground_relative(trans: torch.Tensor) -> torch.Tensor:
@@ -95,6 +102,10 @@ class MotionVQ(nn.Module):
         max_frames: longest input; learned position embeddings cover it.
         trajectory: 'velocity' (height and integrated ground-plane displacement) or
             'position' (the ground-relative translation itself).
+        decoder: 'transformer' (the mirrored encoder and a per-frame head; the default of
+            checkpoints that predate the choice) or 'conv' (:class:`ConvDecoder`).
+        conv_width, conv_depth, conv_dilation_growth: the conv decoder's channels,
+            residual blocks per level and dilation growth.
     """
 
     def __init__(
@@ -113,8 +124,24 @@ class MotionVQ(nn.Module):
         quantizer: dict | None = None,
         max_frames: int = 1024,
         trajectory: str = "position",
+        decoder: str = "transformer",
+        conv_width: int = 256,
+        conv_depth: int = 3,
+        conv_dilation_growth: int = 3,
     ) -> None:
         super().__init__()
+        if decoder not in DECODERS:
+            raise ConfigError(
+                f"model.vq.decoder must be one of {', '.join(DECODERS)}, got {decoder!r}"
+            )
+        for key, value in (
+            ("conv_width", conv_width),
+            ("conv_depth", conv_depth),
+            ("conv_dilation_growth", conv_dilation_growth),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"model.vq.{key} must be a positive integer, got {value!r}")
+        self.decoder = decoder
         if trajectory not in ("velocity", "position"):
             raise ConfigError(
                 f"model.vq.trajectory must be 'velocity' or 'position', got {trajectory!r}"
@@ -150,17 +177,29 @@ class MotionVQ(nn.Module):
         self.register_buffer("stats_ready", torch.tensor(False))
         self.input = nn.Linear(FEATURES, width)
         self.enc_pos = nn.Parameter(torch.randn(max_frames, width) * 0.02)
-        self.dec_pos = nn.Parameter(torch.randn(-(-max_frames // downsample), width) * 0.02)
+        if decoder == "transformer":
+            self.dec_pos = nn.Parameter(torch.randn(-(-max_frames // downsample), width) * 0.02)
         self.enc_blocks = nn.ModuleList(block(n, causal) for n in layers)
         self.downs = nn.ModuleList(Resample(width, down=True) for _ in range(self.num_down))
         self.to_latent = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, latent_dim))
         self.quantizer = ProductQuantizer(latent_dim, **(quantizer or {}))
-        self.from_latent = nn.Linear(latent_dim, width)
-        self.dec_blocks = nn.ModuleList(block(n, causal_decoder) for n in reversed(layers))
-        self.ups = nn.ModuleList(Resample(width, down=False) for _ in range(self.num_down))
-        self.head = nn.Sequential(
-            nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, OUTPUTS)
-        )
+        if decoder == "conv":
+            self.conv_decoder = ConvDecoder(
+                latent_dim,
+                conv_width,
+                OUTPUTS,
+                self.num_down,
+                conv_depth,
+                conv_dilation_growth,
+                causal_decoder,
+            )
+        else:
+            self.from_latent = nn.Linear(latent_dim, width)
+            self.dec_blocks = nn.ModuleList(block(n, causal_decoder) for n in reversed(layers))
+            self.ups = nn.ModuleList(Resample(width, down=False) for _ in range(self.num_down))
+            self.head = nn.Sequential(
+                nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, OUTPUTS)
+            )
 
     @torch.no_grad()
     def set_feature_stats(self, features: torch.Tensor, min_std: float = 0.01) -> None:
@@ -201,6 +240,17 @@ class MotionVQ(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Quantized latents (B, T/f, D) -> rot6d (B, T, 24, 6) and ground-relative trans (B, T, 3)."""
         self._check_length(num_frames)
+        if self.decoder == "conv":
+            out = self.conv_decoder(z, latent_valid)[:, :num_frames]
+        else:
+            out = self._transformer_decode(z, latent_valid)[:, :num_frames]
+        b, t, _ = out.shape
+        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), self._trajectory(
+            out[..., NUM_JOINTS * 6 :]
+        )
+
+    def _transformer_decode(self, z: torch.Tensor, latent_valid: torch.Tensor) -> torch.Tensor:
+        """The mirrored transformer blocks and the per-frame head: (B, T, OUTPUTS)."""
         x = self.from_latent(z) + self.dec_pos[: z.shape[1]]
         valid = latent_valid
         n = len(self.dec_blocks)
@@ -210,11 +260,7 @@ class MotionVQ(nn.Module):
                 x = self.ups[level](x)
                 valid = valid.repeat_interleave(2, dim=1)
             x = blk(x, valid)
-        out = self.head(x)[:, :num_frames]
-        b, t, _ = out.shape
-        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), self._trajectory(
-            out[..., NUM_JOINTS * 6 :]
-        )
+        return self.head(x)
 
     def _trajectory(self, out: torch.Tensor) -> torch.Tensor:
         """The head's 3 trajectory channels (normalised units) -> ground-relative trans (B, T, 3)."""
