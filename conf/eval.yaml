@@ -57,6 +57,12 @@ eval:
   pad_short: true
   # Motions per evaluator / model call.
   batch_size: 256
+  # Novelty: each set's median distance to its nearest training clip (features and
+  # canonicalised joints), when the real clips come from data= and are not its train split.
+  novelty: true
+  # A prior's motions also with foot locking (sample.py foot_lock=true, the same seeds),
+  # reported beside its own figures (metrics.json "extra"; eval/foot_locked/* scalars).
+  foot_lock_row: true
   # Forecasting: frames given, continuations per input, and the distance of ADE / FDE /
   # APD: joint (mean per-joint error) | pose (norm of the whole pose, as DLow).
   observed_frames: 10

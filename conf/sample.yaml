@@ -44,6 +44,10 @@ switch_context: null
 # (T, 3), optional `fps`; its first observed_frames frames (null: all) start every sample.
 observed: null
 observed_frames: null
+# Pin planted feet where they stand after generation (contacts found, legs solved by
+# two-bone IK, faded in and out: posegpt.sampling.foot_lock); a clean-up reported apart
+# from the model's own figures (eval.py's "with foot locking" row, eval.foot_lock_row).
+foot_lock: false
 # auto (cuda when available) | cpu | cuda
 device: auto
 # Where samples.npz and the renderings go.

@@ -3,11 +3,11 @@
 # 2,901 clips after preparation, retargeted to SMPL), into one folder with report.md, within
 # 60 minutes on 2 CPU cores (benchmarks/real_motion.py runs it and writes its figures):
 #   python train.py experiment=real_motion
-# The same as `python train.py stage=pipeline data=bandai_namco model=tiny` with the epochs,
-# codebook and loss below. model=tiny, with 256 codes per codebook instead of 64: real
-# motion needs more codes than the synthetic set (usage stays high), at no cost in time;
-# and the VQ's velocity loss, which keeps decoded feet from jittering (less foot skating:
-# benchmarks/RESULTS.md).
+# The same as `python train.py stage=pipeline data=bandai_namco model=tiny` with the epochs
+# and codebook below: model=tiny (its conv decoder and velocity trajectory, the VQ stage's
+# velocity and foot-contact losses: motion with the real clips' jitter and far less foot
+# skating, benchmarks/RESULTS.md), with 256 codes per codebook instead of 64: real motion
+# needs more codes than the synthetic set (usage stays high), at no cost in time.
 defaults:
   - override /stage: pipeline
   - override /data: bandai_namco
@@ -24,10 +24,6 @@ pipeline:
     trainer:
       max_epochs: 10
   vq:
-    stage:
-      module:
-        loss:
-          velocity_weight: 2.0
     trainer:
       max_epochs: 60
     callbacks:

@@ -19,7 +19,17 @@ vq:
   downsample: 2
   causal: false
   causal_decoder: false
-  trajectory: position  # or velocity (integrated ground-plane displacement)
+  # velocity (integrated ground-plane displacement) or position; velocity with the conv
+  # decoder: decoded motion with the real clips' jitter (benchmarks/RESULTS.md, "VQ decoder
+  # and contact loss")
+  trajectory: velocity
+  # conv (nearest-neighbour upsampling and dilated residual 1D convolutions: T2M-GPT,
+  # MoMask) or transformer (PoseGPT's mirrored decoder, a linear read-out per frame;
+  # model=paper and model=official keep it, as the papers' recipes)
+  decoder: conv
+  conv_width: 256
+  conv_depth: 3
+  conv_dilation_growth: 3
   latent_dim: 64
   quantizer:
     num_codebooks: 2
@@ -31,6 +41,11 @@ vq:
     reset_dead: true
     dead_threshold: 0.03
     bypass: false  # true: no quantization (a diagnostic bound)
+# The VQ stage's motion-quality losses at this size (stage.module.loss.*; the paper and
+# official recipes have none): benchmarks/RESULTS.md, "VQ decoder and contact loss".
+vq_loss:
+  velocity_weight: 2.0
+  contact_weight: 150.0
 vq_optim:
   seq_len: 64
   lr: 1.0e-3

@@ -27,7 +27,13 @@ stage:
       position_loss: squared
       # > 0: also the squared error of every joint's frame-to-frame displacement (all
       # valid frames), against jitter of the decoded frames, which makes feet skate
-      velocity_weight: 0.0
+      # (the model size's vq_loss sets it: 2 for tiny, off for the papers' recipes)
+      velocity_weight: ${oc.select:model.vq_loss.velocity_weight,0.0}
+      # > 0: also the squared decoded displacement of the ankles and toes where the real
+      # ones are planted (moving slower than contact_speed m/s): feet that stay put
+      # (benchmarks/RESULTS.md, "VQ decoder and contact loss"; tiny: 150)
+      contact_weight: ${oc.select:model.vq_loss.contact_weight,0.0}
+      contact_speed: 0.2
     # an SMPL .npz model file (e.g. SMPL_NEUTRAL.npz) adds the vertex loss
     smpl_model: null
     vertex_stride: 1

@@ -375,6 +375,8 @@ def test_a_motion_rig_is_calibrated_once_over_the_library(compose_cfg, tmp_path)
     reference = sums.calibration("the six files").constants
     stored = json.loads(dm.calibration_path.read_text())
     pooled = RigCalibration.from_json(stored["calibration"], "stored")
+    # the demo's demo.calibrations reads the stored file as it is
+    assert RigCalibration.read(dm.calibration_path).digest == pooled.digest
     assert pooled.constants.keys() == reference.keys()
     assert all(np.abs(pooled.constants[n] - c).max() < 1e-9 for n, c in reference.items())
     assert stored["files"] == 6 and stored["passed_over"] == 0

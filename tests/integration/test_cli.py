@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from posegpt.sampling.foot_lock import foot_lock
 from tests.conftest import ROOT, TINY_DATA
 
 
@@ -127,7 +128,7 @@ def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
     assert (sweeps[0] / "multirun.yaml").is_file()
 
 
-def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys):
+def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys, monkeypatch):
     from tests.conftest import TINY_VQ
 
     vq_run, prior_run = tmp_path / "vq", tmp_path / "prior"
@@ -216,6 +217,23 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     cfg = compose_cfg("sample", [f"ckpt={prior}", "num_samples=3", "render=none", f"out={scratch}"])
     with np.load(sample(cfg)) as data:
         assert data["action"].tolist() == [0, 1, 2] and data["joints"].shape == (3, 32, 24, 3)
+        plain = data["joints"]
+    # foot_lock=true: the same motions through posegpt.sampling.foot_lock (spied on: this
+    # briefly trained prior's motions may plant no foot), only the legs below the hips re-posed
+    calls = []
+
+    def spy(rotmat, trans, fps, **kwargs):
+        calls.append((tuple(rotmat.shape), fps, kwargs))
+        return foot_lock(rotmat, trans, fps, **kwargs)
+
+    monkeypatch.setattr("posegpt.stages.generation.foot_lock", spy)
+    lock = [f"ckpt={prior}", "num_samples=3", "render=none", "foot_lock=true"]
+    cfg = compose_cfg("sample", [*lock, f"out={tmp_path / 'lock'}"])
+    with np.load(sample(cfg)) as data:
+        legs = [4, 5, 7, 8, 10, 11]  # knees, ankles, toes
+        body = [j for j in range(24) if j not in legs]
+        np.testing.assert_allclose(data["joints"][:, :, body], plain[:, :, body], atol=1e-5)
+    assert calls == [((3, 32, 24, 3, 3), 20.0, {"fixed": 0})]
     # past the 32 trained frames: sliding windows; and a sequence of actions after 5 observed
     cfg = compose_cfg("sample", [f"ckpt={prior}", "num_samples=2", "length=100", "render=none"])
     with np.load(sample(cfg)) as data:

@@ -85,6 +85,11 @@ def resampled_joints(m, fps: float) -> np.ndarray:
     return forward_kinematics_matrix(axis_angle_to_matrix(aa), trans).numpy()
 
 
+def on_floor(joints: np.ndarray) -> np.ndarray:
+    """Joints (T, 24, 3) moved so that their lowest point is on y = 0, as prepared clips are."""
+    return joints - np.array([0.0, joints[..., 1].min(), 0.0], dtype=joints.dtype)
+
+
 def test_humanact12_poses_prepares_upright_labelled_clips(compose_cfg, datasets):
     dm = build(compose_cfg, datasets, "humanact12")
     dm.prepare_data()
@@ -99,8 +104,10 @@ def test_humanact12_poses_prepares_upright_labelled_clips(compose_cfg, datasets)
         assert clip.num_frames == len(m.poses)
         joints = fk(clip)
         assert upright(joints)
-        # the upside-down publisher frame is undone: the motion is the one written
-        assert np.abs(joints - m.joints()).max() < 1e-4
+        # the upside-down publisher frame is undone: the motion is the one written, put on
+        # the floor (its lowest joint at y = 0)
+        assert np.abs(joints - on_floor(m.joints())).max() < 1e-4
+        assert abs(joints[..., 1].min()) < 1e-5
     summary = json.loads(dm.summary_path.read_text())
     assert summary["splits"]["train"] == {**summary["splits"]["train"], "kept": 12, "skipped": {}}
 
@@ -132,7 +139,8 @@ def test_humanact12_a2m_joints_fine_classes(compose_cfg, datasets):
         i = int(stem[stem.index("F") + 1 : stem.index("T")]) // 10  # as the fixture names them
         assert clip.label == list(FINE_CLASSES).index(fixture.codes[i]) and clip.joints_only
         assert (
-            upright(clip.joints) and np.abs(clip.joints - fixture.motions[i].joints()).max() < 1e-5
+            upright(clip.joints)
+            and np.abs(clip.joints - on_floor(fixture.motions[i].joints())).max() < 1e-5
         )
     coarse = build(compose_cfg, datasets, "a2m")
     labels = sorted(c.label for s in ("train", "val", "test") for c in coarse.load_split(s))

@@ -15,16 +15,18 @@ import torch
 from posegpt.cli.eval import evaluate
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
+from posegpt.metrics.motion_quality import QUALITY_KEYS
 from posegpt.models.classifier import ActionClassifier
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, TINY_DATA
 from tests.evaluation_helpers import NoiseStage, write_stage_checkpoint
 
 PROTOCOL = ["eval.repetitions=2", "eval.num_samples=24", "split=train", "logger=csv"]
-SCORES = {"fid", "accuracy", "diversity", "multimodality", "foot_skating_cm_s", "contact_fraction"}
-# The synthetic data plants a stance foot, but its feet pivot in place and its walks swing
-# low (about 10 cm/s standing, 80 walking, 18 over all classes, as measured).
-REAL_SKATING_CM_S = 40.0
+SCORES = {"fid", "accuracy", "diversity", "multimodality", *QUALITY_KEYS}
+# The synthetic data's real clips (measured on its validation split): skating ratio 0.067,
+# planted toes sliding at 11 cm/s (its feet pivot in place), acceleration 13.5 m/s^2.
+REAL_SKATING_RATIO = 0.2
+REAL_SLIDING_CM_S = 25.0
 
 
 @pytest.fixture
@@ -67,7 +69,8 @@ def test_motions_reference_and_real_row_with_our_classifier(compose_cfg, tmp_pat
         assert set(stored[section]) == SCORES
         assert all(set(v) == {"mean", "ci95"} for v in stored[section].values())
         assert 0 < stored[section]["contact_fraction"]["mean"] <= 1
-        assert 0 < stored[section]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
+        assert 0 < stored[section]["skating_ratio"]["mean"] < REAL_SKATING_RATIO
+        assert 0 < stored[section]["foot_sliding_cm_s"]["mean"] < REAL_SLIDING_CM_S
     assert stored["config"]["motions"] == str(samples) and stored["num_samples"] == 24
     assert len(stored["per_repetition"]) == 2 and results["metrics"] == stored["metrics"]
     assert (
@@ -76,13 +79,13 @@ def test_motions_reference_and_real_row_with_our_classifier(compose_cfg, tmp_pat
     )
     table = (out / "metrics.md").read_text()
     assert "| Real |" in table and "| samples |" in table and "FID ↓" in table
-    assert "Foot skating (cm/s) →" in table and "Foot contact (fraction) →" in table
+    assert "Skating ratio →" in table and "Acceleration (m/s²) →" in table
     with open(out / "metrics.csv") as f:
         row = next(csv.DictReader(f))
     assert float(row["eval/fid"]) == pytest.approx(stored["metrics"]["fid"]["mean"])
     assert "eval/real/accuracy_ci95" in row
-    assert float(row["eval/real/foot_skating_cm_s"]) == pytest.approx(
-        stored["real"]["foot_skating_cm_s"]["mean"]
+    assert float(row["eval/real/skating_ratio"]) == pytest.approx(
+        stored["real"]["skating_ratio"]["mean"]
     )
 
     # the same motions as reference: identical sets, FID 0 (zeros start state)
@@ -95,7 +98,7 @@ def test_motions_reference_and_real_row_with_our_classifier(compose_cfg, tmp_pat
     )
     assert results["metrics"]["fid"]["mean"] == pytest.approx(0.0, abs=1e-6)
     assert results["real_motions"] == f"reference={samples}"
-    skating = [results[s]["foot_skating_cm_s"]["mean"] for s in ("metrics", "real")]
+    skating = [results[s]["skating_ratio"]["mean"] for s in ("metrics", "real")]
     assert skating[0] == pytest.approx(skating[1])  # the same motions, drawn in another order
 
     # the real row alone, on the classifier's own data
@@ -130,10 +133,12 @@ def test_generating_and_forecasting_checkpoints_through_the_stage_seams(
     )
     assert results["metrics"]["fid"]["mean"] > results["real"]["fid"]["mean"]
     assert "| noise |" in (out / "metrics.md").read_text()
-    # noise jitters every joint: far more skating than the real clips
-    real_skating = results["real"]["foot_skating_cm_s"]["mean"]
-    assert 0 < real_skating < REAL_SKATING_CM_S
-    assert results["metrics"]["foot_skating_cm_s"]["mean"] > 10 * real_skating
+    # noise jitters every joint: far more skating and acceleration than the real clips
+    real_skating = results["real"]["skating_ratio"]["mean"]
+    assert 0 < real_skating < REAL_SKATING_RATIO
+    assert results["metrics"]["skating_ratio"]["mean"] > 3 * real_skating
+    real_acceleration = results["real"]["acceleration_m_s2"]["mean"]
+    assert results["metrics"]["acceleration_m_s2"]["mean"] > 10 * real_acceleration
     louder = evaluate(
         compose_cfg(
             "eval",

@@ -18,6 +18,7 @@ from posegpt.cli.pipeline import (
     stage_config,
 )
 from posegpt.errors import ConfigError
+from posegpt.metrics.novelty import NOVELTY_KEYS
 from posegpt.models.evaluator import load_classifier_evaluator
 from posegpt.stages.classifier import ClassifierStage
 from posegpt.stages.vq import VQStage
@@ -25,7 +26,7 @@ from posegpt.utils.checkpoint_io import checkpoint_config
 from posegpt.utils.config import build_module
 from posegpt.utils.config_checks import PIPELINE_EVALUATOR
 from tests.conftest import ROOT, TINY_DATA
-from tests.integration.test_eval_protocol import REAL_SKATING_CM_S, SCORES
+from tests.integration.test_eval_protocol import REAL_SKATING_RATIO, SCORES
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -198,7 +199,8 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
 
     report = (run / "report.md").read_text()
     assert "| Real |" in report and "| PoseGPT |" in report and "FID ↓" in report
-    assert "Foot skating (cm/s) →" in report and "| Reconstructed |" in report
+    assert "Skating ratio →" in report and "| Reconstructed |" in report
+    assert "## Novelty" in report and "Nearest training clip, joints (m) →" in report
     for key in ("val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/codebook_usage", "val/fid"):
         assert f"`{key}`" in report, key
     for name in ("classifier", "vq", "prior"):
@@ -212,12 +214,12 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     assert len(actions) == 12 and {"walk", "sit_down", "bow"} <= set(actions)
 
     results = json.loads((run / "eval" / "metrics.json").read_text())
-    for section in ("metrics", "real"):
-        assert set(results[section]) == SCORES
-    assert 0 < results["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
+    for section in ("metrics", "real"):  # the test split: novelty against the train split
+        assert set(results[section]) == SCORES | set(NOVELTY_KEYS)
+    assert 0 < results["real"]["skating_ratio"]["mean"] < REAL_SKATING_RATIO
     reconstruction = json.loads((run / "reconstruction" / "metrics.json").read_text())
     assert reconstruction["split"] == "test" and reconstruction["ckpt"].endswith(".ckpt")
-    assert 0 < reconstruction["real_foot_skating_cm_s"] < REAL_SKATING_CM_S
+    assert 0 < reconstruction["real_skating_ratio"] < REAL_SKATING_RATIO
     assert 0 <= reconstruction["contact_fraction"] <= 1
     assert results["num_samples"] == 16 and results["repetitions"] == 2
     summary = json.loads((run / "summary.json").read_text())
@@ -228,8 +230,8 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     assert prior["stage"]["module"]["vq_ckpt"] == ckpts["vq"]
     assert prior["stage"]["module"]["evaluator"]["ckpt"] == ckpts["classifier"]
     assert summary["metrics"]["eval/fid"] == results["metrics"]["fid"]["mean"]
-    assert summary["metrics"]["reconstruction/real_foot_skating_cm_s"] == pytest.approx(
-        reconstruction["real_foot_skating_cm_s"]
+    assert summary["metrics"]["reconstruction/real_skating_ratio"] == pytest.approx(
+        reconstruction["real_skating_ratio"]
     )
     assert ckpts["vq"] == reconstruction["ckpt"]
     assert set(summary["seconds"]) >= {

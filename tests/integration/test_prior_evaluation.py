@@ -15,6 +15,7 @@ from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import ConfigError
 from posegpt.evaluation.protocol import ForecastingStage, GeneratingStage
 from posegpt.metrics.generated import GeneratedMotionScore
+from posegpt.metrics.novelty import NOVELTY_KEYS
 from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages import inference
 from posegpt.stages.inference import PriorSampler
@@ -24,7 +25,7 @@ from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA, prior_overrides
 from tests.evaluation_helpers import count_scored_motions, tiny_evaluator
-from tests.integration.test_eval_protocol import REAL_SKATING_CM_S, SCORES
+from tests.integration.test_eval_protocol import REAL_SKATING_RATIO, REAL_SLIDING_CM_S, SCORES
 from tests.integration.test_prior_stage import TINY_PRIOR
 
 
@@ -125,16 +126,24 @@ def test_eval_py_scores_a_prior_checkpoint(
         )
     )
     stored = json.loads((out / "metrics.json").read_text())
-    for section in ("metrics", "real"):
-        assert set(stored[section]) == SCORES
-        assert 0 < stored[section]["contact_fraction"]["mean"] <= 1
-    assert stored["real"]["foot_skating_cm_s"]["mean"] > 0
-    # a set of a 3-epoch prior's motions may never touch the ground: undefined there
-    skating = stored["metrics"]["foot_skating_cm_s"]["mean"]
-    assert skating is None or skating > 0
-    assert stored["real"]["foot_skating_cm_s"]["mean"] < REAL_SKATING_CM_S
+    for section in ("metrics", "real"):  # the test split: novelty against the train split
+        assert set(stored[section]) == SCORES | set(NOVELTY_KEYS)
+        assert 0 <= stored[section]["contact_fraction"]["mean"] <= 1  # a 3-epoch prior may float
+    assert stored["real"]["contact_fraction"]["mean"] > 0
+    assert 0 < stored["real"]["skating_ratio"]["mean"] < REAL_SKATING_RATIO
+    assert 0 <= stored["metrics"]["skating_ratio"]["mean"] <= 1
+    # a set of a 3-epoch prior's motions may never plant a foot: sliding undefined there
+    sliding = stored["metrics"]["foot_sliding_cm_s"]["mean"]
+    assert sliding is None or sliding > 0
+    assert 0 < stored["real"]["foot_sliding_cm_s"]["mean"] < REAL_SLIDING_CM_S
     assert stored["metrics"]["fid"]["mean"] > 0 and results["num_samples"] == 16
     assert "| last |" in (out / "metrics.md").read_text()
+    # beside it, the same motions with foot locking (eval.foot_lock_row): its own figures
+    locked = stored["extra"]["foot_locked"]
+    assert (
+        set(locked) == SCORES and "| last, with foot locking |" in (out / "metrics.md").read_text()
+    )
+    assert locked["fid"]["mean"] > 0
     assert stored["config"]["sampling"]["top_p"] == 0.9
 
     out = tmp_path / "forecast"

@@ -14,7 +14,7 @@ from posegpt.cli.eval import evaluate
 from posegpt.cli.train import train
 from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
-from posegpt.metrics.foot_skating import foot_skating
+from posegpt.metrics.motion_quality import motion_quality
 from posegpt.metrics.reconstruction import ReconstructionError
 from posegpt.stages.base import run_test_step
 from posegpt.stages.loading import load_stage
@@ -23,7 +23,7 @@ from posegpt.stages.vq import VQStage, target_joints
 from posegpt.utils.config import build_module
 from tests.conftest import TINY_DATA
 from tests.fixtures.smpl import write_fake_smpl
-from tests.integration.test_eval_protocol import REAL_SKATING_CM_S
+from tests.integration.test_eval_protocol import REAL_SKATING_RATIO
 
 VQ_FAST = [
     *TINY_DATA,
@@ -98,22 +98,21 @@ def test_vq_stage_trains_logs_renders_and_round_trips(compose_cfg, tmp_path, cap
     table = (out / "metrics.md").read_text().split("\n\n")[0].splitlines()
     assert table[-1].startswith(f"| all | {written['num_clips']} | {results['mpjpe_mm']:.1f} |")
     assert written["bypass"] is False
-    # foot skating of the clips and of their reconstructions, in metrics.json, .md and the csv
+    # motion quality of the clips and of their reconstructions, in metrics.json, .md and the csv
     assert 0 < written["real_contact_fraction"] <= 1
-    assert 0 < written["real_foot_skating_cm_s"] < REAL_SKATING_CM_S
-    # a VQ trained for two epochs may put no foot near the ground twice running: undefined
+    assert 0 < written["real_skating_ratio"] < REAL_SKATING_RATIO
+    assert written["real_acceleration_m_s2"] > 0 and written["acceleration_m_s2"] > 0
+    # a VQ trained for two epochs may plant no foot: its sliding is then undefined
     assert 0 <= written["contact_fraction"] <= 1
     if written["contact_fraction"] == 0:
-        assert written["foot_skating_cm_s"] is None and math.isnan(results["foot_skating_cm_s"])
+        assert written["foot_sliding_cm_s"] is None and math.isnan(results["foot_sliding_cm_s"])
     else:
-        assert written["foot_skating_cm_s"] > 0
+        assert written["foot_sliding_cm_s"] >= 0
     assert "| Real clips |" in (out / "metrics.md").read_text()
-    assert "Foot skating (cm/s) →" in (out / "metrics.md").read_text()
+    assert "Skating ratio →" in (out / "metrics.md").read_text()
     with open(out / "metrics.csv") as f:
         logged = next(csv.DictReader(f))
-    assert float(logged["eval/real_foot_skating_cm_s"]) == pytest.approx(
-        written["real_foot_skating_cm_s"]
-    )
+    assert float(logged["eval/real_skating_ratio"]) == pytest.approx(written["real_skating_ratio"])
     # other data is scored at the VQ's frame rate and within its length only; a VQ never forecasts
     other = [f"ckpt={last}", "data=synthetic", *TINY_DATA, "device=cpu", f"out={out}"]
     for extra, message in (
@@ -238,6 +237,6 @@ def test_reconstruction_scoring_files_a_multi_hot_clip_under_its_lowest_label(co
         )
     assert results["num_frames"] == 16 + 12 + 9 and results["bypass"] is False
     for prefix, motions in (("", joints), ("real_", target_joints(batch))):
-        expected = foot_skating(motions, mask, fps=20.0)
+        expected = motion_quality(motions, mask, fps=20.0)
         for key, value in expected.items():
             assert results[f"{prefix}{key}"] == pytest.approx(value, rel=1e-6, nan_ok=True), key

@@ -57,6 +57,9 @@ def test_one_action_is_an_action_and_a_length():
     assert request["sampling"] == SamplingSettings()
     hot = parse_request(body(("jump", 1), temperature=2, top_k=5), MODEL, LIMITS, None)
     assert hot["sampling"] == SamplingSettings(temperature=2, top_k=5)
+    assert request["foot_lock"] is False
+    locked = parse_request(body(("jump", 1), foot_lock=True), MODEL, LIMITS, None)
+    assert locked["foot_lock"] is True
 
 
 def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():
@@ -89,6 +92,7 @@ def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():
         (body(("walk", 1), num_samples=True), "num_samples must be a number"),
         (body(("walk", 1), top_k=0), "top_k must be between"),
         (body(("walk", 1), guidance=3), "trained without cond_dropout"),
+        (body(("walk", 1), foot_lock="yes"), "foot_lock: true or false"),
         ("walk", "a JSON object"),
     ],
 )

@@ -13,13 +13,14 @@ from posegpt.evaluation.protocol import (
     evaluate_features,
     from_generator,
     from_motion_set,
+    novelty_reference,
     run_forecast_protocol,
     run_generation_protocol,
-    set_skating,
+    set_quality,
     summarize,
 )
 from posegpt.metrics.diversity import Diversity
-from posegpt.metrics.foot_skating import foot_skating
+from posegpt.metrics.motion_quality import QUALITY_KEYS, motion_quality
 from tests.evaluation_helpers import StillForecaster, clip_dataset, motion_set, tiny_evaluator
 
 SETTINGS = ProtocolSettings(num_samples=40, repetitions=3, batch_size=16)
@@ -61,14 +62,7 @@ def test_generator_gets_the_labels_and_lengths_of_the_real_draw_with_chunk_seeds
     assert (
         set(result.metrics)
         == set(result.real)
-        == {
-            "fid",
-            "accuracy",
-            "diversity",
-            "multimodality",
-            "foot_skating_cm_s",
-            "contact_fraction",
-        }
+        == {"fid", "accuracy", "diversity", "multimodality", *QUALITY_KEYS}
     )
     fids = [row["generated"]["fid"] for row in result.repetitions]
     assert result.metrics["fid"] == summarize(fids)
@@ -79,18 +73,18 @@ def test_generator_gets_the_labels_and_lengths_of_the_real_draw_with_chunk_seeds
     assert again.metrics == result.metrics and again.real == result.real  # seeded throughout
 
 
-def test_foot_skating_of_each_row_is_that_of_its_motions_within_their_lengths():
+def test_motion_quality_of_each_row_is_that_of_its_motions_within_their_lengths():
     pool, evaluator = motion_set(), tiny_evaluator()
     result = run_generation_protocol(evaluator, pool, SETTINGS, lambda condition, seed: condition)
     for r, row in enumerate(result.repetitions):
         for name, seed in (("generated", [r, 0]), ("real", [r, 1])):
             motions = pool.draw(40, seed)
             valid = torch.arange(motions.joints.shape[1])[None] < motions.length[:, None]
-            expected = foot_skating(motions.joints, valid, fps=20.0)
-            assert {k: row[name][k] for k in expected} == pytest.approx(expected)
+            expected = motion_quality(motions.joints, valid, fps=20.0)
+            assert {k: row[name][k] for k in expected} == pytest.approx(expected, nan_ok=True)
     unknown = MotionSet(pool.joints, pool.action, pool.length)
-    assert set_skating(unknown) == {}  # no frame rate: not scored
-    assert set_skating(unknown, fps=20.0) == set_skating(pool)
+    assert set_quality(unknown) == {}  # no frame rate: not scored
+    assert set_quality(unknown, fps=20.0) == pytest.approx(set_quality(pool), nan_ok=True)
 
 
 def test_generated_set_equal_to_the_real_draw_scores_as_the_real_draw():
@@ -204,3 +198,27 @@ def test_forecast_protocol_scores_the_future_frames_only():
         run_forecast_protocol(forecaster, dataset, 0, 3, repetitions=1, batch_size=2)
     with pytest.raises(ValueError, match="the forecaster returned"):
         run_forecast_protocol(lambda o, n, k, s: torch.zeros(2, 24, 3), dataset, 10, 3, 1, 2)
+
+
+def test_novelty_sees_a_generator_that_replays_its_training_clips():
+    """Both rows get their median distance to the nearest training clip; a generator that
+    hands back training crops sits at about 0, held-out clips well above it."""
+    train = clip_dataset([48] * 12, seq_len=40, num_classes=4, seed=1)
+    held_out = clip_dataset([48] * 12, seq_len=40, num_classes=4, seed=2)
+    evaluator = tiny_evaluator()
+    settings = ProtocolSettings(num_samples=12, repetitions=1, batch_size=8)
+    reference = novelty_reference(train, 20.0, evaluator, settings, frames=16)
+    assert reference.windows.shape[1] == 8 * 72 and reference.frames == 16  # every 2nd frame
+    replayed = RealClips(train, 20.0)
+
+    def replay(condition, seed):
+        return replayed.draw(len(condition), [seed, 7])
+
+    result = run_generation_protocol(
+        evaluator, RealClips(held_out, 20.0), settings, replay, reference
+    )
+    real, generated = result.real, result.metrics
+    assert generated["novelty_joints_m"]["mean"] < 0.02 * real["novelty_joints_m"]["mean"]
+    assert generated["novelty_features"]["mean"] < real["novelty_features"]["mean"]
+    plain = run_generation_protocol(evaluator, RealClips(held_out, 20.0), settings, replay)
+    assert "novelty_joints_m" not in plain.real  # no training clips given: not measured

@@ -38,6 +38,16 @@ def random_batch(valid: torch.Tensor) -> MotionBatch:
     )
 
 
+def decoded_terms(stage: VQStage, batch: MotionBatch) -> tuple[dict, np.ndarray, np.ndarray]:
+    """A stage's loss terms on a batch, with the decoded and the real joints (B, T, 24, 3)."""
+    with torch.no_grad():
+        out = stage(batch)
+        terms = stage.losses(batch, out)
+    pred = forward_kinematics_matrix(out.rotmat, out.trans).numpy()
+    true = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans))
+    return terms, pred, true.numpy()
+
+
 def test_position_error_squared_and_euclidean_against_numpy() -> None:
     rng = np.random.default_rng(0)
     pred, true = rng.normal(size=(2, 5, 24, 3)), rng.normal(size=(2, 5, 24, 3))
@@ -85,13 +95,7 @@ def test_velocity_loss_is_the_frame_to_frame_joint_error_over_valid_pairs() -> N
     batch = random_batch(valid)
     assert "loss_velocity" not in VQStage(NET).losses(batch, VQStage(NET)(batch))
     stage = VQStage(NET, loss={"velocity_weight": 2.0})
-    with torch.no_grad():
-        out = stage(batch)
-        terms = stage.losses(batch, out)
-    pred = forward_kinematics_matrix(out.rotmat, out.trans).numpy()
-    true = forward_kinematics_matrix(
-        rot6d_to_matrix(batch.rot6d), ground_relative(batch.trans)
-    ).numpy()
+    terms, pred, true = decoded_terms(stage, batch)
     errors = []
     for i in range(b):
         for f in range(t - 1):
@@ -100,5 +104,36 @@ def test_velocity_loss_is_the_frame_to_frame_joint_error_over_valid_pairs() -> N
                 errors.append((step**2).sum())
     assert len(errors) == 6 + 3
     np.testing.assert_allclose(float(terms["loss_velocity"]), np.mean(errors), rtol=1e-5)
-    with pytest.raises(ConfigError, match="velocity_weight must be >= 0"):
+    with pytest.raises(ConfigError, match="velocity_weight must be a number >= 0"):
         VQStage(NET, loss={"velocity_weight": -1.0})
+
+
+def test_contact_loss_pins_the_decoded_feet_where_the_real_ones_are_planted() -> None:
+    """loss.contact_weight adds the squared decoded displacement of the ankles and toes
+    over the valid frame pairs in which the real joint moves slower than contact_speed
+    (m/s at the batch's frame rate), averaged over the valid pairs, against numpy."""
+    torch.manual_seed(2)
+    b, t = 2, 9
+    valid = torch.ones(b, t, dtype=torch.bool)
+    valid[0, 6:] = False
+    batch = random_batch(valid)
+    batch.rot6d[:, 3:6] = batch.rot6d[:, 3:4]  # a still stretch: the real feet planted
+    batch.trans[:, 3:6] = batch.trans[:, 3:4]
+    assert "loss_contact" not in VQStage(NET).losses(batch, VQStage(NET)(batch))
+    stage = VQStage(NET, loss={"contact_weight": 3.0, "contact_speed": 0.2})
+    terms, pred, true = decoded_terms(stage, batch)
+    total, pairs, planted = 0.0, 0, 0
+    for i in range(b):
+        for f in range(t - 1):
+            if not (valid[i, f] and valid[i, f + 1]):
+                continue
+            pairs += 1
+            for j in (7, 8, 10, 11):
+                if np.linalg.norm(true[i, f + 1, j] - true[i, f, j]) * batch.fps < 0.2:
+                    planted += 1
+                    total += ((pred[i, f + 1, j] - pred[i, f, j]) ** 2).sum()
+    assert planted >= 4 * 2 * 2  # the still stretch counts, in both clips
+    np.testing.assert_allclose(float(terms["loss_contact"]), total / pairs, rtol=1e-5)
+    for bad in ({"contact_weight": -1.0}, {"contact_speed": 0.0}, {"contact_weight": True}):
+        with pytest.raises(ConfigError, match="stage.module.loss.contact_"):
+            VQStage(NET, loss=bad)

@@ -16,6 +16,7 @@ Results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers
 from __future__ import annotations
 
 import copy
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from posegpt.evaluation.protocol import (
     ProtocolSettings,
     from_generator,
     from_motion_set,
+    novelty_reference,
     real_motions,
     run_forecast_protocol,
     run_generation_protocol,
@@ -54,6 +56,8 @@ from posegpt.stages.vq import VQStage
 from posegpt.tracking.dashboards import publish_results
 from posegpt.utils.config import flat_config, to_primitive
 from posegpt.utils.device import resolve_device
+
+log = logging.getLogger(__name__)
 
 TASKS = ("generation", "forecast", "sequence")
 
@@ -89,18 +93,26 @@ def run_generation(
     name: str,
     fallback_data: dict[str, Any] | None = None,
     num_available: int = 2**62,
+    extra: dict[str, GeneratedSource] | None = None,
 ) -> dict:
     """The generation protocol (or the real row alone when ``generated`` is None), on at
-    most ``num_available`` motions (a motions= file's)."""
+    most ``num_available`` motions (a motions= file's), with ``extra`` generated rows."""
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else fallback_data
     frame = cfg.get("motions_frame", "posegpt")
     real, real_desc = real_motions(evaluator, data_cfg, cfg.split, cfg.get("reference"), frame)
     settings = ProtocolSettings.from_config(cfg.eval, min(cfg.eval.num_samples, num_available))
-    result = run_generation_protocol(evaluator, real, settings, generated)
+    novelty = None
+    if cfg.eval.get("novelty", True) and isinstance(real, RealClips) and cfg.split != "train":
+        train = prepared_datamodule(data_cfg or evaluator.data_config, "eval.py").dataset("train")
+        if len(train):
+            novelty = novelty_reference(train, real.fps, evaluator, settings)
+        else:
+            log.warning("eval.novelty: the data has no train split to compare with; skipped")
+    result = run_generation_protocol(evaluator, real, settings, generated, novelty, extra)
     results, markdown = generation_report(
         name, result, settings, real_desc, evaluator, generated is not None
     )
-    scalars = flat_scalars({"metrics": result.metrics, "real": result.real})
+    scalars = flat_scalars({"metrics": result.metrics, "real": result.real, **result.extra})
     return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
 
 
@@ -157,6 +169,9 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.eval.task != "generation" and not cfg.get("ckpt"):
         raise ConfigError(f"eval.task={cfg.eval.task} scores a model: give ckpt=<its checkpoint>")
     ProtocolSettings.from_config(cfg.eval)  # the protocol's numbers, checked before any data
+    for key in ("novelty", "foot_lock_row"):
+        if not isinstance(cfg.eval.get(key, True), bool):
+            raise ConfigError(f"eval.{key} must be true or false, got {cfg.eval[key]!r}")
     SamplingSettings.from_config(cfg.get("sampling"))
 
 
@@ -200,6 +215,11 @@ def evaluate(cfg: DictConfig) -> dict:
     evaluator = build_evaluator(cfg.get("evaluator"), device)
     if cfg.eval.task == "sequence":
         return run_sequences(cfg, model, evaluator, stored, name)
-    generator = model.motion_generator(SamplingSettings.from_config(cfg.sampling))
-    source = from_generator(generator, int(cfg.eval.batch_size))
-    return run_generation(cfg, evaluator, source, name, fallback_data=stored.get("data"))
+    sampling = SamplingSettings.from_config(cfg.sampling)
+    batch = int(cfg.eval.batch_size)
+    source = from_generator(model.motion_generator(sampling), batch)
+    extra = {}
+    if isinstance(model, PriorSampler) and cfg.eval.get("foot_lock_row", True):
+        locked = model.motion_generator(sampling, foot_locked=True)  # the same seeds
+        extra["foot_locked"] = from_generator(locked, batch)
+    return run_generation(cfg, evaluator, source, name, stored.get("data"), extra=extra)

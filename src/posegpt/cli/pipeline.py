@@ -31,7 +31,6 @@ from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.reports.pipeline import PANELS, TITLES, StageRun, write_report, write_summary
-from posegpt.reports.reconstruction import skating_rows
 from posegpt.tracking.dashboards import step_loggers
 from posegpt.utils.checkpoint_io import read_checkpoint
 from posegpt.utils.compose import (
@@ -188,10 +187,7 @@ def run_pipeline(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dic
     choices = HydraConfig.get().runtime.choices if HydraConfig.initialized() else {}
     shown = [f"{k}={choices[k]}" for k in ("data", "model", "trainer") if choices.get(k)]
     setting = f"{', '.join(shown) or cfg.data._target_}; seed {cfg.seed}"
-    skating = skating_rows(reconstruction)
     class_names = cfg.data.get("class_names") or []
-    report = write_report(
-        out, setting, runs, results, reconstruction, skating, plots, timings, class_names
-    )
+    report = write_report(out, setting, runs, results, reconstruction, plots, timings, class_names)
     log.info("pipeline: report %s (%.0f s in all)", report, timings["total"])
     return write_summary(out, runs, results, reconstruction, timings)

@@ -51,6 +51,10 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"render must be gif, mp4 or none; got {cfg.render!r}")
     if cfg.format not in ("npz", "bvh"):
         raise ConfigError(f"format must be npz or bvh; got {cfg.format!r}")
+    if not isinstance(cfg.get("foot_lock", False), bool):
+        raise ConfigError(f"foot_lock must be true or false, got {cfg.foot_lock!r}")
+    if cfg.get("foot_lock") and not cfg.get("ckpt"):
+        raise ConfigError("foot_lock=true cleans up generated motion: give ckpt=<prior ckpt>")
 
 
 @report_user_errors

@@ -101,11 +101,15 @@ class RigCalibration:
 
     @classmethod
     def read(cls, path: str | Path) -> RigCalibration:
-        """Read a calibration file (BadInputError naming it when unreadable)."""
+        """Read a calibration file: one :meth:`write` wrote, or the one preparing a BVH
+        library stores beside its cache (the calibration under ``calibration``, with the
+        key and manifest of the files it pooled); BadInputError naming it when unreadable."""
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as err:
             raise BadInputError(f"{path}: unreadable rig calibration ({err})") from None
+        if isinstance(data, dict) and "joints" not in data and "calibration" in data:
+            data = data["calibration"]
         return cls.from_json(data, str(path))
 
     def check(self, rig: str, rig_key: str, where: str = "calibration") -> None:

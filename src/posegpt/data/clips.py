@@ -21,11 +21,14 @@ import tempfile
 import zipfile
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from posegpt.body.kinematics import forward_kinematics_matrix
+from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.errors import BadInputError, ConfigError
 
@@ -166,6 +169,29 @@ _REASONS = {
 
 def _reason_key(problem: str) -> str:
     return next((key for prefix, key in _REASONS.items() if problem.startswith(prefix)), problem)
+
+
+def floored(clip: Clip) -> Clip:
+    """The clip lifted or lowered so that its lowest joint over all frames is on the floor,
+    y = 0 (the field's convention, HumanML3D's among them): the motion-quality measures read
+    heights above that floor. Mocap and AMASS clips stand wherever the capture's origin
+    was; retargeted and synthetic ones are floored already (then nothing moves)."""
+    if clip.joints_only:
+        joints = np.asarray(clip.joints)
+        return replace(
+            clip, joints=joints - np.array([0.0, joints[..., 1].min(), 0.0], dtype=joints.dtype)
+        )
+    rot = axis_angle_to_matrix(
+        torch.from_numpy(np.asarray(clip.poses, dtype=np.float32)).view(-1, NUM_JOINTS, 3)
+    )
+    lowest = float(
+        forward_kinematics_matrix(rot, torch.from_numpy(np.asarray(clip.trans, dtype=np.float32)))[
+            ..., 1
+        ].min()
+    )
+    trans = np.asarray(clip.trans).copy()
+    trans[:, 1] -= lowest
+    return replace(clip, trans=trans)
 
 
 def validate_clips(

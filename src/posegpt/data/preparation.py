@@ -38,6 +38,7 @@ from posegpt.data.clips import (
     Clip,
     SkipReport,
     fingerprint,
+    floored,
     load_clips,
     read_cache_meta,
     save_clips,
@@ -278,6 +279,7 @@ class PreparedDataModule(MotionDataModule):
                 source=f"{self.dataset_name} {split} ({self.root})",
             )
             prep.reports[split].merge(report)
+            kept = [floored(clip) for clip in kept]
             clips.extend(kept)
             splits.extend([split] * len(kept))
             per_split[split] = {

@@ -129,7 +129,7 @@ class _Gate:
         self.hosts = set(LOOPBACK) | set(check_allowed_hosts(allowed_hosts))
         self.check_host = not self.network or bool(allowed_hosts)
         self.named = "loopback host names" + (" and demo.allowed_hosts" if allowed_hosts else "")
-        self.token = (token or secrets.token_urlsafe(24)) if self.network else None
+        self.token = (token or secrets.token_urlsafe()) if self.network else None
         # named after the token, so that two demos' cookies on one machine coexist
         digest = hashlib.sha256(self.token.encode()).hexdigest()[:16] if self.token else ""
         self.cookie = f"posegpt_demo_{digest}"

@@ -5,7 +5,8 @@ limits, turned into the request mapping of
 
 A body: ``{"actions": [{"action": "walk", "seconds": 2}, ...], "seed": 0,
 "num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
-"observed": <upload id or null>, "observed_frames": <frames or null>}``. One entry is
+"foot_lock": false, "observed": <upload id or null>, "observed_frames": <frames or null>}``
+(``foot_lock``: pin planted feet after generation, :mod:`posegpt.sampling.foot_lock`). One entry is
 one action for its duration; several make a sequence, one continuous motion whose
 conditioning switches at each boundary. With an upload, the motion continues its first
 ``observed_frames`` frames and the durations count after them.
@@ -126,6 +127,16 @@ def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int]]
     return segments
 
 
+def _flag(body: dict[str, Any], key: str) -> bool:
+    """A true / false key of the body (absent or null: false)."""
+    value = body.get(key)
+    if value is None:
+        return False
+    if not isinstance(value, bool):
+        raise RequestError(f"{key}: true or false, got {value!r}")
+    return value
+
+
 def parse_request(
     body: Any, model: Model, limits: Limits, observed_frames: int | None
 ) -> dict[str, Any]:
@@ -161,6 +172,7 @@ def parse_request(
         "max_length": limits.max_frames,
         "blend": 8,
         "observed_frames": start or None,
+        "foot_lock": _flag(body, "foot_lock"),
     }
     if len(segments) == 1:
         request.update(action=segments[0][0], length=total, actions=None)

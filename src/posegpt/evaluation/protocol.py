@@ -10,8 +10,11 @@ ACTOR and MDM; README.md, "Evaluation"), one repetition with seed r:
 3. draw a second, independent set of real clips (seed (r, 1)): the "real" row;
 4. score both against the first draw with the evaluator: FID, accuracy (and mean
    average precision for multi-label data), diversity and multimodality; and both on
-   their joints alone: foot skating and the feet's contact fraction
-   (:mod:`posegpt.metrics.foot_skating`).
+   their joints alone: the motion quality of :mod:`posegpt.metrics.motion_quality` (the
+   foot skating ratio, foot sliding, floating, penetration, acceleration, jerk); and, given
+   the training clips (:class:`NoveltyReference`), both sets' median distance to their
+   nearest training clip (:mod:`posegpt.metrics.novelty`), so that a generator replaying
+   its training data shows beside the held-out real clips.
 
 ``repetitions`` repetitions with seeds 0..n-1 give mean and 1.96 * std / sqrt(n) (std
 over repetitions, ddof 0, as the reference tables compute it).
@@ -48,8 +51,15 @@ from posegpt.evaluation.motion_set import (
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
 from posegpt.metrics.fid import FrechetDistance
-from posegpt.metrics.foot_skating import foot_skating
 from posegpt.metrics.forecast import ForecastMetrics
+from posegpt.metrics.motion_quality import QUALITY_KEYS, motion_quality
+from posegpt.metrics.novelty import (
+    NOVELTY_KEYS,
+    canonical_windows,
+    first_windows,
+    nearest_distances,
+    sliding_windows,
+)
 from posegpt.models.evaluator import MotionEvaluator
 
 log = logging.getLogger(__name__)
@@ -243,14 +253,89 @@ def score_set(
     return scores
 
 
-def set_skating(motions: MotionSet, fps: float | None = None) -> dict[str, float]:
-    """``foot_skating_cm_s`` and ``contact_fraction`` of a set within each motion's length,
-    at the set's frame rate, else ``fps`` (nothing when neither is known)."""
+def set_quality(motions: MotionSet, fps: float | None = None) -> dict[str, float]:
+    """The motion quality (:data:`~posegpt.metrics.motion_quality.QUALITY_KEYS`) of a set
+    within each motion's length, at the set's frame rate, else ``fps`` (nothing when
+    neither is known)."""
     rate = motions.fps if motions.fps is not None else fps
     if rate is None:
         return {}
     valid = torch.arange(motions.joints.shape[1])[None] < motions.length[:, None]
-    return foot_skating(motions.joints, valid, rate)
+    return motion_quality(motions.joints, valid, rate)
+
+
+# Novelty: windows of this many frames (1.6 s at 20 fps), every second frame of them, at
+# every NOVELTY_STRIDE frames of the training clips (wider when more than
+# NOVELTY_MAX_WINDOWS would be kept: about 180 MB); NOVELTY_COPIES random crops of each
+# training clip for the features.
+NOVELTY_FRAMES = 32
+NOVELTY_STEP = 2
+NOVELTY_STRIDE = 2
+NOVELTY_MAX_WINDOWS = 40_000
+NOVELTY_COPIES = 4
+
+
+@dataclass
+class NoveltyReference:
+    """The training clips a protocol's motions are compared with: their canonicalised
+    windows (M, frames * 72) and the evaluator's features of their crops (K, D)."""
+
+    windows: torch.Tensor
+    features: torch.Tensor
+    frames: int
+
+
+def novelty_reference(
+    train: MotionDataset,
+    fps: float,
+    evaluator: MotionEvaluator,
+    settings: ProtocolSettings,
+    frames: int = NOVELTY_FRAMES,
+) -> NoveltyReference:
+    """The :class:`NoveltyReference` of a training split: the windows of ``frames`` frames
+    of its whole clips, every :data:`NOVELTY_STRIDE` frames (or wider, to keep at most
+    :data:`NOVELTY_MAX_WINDOWS`), and the features of :data:`NOVELTY_COPIES` seeded crops
+    of each clip, read as the protocol reads a set. Clips go through forward kinematics
+    a few at a time, shortest first, so padding stays small."""
+    if len(train) == 0:
+        raise BadInputError("novelty: the training split has no clips")
+    lengths = [c.num_frames for c in train.clips]
+    possible = sum(max(0, n - frames + 1) for n in lengths)
+    stride = max(NOVELTY_STRIDE, -(-possible // NOVELTY_MAX_WINDOWS))
+    order = sorted(range(len(lengths)), key=lengths.__getitem__)
+    whole = MotionDataset(train.clips, max(lengths), canonical=train.canonical)
+    windows = []
+    for part in _chunks(len(order), 64):
+        batch = collate_motion([whole[order[i]] for i in range(part.start, part.stop)])
+        with torch.no_grad():
+            joints = batch.joints().float()
+        found = sliding_windows(joints, batch.length, frames, stride)
+        if len(found):
+            windows.append(canonical_windows(found, frames, NOVELTY_STEP))
+    crops = RealClips(train, fps)
+    features = [
+        evaluate_features(
+            evaluator, crops.draw(len(crops), [10_000, c]), settings.batch_size, settings.pad_short
+        )[0]
+        for c in range(NOVELTY_COPIES)
+    ]
+    empty = torch.zeros(0, 1, dtype=torch.float32)
+    return NoveltyReference(torch.cat(windows) if windows else empty, torch.cat(features), frames)
+
+
+def set_novelty(
+    motions: MotionSet, features: torch.Tensor, reference: NoveltyReference
+) -> dict[str, float]:
+    """The median distance of a set's motions to their nearest training clip: in the
+    evaluator's features (``novelty_features``) and in canonicalised joints over the
+    first ``reference.frames`` frames (``novelty_joints_m``, RMS joint distance in metres;
+    motions shorter than that are left out of it)."""
+    out = {"novelty_features": float(nearest_distances(features, reference.features).median())}
+    starts = first_windows(motions.joints, motions.length, reference.frames)
+    if len(starts) and len(reference.windows):
+        queries = canonical_windows(starts, reference.frames, NOVELTY_STEP)
+        out["novelty_joints_m"] = float(nearest_distances(queries, reference.windows).median())
+    return out
 
 
 def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSource:
@@ -299,13 +384,15 @@ def from_motion_set(motions: MotionSet) -> GeneratedSource:
 
 @dataclass
 class ProtocolResult:
-    """Per-metric ``{"mean", "ci95"}`` of the generated set (``metrics``) and the real row
-    (``real``), and every repetition's values."""
+    """Per-metric ``{"mean", "ci95"}`` of the generated set (``metrics``), the real row
+    (``real``) and of every extra generated row (``extra``, by name: e.g. the same motions
+    with foot locking), and every repetition's values."""
 
     metrics: dict[str, dict[str, float]]
     real: dict[str, dict[str, float]]
     repetitions: list[dict[str, dict[str, float]]] = field(default_factory=list)
     num_samples: int = 0
+    extra: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
 
 
 SUMMARIZED = (
@@ -314,13 +401,18 @@ SUMMARIZED = (
     "map",
     "diversity",
     "multimodality",
-    "foot_skating_cm_s",
-    "contact_fraction",
+    *QUALITY_KEYS,
+    *NOVELTY_KEYS,
 )
 
 
 def _summaries(rows: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    return {key: summarize([r[key] for r in rows]) for key in SUMMARIZED if key in rows[0]}
+    """Each figure over the repetitions that have it (novelty: the first alone)."""
+    return {
+        key: summarize([r[key] for r in rows if key in r])
+        for key in SUMMARIZED
+        if any(key in r for r in rows)
+    }
 
 
 def run_generation_protocol(
@@ -328,10 +420,16 @@ def run_generation_protocol(
     real: MotionPool,
     settings: ProtocolSettings,
     generated: GeneratedSource | None = None,
+    novelty: NoveltyReference | None = None,
+    extra: Mapping[str, GeneratedSource] | None = None,
 ) -> ProtocolResult:
     """The protocol (see the module docstring); ``generated=None`` computes the real row
-    only. The evaluator's random start states are drawn from torch's global generator,
-    seeded with r at each repetition."""
+    only; ``novelty``: the training clips to measure both rows' novelty against (on the
+    first repetition's sets); ``extra``: more generated rows, by name, scored as the
+    generated one (a clean-up beside the model's own figures). The evaluator's random
+    start states are drawn from torch's global generator, seeded with r at each
+    repetition."""
+    extra = dict(extra or {})
     rows = []
     for r in range(settings.repetitions):
         condition = real.draw(settings.num_samples, [r, 0])
@@ -349,24 +447,19 @@ def run_generation_protocol(
         reference, _ = evaluate_features(
             evaluator, condition, settings.batch_size, settings.pad_short
         )
-        row = {
-            "real": score_set(
-                *evaluate_features(evaluator, second, settings.batch_size, settings.pad_short),
-                second.action,
-                reference,
-                settings,
-                r,
+        row = {}
+        sets = [("real", second), ("generated", gen)]
+        sets += [(name, source(condition, r)) for name, source in extra.items()]
+        for name, motions in sets:
+            if motions is None:
+                continue
+            features, logits = evaluate_features(
+                evaluator, motions, settings.batch_size, settings.pad_short
             )
-            | set_skating(second)
-        }
-        if gen is not None:
-            row["generated"] = score_set(
-                *evaluate_features(evaluator, gen, settings.batch_size, settings.pad_short),
-                gen.action,
-                reference,
-                settings,
-                r,
-            ) | set_skating(gen, condition.fps)
+            row[name] = score_set(features, logits, motions.action, reference, settings, r)
+            row[name] |= set_quality(motions, condition.fps)
+            if novelty is not None and r == 0 and name in ("real", "generated"):  # once
+                row[name] |= set_novelty(motions, features, novelty)
         rows.append(row)
         shown = row.get("generated", row["real"])
         log.info(
@@ -380,6 +473,7 @@ def run_generation_protocol(
         real=_summaries([row["real"] for row in rows]),
         repetitions=rows,
         num_samples=settings.num_samples,
+        extra={name: _summaries([row[name] for row in rows]) for name in extra},
     )
 
 

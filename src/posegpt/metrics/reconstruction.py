@@ -7,9 +7,9 @@ itself (the trajectory alone). Means are over valid frames, so a long clip weigh
 than a short one, as in the VQ stage's validation metrics.
 
 :class:`ReconstructionScore` gathers everything a VQ is scored on (these errors, its
-codebook usage, and the foot skating of the reconstructions and of the clips): eval.py's
-``ckpt=<vq ckpt>`` and the VQ stage's test step both report it
-(:mod:`posegpt.reports.reconstruction` writes its markdown).
+codebook usage, and the motion quality of the reconstructions and of the clips: foot
+skating, sliding, floating, penetration, jitter): eval.py's ``ckpt=<vq ckpt>`` and the VQ
+stage's test step both report it.
 """
 
 from __future__ import annotations
@@ -24,8 +24,7 @@ from torchmetrics import Metric
 
 from posegpt.data.batch import MotionBatch
 from posegpt.metrics.codebook import CodebookUsage
-from posegpt.metrics.foot_skating import RESULTS as SKATING
-from posegpt.metrics.foot_skating import FootSkating
+from posegpt.metrics.motion_quality import QUALITY_KEYS, MotionQuality
 
 ERRORS = ("mpjpe", "mpjpe_aligned", "root")
 
@@ -99,7 +98,7 @@ class ReconstructionScore(nn.Module):
     """A VQ's score over batches of clips and their reconstructions: the
     :class:`ReconstructionError` overall and per class (a multi-hot clip counts under its
     lowest-index label), the :class:`~posegpt.metrics.codebook.CodebookUsage` of its
-    latent steps, and the :class:`~posegpt.metrics.foot_skating.FootSkating` of the
+    latent steps, and the :class:`~posegpt.metrics.motion_quality.MotionQuality` of the
     reconstructions and of the clips. Every state is a sum, so the result under DDP is that
     of all ranks' clips together.
 
@@ -113,8 +112,8 @@ class ReconstructionScore(nn.Module):
         self.class_names = list(class_names)
         self.errors = ReconstructionError(len(self.class_names))
         self.usage = CodebookUsage(num_codebooks, codebook_size)
-        self.skating = FootSkating()
-        self.real_skating = FootSkating()
+        self.quality = MotionQuality()
+        self.real_quality = MotionQuality()
 
     def update(
         self,
@@ -129,18 +128,19 @@ class ReconstructionScore(nn.Module):
         labels = batch.action.argmax(-1) if batch.action.ndim == 2 else batch.action
         self.errors.update(pred, true, batch.mask, labels)
         self.usage.update(indices, latent_valid)
-        self.skating.update(pred, batch.mask, batch.fps)
-        self.real_skating.update(true, batch.mask, batch.fps)
+        self.quality.update(pred, batch.mask, batch.fps)
+        self.real_quality.update(true, batch.mask, batch.fps)
 
     def compute(self) -> dict[str, Any]:
-        """``{error}_mm`` (of :data:`ERRORS`), ``codebook_usage``, ``perplexity``, the foot
-        skating of the reconstructions (``foot_skating_cm_s``, ``contact_fraction``) and of
-        the clips (``real_...``) as floats, ``num_clips``, ``num_frames`` and ``per_class``
-        (class name -> ``clips`` and ``{error}_mm``)."""
+        """``{error}_mm`` (of :data:`ERRORS`), ``codebook_usage``, ``perplexity``, the
+        motion quality of the reconstructions (``skating_ratio``, ``acceleration_m_s2``, ...:
+        :data:`~posegpt.metrics.motion_quality.QUALITY_KEYS`) and of the clips
+        (``real_...``) as floats, ``num_clips``, ``num_frames`` and ``per_class`` (class
+        name -> ``clips`` and ``{error}_mm``)."""
         measured = self.errors.compute()
         codebook = self.usage.compute()
         clips = measured["clips"].tolist()
-        skating = {"": self.skating.compute(), "real_": self.real_skating.compute()}
+        skating = {"": self.quality.compute(), "real_": self.real_quality.compute()}
         return {
             **{f"{k}_mm": float(measured[f"{k}_mm"]) for k in ERRORS},
             "codebook_usage": float(codebook.usage),
@@ -163,7 +163,7 @@ class ReconstructionScore(nn.Module):
 
     def reset(self) -> None:
         """Forget every batch added."""
-        for metric in (self.errors, self.usage, self.skating, self.real_skating):
+        for metric in (self.errors, self.usage, self.quality, self.real_quality):
             metric.reset()
 
 
@@ -174,7 +174,7 @@ def reconstruction_scalars(results: dict[str, Any]) -> dict[str, float]:
         *(f"{k}_mm" for k in ERRORS),
         "codebook_usage",
         "perplexity",
-        *SKATING,
-        *(f"real_{k}" for k in SKATING),
+        *QUALITY_KEYS,
+        *(f"real_{k}" for k in QUALITY_KEYS),
     ]
     return {k: results[k] for k in keys if math.isfinite(results[k])}

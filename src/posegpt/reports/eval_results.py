@@ -14,8 +14,10 @@ from typing import Any
 from lightning.pytorch.loggers import Logger
 
 from posegpt.evaluation.protocol import ForecastResult, ProtocolResult, ProtocolSettings
+from posegpt.metrics.motion_quality import QUALITY_DEFINITION
+from posegpt.metrics.novelty import NOVELTY_KEYS
 from posegpt.models.evaluator import MotionEvaluator
-from posegpt.reports.tables import SKATING_COLUMNS, SKATING_DEFINITION, markdown_table
+from posegpt.reports.tables import markdown_table, quality_summary_table
 
 # Column headers: arrows say which way is better (-> : closer to the real row).
 GENERATION_COLUMNS = {
@@ -24,7 +26,6 @@ GENERATION_COLUMNS = {
     "map": "mAP ↑",
     "diversity": "Diversity →",
     "multimodality": "Multimodality →",
-    **SKATING_COLUMNS,
 }
 FORECAST_COLUMNS = {"ade": "ADE ↓", "fde": "FDE ↓", "apd": "APD ↑"}
 
@@ -84,9 +85,9 @@ def generation_report(
     generated: bool = True,
 ) -> tuple[dict[str, Any], str]:
     """metrics.json's content and metrics.md of the generation protocol's ``result``: the
-    table (the real row first; the generated row when ``generated``) and what it was
-    computed over (``real``: the real motions)."""
-    rows = {"Real": result.real, **({title: result.metrics} if generated else {})}
+    tables (the real row first; the generated row when ``generated``, then its extra rows,
+    :data:`EXTRA_TITLES`) and what it was computed over (``real``: the real motions)."""
+    rows = generation_rows(title, result.real, result.metrics if generated else None, result.extra)
     scored = min(s["multimodality_classes"] for row in result.repetitions for s in row.values())
     note = (
         f" Multimodality over as few as {scored} of {evaluator.num_classes} classes (those "
@@ -104,8 +105,14 @@ def generation_report(
             f"Mean ± 1.96 std / sqrt(n) over n = {n} repetitions (seeds 0..{n - 1}), "
             f"{settings.num_samples} motions per set. Real motions: {real}. Evaluator: "
             f"{evaluator.description}, hidden_init={evaluator.hidden_init}. Real row: two "
-            "independent draws of real motions. → : closer to the real row is better. "
-            f"{SKATING_DEFINITION}{note}",
+            f"independent draws of real motions. → : closer to the real row is better.{note}",
+            "",
+            "## Motion quality",
+            "",
+            quality_summary_table(rows),
+            "",
+            f"{QUALITY_DEFINITION} In brackets: the ratio to the real row.",
+            *novelty_section(rows),
         ]
     )
     results = {
@@ -117,7 +124,44 @@ def generation_report(
         "evaluator": evaluator.description,
         "per_repetition": result.repetitions,
     }
+    if result.extra:
+        results["extra"] = result.extra
     return results, markdown
+
+
+# How the protocol's extra generated rows are named in tables.
+EXTRA_TITLES = {"foot_locked": "with foot locking"}
+
+
+def generation_rows(
+    title: str,
+    real: Mapping[str, Mapping[str, float]],
+    generated: Mapping[str, Mapping[str, float]] | None,
+    extra: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+) -> dict[str, Mapping[str, Mapping[str, float]]]:
+    """The rows of the protocol's tables: the real one, the generated one (when given) and
+    its extra rows (``<title>, <what they are>``)."""
+    rows: dict[str, Mapping[str, Mapping[str, float]]] = {"Real": real}
+    if generated is not None:
+        rows[title] = generated
+    for key, summaries in (extra or {}).items():
+        rows[f"{title}, {EXTRA_TITLES.get(key, key)}"] = summaries
+    return rows
+
+
+NOVELTY_NOTE = (
+    "Median distance of each motion to its nearest training clip: in the evaluator's "
+    "features, and in canonicalised joints over the first frames (root-mean-square, "
+    "metres). Real: held-out clips, new motion of the same kind; a generated row well "
+    "below it (a ratio under 1) replays training clips."
+)
+
+
+def novelty_section(rows: Mapping[str, Mapping[str, Mapping[str, float]]]) -> list[str]:
+    """The novelty table's lines, when a row has novelty figures (none otherwise)."""
+    if not any(key in row for row in rows.values() for key in NOVELTY_KEYS):
+        return []
+    return ["", "## Novelty", "", quality_summary_table(rows, NOVELTY_KEYS), "", NOVELTY_NOTE]
 
 
 def forecast_report(

@@ -11,9 +11,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from posegpt.metrics.motion_quality import QUALITY_DEFINITION
 from posegpt.metrics.reconstruction import reconstruction_scalars
-from posegpt.reports.eval_results import GENERATION_COLUMNS, flat_scalars, json_safe
-from posegpt.reports.tables import SKATING_DEFINITION, markdown_table, skating_table
+from posegpt.reports.eval_results import (
+    GENERATION_COLUMNS,
+    flat_scalars,
+    generation_rows,
+    json_safe,
+    novelty_section,
+)
+from posegpt.reports.reconstruction import quality_rows
+from posegpt.reports.tables import markdown_table, quality_summary_table, quality_table
 from posegpt.utils.filenames import slug
 
 # Curves per stage: one panel per group of keys.
@@ -92,14 +100,13 @@ def write_report(
     stages: Mapping[str, StageRun],
     results: Mapping[str, Any],
     reconstruction: Mapping[str, Any],
-    skating: Mapping[str, Mapping[str, float]],
     plots: Mapping[str, Path],
     timings: Mapping[str, float],
     class_names: Sequence[str] = (),
 ) -> Path:
-    """``<out>/report.md``: the protocol's table (``results``: generated vs real), the foot
-    skating of the VQ's reconstructions (``reconstruction``: eval.py's results on the VQ,
-    ``skating``: its rows, clips and reconstructions), each stage's figures at the
+    """``<out>/report.md``: the protocol's tables (``results``: generated vs real, and the
+    motion quality of both), the motion quality of the VQ's reconstructions against their
+    clips (``reconstruction``: eval.py's results on the VQ), each stage's figures at the
     checkpoint passed on, the wall times, the curves and the sample GIFs of
     ``<out>/samples`` (named after ``class_names``). ``setting`` opens the page (the
     data, model and seed)."""
@@ -114,18 +121,27 @@ def write_report(
         "## Generated vs real",
         "",
         markdown_table(
-            {"Real": results["real"], "PoseGPT": results["metrics"]}, GENERATION_COLUMNS
+            generation_rows("PoseGPT", results["real"], results["metrics"], results.get("extra")),
+            GENERATION_COLUMNS,
         ),
         "",
         f"{results['num_samples']} motions per set, mean ± 1.96 std / sqrt(n) over "
         f"n = {results['repetitions']} repetitions; real motions: {results['real_motions']}; "
         f"evaluator: {results['evaluator']}. Real row: two independent draws of real clips. "
-        f"{SKATING_DEFINITION} "
         "Details: [eval/metrics.md](eval/metrics.md), [eval/metrics.json](eval/metrics.json).",
+        "",
+        "### Motion quality",
+        "",
+        quality_summary_table(
+            generation_rows("PoseGPT", results["real"], results["metrics"], results.get("extra"))
+        ),
+        "",
+        f"{QUALITY_DEFINITION} In brackets: the ratio to the real row.",
+        *novelty_section({"Real": results["real"], "PoseGPT": results["metrics"]}),
         "",
         "## Reconstructed vs real",
         "",
-        skating_table(skating),
+        quality_table(quality_rows(reconstruction)),
         "",
         f"The VQ's reconstructions of the {reconstruction['num_clips']} clips of the "
         f"{reconstruction['split']} split: MPJPE {reconstruction['mpjpe_mm']:.1f} mm, "
@@ -223,7 +239,9 @@ def write_summary(
     """``<out>/summary.json``: the checkpoints, wall times and figures of the report;
     returns the figures (``eval/<metric>``, ``eval/real/<metric>``,
     ``reconstruction/<metric>``, ``<stage>/<metric>``)."""
-    scalars = flat_scalars({"metrics": results["metrics"], "real": results["real"]})
+    scalars = flat_scalars(
+        {"metrics": results["metrics"], "real": results["real"], **results.get("extra", {})}
+    )
     scalars.update(
         {f"reconstruction/{k}": v for k, v in reconstruction_scalars(reconstruction).items()}
     )

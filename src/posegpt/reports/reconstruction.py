@@ -1,22 +1,23 @@
 """The markdown of a VQ's reconstruction results
 (:class:`posegpt.metrics.reconstruction.ReconstructionScore`): errors per class, codebook
-use, and the foot skating of the clips and of their reconstructions."""
+use, and the motion quality of the clips and of their reconstructions."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from posegpt.metrics.motion_quality import QUALITY_DEFINITION, QUALITY_KEYS
 from posegpt.metrics.reconstruction import ERRORS
-from posegpt.reports.tables import SKATING_COLUMNS, SKATING_DEFINITION, skating_table
+from posegpt.reports.tables import quality_table
 
 
-def skating_rows(results: Mapping[str, Any]) -> dict[str, dict[str, float]]:
-    """The foot skating of a VQ's reconstruction results (``real_<key>`` for the clips,
-    ``<key>`` for their reconstructions) as rows of :func:`skating_table`."""
+def quality_rows(results: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """The motion quality of a VQ's reconstruction results (``real_<key>`` for the clips,
+    ``<key>`` for their reconstructions) as rows of :func:`quality_table`."""
     return {
-        "Real clips": {k: results[f"real_{k}"] for k in SKATING_COLUMNS},
-        "Reconstructed": {k: results[k] for k in SKATING_COLUMNS},
+        "Real clips": {k: results[f"real_{k}"] for k in QUALITY_KEYS},
+        "Reconstructed": {k: results[k] for k in QUALITY_KEYS},
     }
 
 
@@ -38,7 +39,7 @@ def per_class_table(results: dict[str, Any], class_names: Sequence[str]) -> str:
 
 def reconstruction_report(results: dict[str, Any], class_names: Sequence[str], split: str) -> str:
     """Markdown of a VQ's results on ``split``: the per-class errors, the codebook use, and
-    the foot skating of the clips and of their reconstructions."""
+    the motion quality of the clips and of their reconstructions."""
     markdown = per_class_table(results, class_names) + (
         f"\n\nCodebook usage {results['codebook_usage']:.3f}, perplexity "
         f"{results['perplexity']:.1f} ({results['num_frames']} frames of {results['num_clips']} "
@@ -47,6 +48,6 @@ def reconstruction_report(results: dict[str, Any], class_names: Sequence[str], s
     if results["bypass"]:
         markdown += " Quantizer bypassed (model.vq.quantizer.bypass=true): no quantization."
     return markdown + (
-        f"\n\n{skating_table(skating_rows(results))}\n\n{SKATING_DEFINITION} → : closer to "
-        "the real clips is better."
+        f"\n\n{quality_table(quality_rows(results))}\n\n{QUALITY_DEFINITION} Closer to the "
+        "real clips is better; in brackets the ratio to them."
     )

@@ -1,25 +1,13 @@
-"""Markdown pieces every report uses: ``mean ± ci95`` tables, and the foot skating columns
-with the note that defines them."""
+"""Markdown pieces every report uses: ``mean ± ci95`` tables, and the motion-quality tables
+(each figure beside the real motions' and as a ratio to it)."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
-from posegpt.metrics.foot_skating import CONTACT_HEIGHT
-
-# Table headers of the foot skating results (-> : closer to real motions is better).
-SKATING_COLUMNS = {
-    "foot_skating_cm_s": "Foot skating (cm/s) →",
-    "contact_fraction": "Foot contact (fraction) →",
-}
-# What the columns mean, for the notes under tables.
-SKATING_DEFINITION = (
-    "Foot skating: the mean horizontal speed of the ankles and toes between consecutive "
-    "frames in which they touch the ground (less than "
-    f"{100 * CONTACT_HEIGHT:g} cm above their lowest in the motion); foot contact: the "
-    "fraction of (joint, frame pair) samples in contact."
-)
+from posegpt.metrics.motion_quality import QUALITY_KEYS
 
 
 def format_summary(summary: Mapping[str, float]) -> str:
@@ -46,17 +34,57 @@ def markdown_table(
     return "\n".join(lines)
 
 
-def skating_table(rows: Mapping[str, Mapping[str, float]]) -> str:
-    """Markdown: one row per entry of ``rows`` (name -> the values of
-    :func:`posegpt.metrics.foot_skating.foot_skating`)."""
+def _ratio_table(
+    rows: Mapping[str, Any],
+    keys: Mapping[str, str],
+    cell: Callable[[Any, str], tuple[str, float | None]],
+) -> str:
+    """Markdown: one row per entry of ``rows`` (the first is the real motions'), a column
+    per key some row has; ``cell(row, key)`` gives a cell's text and value, and past the
+    first row a defined value is followed by its ratio to the first row's, ``(1.60x)``."""
+    shown = [key for key in keys if any(key in row for row in rows.values())]
     lines = [
-        "| | " + " | ".join(SKATING_COLUMNS.values()) + " |",
-        "| --- |" + " --- |" * len(SKATING_COLUMNS),
+        "| | " + " | ".join(f"{keys[key]} →" for key in shown) + " |",
+        "| --- |" + " --- |" * len(shown),
     ]
-    for name, values in rows.items():
-        cells = [
-            f"{values[k]:.3f}" if values[k] is not None and math.isfinite(values[k]) else "-"
-            for k in SKATING_COLUMNS
-        ]
+    real = next(iter(rows.values()), {})
+    for i, (name, row) in enumerate(rows.items()):
+        cells = []
+        for key in shown:
+            text, value = cell(row, key) if key in row else ("", None)
+            _, base = cell(real, key) if key in real else ("", None)
+            defined = value is not None and base is not None and math.isfinite(value)
+            if i and defined and math.isfinite(base) and base > 0:
+                text += f" ({value / base:.2f}x)"
+            cells.append(text)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _plain_cell(row: Mapping[str, float], key: str) -> tuple[str, float | None]:
+    value = row.get(key)
+    if value is None or not math.isfinite(value):
+        return "-", None
+    return f"{value:.3f}", value
+
+
+def _summary_cell(row: Mapping[str, Mapping[str, float]], key: str) -> tuple[str, float | None]:
+    text = format_summary(row[key])
+    return text, (None if text == "-" else row[key]["mean"])
+
+
+def quality_table(rows: Mapping[str, Mapping[str, float]]) -> str:
+    """Markdown: one row per entry of ``rows`` (name -> figure of
+    :data:`~posegpt.metrics.motion_quality.QUALITY_KEYS`, the first row the real
+    motions'), each later figure with its ratio to the first row's, e.g. ``0.301 (4.12x)``."""
+    return _ratio_table(rows, QUALITY_KEYS, _plain_cell)
+
+
+def quality_summary_table(
+    rows: Mapping[str, Mapping[str, Mapping[str, float]]],
+    keys: Mapping[str, str] = QUALITY_KEYS,
+) -> str:
+    """Figures of protocol rows (name -> metric -> ``mean``, ``ci95``; the first row is
+    the real one), by default the motion quality: each as ``mean ± ci95`` and, past the
+    first row, with its ratio to the first row's mean; the ``keys`` some row has."""
+    return _ratio_table(rows, keys, _summary_cell)

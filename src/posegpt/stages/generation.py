@@ -1,8 +1,8 @@
 """Motions from a prior stage as users ask for them: ``sample.py`` and the demo server.
 
 A request is a mapping of the keys of ``conf/sample.yaml`` (``action`` or ``actions``,
-``length``, ``num_samples``, ``seed``, ``max_length``, ``device`` and the sliding-window
-keys); with its :class:`~posegpt.sampling.settings.SamplingSettings` (the ``sampling:``
+``length``, ``num_samples``, ``seed``, ``max_length``, ``device``, the sliding-window keys
+and ``foot_lock``, a clean-up of the generated motion by :mod:`posegpt.sampling.foot_lock`); with its :class:`~posegpt.sampling.settings.SamplingSettings` (the ``sampling:``
 block), :func:`generate_motions` turns it into :class:`posegpt.viz.samples.Motions`
 through the prior's :class:`~posegpt.stages.inference.PriorSampler`.
 """
@@ -18,6 +18,7 @@ from posegpt.body.rotations import axis_angle_to_rot6d, rot6d_to_axis_angle
 from posegpt.body.transforms import resample
 from posegpt.errors import ConfigError
 from posegpt.sampling.actions import frame_actions, parse_action_sequence, resolve_actions
+from posegpt.sampling.foot_lock import foot_lock
 from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.inference import PriorSampler
 from posegpt.stages.prior import PriorStage
@@ -122,11 +123,14 @@ def generate_motions(
             generator=generator,
             progress=progress,
         )
+    rotmat, trans = motion.rotmat, motion.trans
+    if request.get("foot_lock"):  # the observed frames stay as given
+        rotmat, trans = foot_lock(rotmat, trans, prior.fps, fixed=start)
     if progress is not None:
         progress(frames, frames)
     return Motions(
-        motion.rotmat.cpu(),
-        motion.trans.cpu(),
+        rotmat.cpu(),
+        trans.cpu(),
         action,
         motion.length.cpu(),
         prior.fps,

@@ -26,6 +26,7 @@ from posegpt.evaluation.protocol import Forecaster, MotionGenerator
 from posegpt.evaluation.sequence import SequenceGenerator
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
+from posegpt.sampling.foot_lock import foot_lock
 from posegpt.sampling.long import DEFAULT_BLEND, check_windows, generate_long
 from posegpt.sampling.motion import Generated, generate
 from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
@@ -181,10 +182,13 @@ class PriorSampler:
             generator=generator,
         )
 
-    def motion_generator(self, sampling: SamplingSettings = DEFAULT_SAMPLING) -> MotionGenerator:
+    def motion_generator(
+        self, sampling: SamplingSettings = DEFAULT_SAMPLING, foot_locked: bool = False
+    ) -> MotionGenerator:
         """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed) ->
         joints (N, max(length), 24, 3) in metres (forward kinematics of
-        :meth:`sample_motions`), on the networks' device."""
+        :meth:`sample_motions`), on the networks' device. ``foot_locked``: the same motions
+        (the same seeds) with :func:`posegpt.sampling.foot_lock.foot_lock` applied."""
 
         def generate_joints(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
             device = self.device
@@ -192,8 +196,11 @@ class PriorSampler:
             motion = self.sample_motions(
                 action.to(device), length.to(device), sampling=sampling, generator=generator
             )
+            rotmat, trans = motion.rotmat, motion.trans
+            if foot_locked:
+                rotmat, trans = foot_lock(rotmat, trans, self.fps)
             with torch.no_grad():
-                return forward_kinematics_matrix(motion.rotmat, motion.trans)
+                return forward_kinematics_matrix(rotmat, trans)
 
         return generate_joints
 

@@ -6,17 +6,20 @@ ground-relative translation over valid frames, on forward-kinematics joints for 
 when ``smpl_model`` names a model file) the squared error or, with
 ``position_loss='euclidean'``, the distance; optionally (``velocity_weight`` > 0) the
 squared error of every joint's frame-to-frame displacement over all valid frame pairs,
-which keeps planted feet still (decoded frames otherwise jitter: feet skate); and the
-quantizer's commitment (and, when
-codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
+which keeps planted feet still (decoded frames otherwise jitter: feet skate); optionally
+(``contact_weight`` > 0) a foot-contact term, the squared decoded displacement of the
+ankles and toes over the frame pairs in which the real foot joint is planted (moving
+slower than ``contact_speed``, 0.2 m/s: MDM's 0.01 m per frame at 20 fps), which pins what
+the real foot pins (MDM's and EDGE's contact losses); and the quantizer's commitment
+(and, when codebooks are learned by loss, codebook) term. The prior stage uses :meth:`VQStage.encode`
 and :meth:`VQStage.decode`.
 
 Validation and test score the reconstructions with one
 :class:`~posegpt.metrics.reconstruction.ReconstructionScore` (:attr:`VQStage.score`) and
 log its scalars: ``{split}/mpjpe_mm`` (the checkpoint monitor), ``{split}/mpjpe_aligned_mm``,
-``{split}/root_mm``, ``{split}/codebook_usage``, ``{split}/perplexity`` and the foot
-skating of the reconstructions and of the clips (``{split}/foot_skating_cm_s``,
-``{split}/real_foot_skating_cm_s``, ...). The test step (``train.py test=true``, and
+``{split}/root_mm``, ``{split}/codebook_usage``, ``{split}/perplexity`` and the motion
+quality of the reconstructions and of the clips (``{split}/skating_ratio``,
+``{split}/real_skating_ratio``, ``{split}/acceleration_m_s2``, ...). The test step (``train.py test=true``, and
 ``eval.py ckpt=<vq ckpt>``) also keeps the whole score, per class included, in
 :attr:`~posegpt.stages.base.Stage.test_results`.
 """
@@ -36,6 +39,7 @@ from posegpt.body.smpl import SMPLVertices
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.errors import ConfigError
+from posegpt.metrics.foot_skating import FOOT_JOINTS, joint_indices
 from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
@@ -54,6 +58,8 @@ LOSS_KEYS = {
     "rot_space",
     "position_loss",
     "velocity_weight",
+    "contact_weight",
+    "contact_speed",
 }
 POSITION_LOSSES = ("squared", "euclidean")
 
@@ -80,14 +86,26 @@ def target_joints(batch: MotionBatch) -> torch.Tensor:
 
 
 def joint_velocity_error(
-    out: VQOutput, rot6d: torch.Tensor, target_trans: torch.Tensor, valid: torch.Tensor
+    pred: torch.Tensor, true: torch.Tensor, valid: torch.Tensor
 ) -> torch.Tensor:
-    """Squared error of the joints' frame-to-frame displacement (metres per frame), summed
-    over joints and coordinates, averaged over the pairs of consecutive valid frames."""
-    pred = forward_kinematics_matrix(out.rotmat, out.trans)
-    true = forward_kinematics_matrix(rot6d_to_matrix(rot6d), target_trans)
+    """Squared error of the joints' frame-to-frame displacement (metres per frame) of
+    decoded joints ``pred`` against the real ``true`` (B, T, 24, 3), summed over joints and
+    coordinates, averaged over the pairs of consecutive valid frames."""
     step = (pred.diff(dim=1) - true.diff(dim=1)).pow(2).sum(-1)
     return masked_mean(step, valid[:, 1:] & valid[:, :-1])
+
+
+def foot_contact_error(
+    pred: torch.Tensor, true: torch.Tensor, valid: torch.Tensor, fps: float, speed: float
+) -> torch.Tensor:
+    """The squared decoded displacement (metres per frame) of each foot joint (ankles and
+    toes) over the frame pairs in which the real one moves slower than ``speed`` m/s (it is
+    planted), summed over the feet, averaged over the pairs of consecutive valid frames."""
+    feet = joint_indices(FOOT_JOINTS)
+    real_step = true[:, :, feet].diff(dim=1)
+    planted = real_step.norm(dim=-1) * fps < speed  # (B, T - 1, F)
+    moved = pred[:, :, feet].diff(dim=1).pow(2).sum(-1)
+    return masked_mean(torch.where(planted, moved, 0.0), valid[:, 1:] & valid[:, :-1])
 
 
 def masked_mean(err: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -135,6 +153,8 @@ class VQStage(Stage):
             "rot_space": "rotmat",
             "position_loss": "squared",
             "velocity_weight": 0.0,
+            "contact_weight": 0.0,
+            "contact_speed": 0.2,
             **(loss or {}),
         }
         unknown = set(loss) - LOSS_KEYS
@@ -151,9 +171,19 @@ class VQStage(Stage):
                 f"stage.module.loss.position_loss must be one of {', '.join(POSITION_LOSSES)}, "
                 f"got {loss['position_loss']!r}"
             )
-        if not loss["velocity_weight"] >= 0:
+        for key in ("velocity_weight", "contact_weight"):
+            if (
+                isinstance(loss[key], bool)
+                or not isinstance(loss[key], int | float)
+                or not loss[key] >= 0
+            ):
+                raise ConfigError(
+                    f"stage.module.loss.{key} must be a number >= 0, got {loss[key]!r}"
+                )
+        speed = loss["contact_speed"]
+        if isinstance(speed, bool) or not isinstance(speed, int | float) or not speed > 0:
             raise ConfigError(
-                f"stage.module.loss.velocity_weight must be >= 0, got {loss['velocity_weight']}"
+                f"stage.module.loss.contact_speed must be a positive number (m/s), got {speed!r}"
             )
         if not 0 < loss["joint_frame_fraction"] <= 1:
             raise ConfigError("stage.module.loss.joint_frame_fraction must be in (0, 1]")
@@ -218,9 +248,17 @@ class VQStage(Stage):
             true = vertices(true_rotmat, target_trans[picked])
             terms["loss_vertices"] = position_error(pred, true, kind).mean()
             total = total + cfg["vertex_weight"] * terms["loss_vertices"]
+        if cfg["velocity_weight"] > 0 or cfg["contact_weight"] > 0:
+            pred_all = forward_kinematics_matrix(out.rotmat, out.trans)
+            true_all = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), target_trans)
         if cfg["velocity_weight"] > 0:
-            terms["loss_velocity"] = joint_velocity_error(out, batch.rot6d, target_trans, valid)
+            terms["loss_velocity"] = joint_velocity_error(pred_all, true_all, valid)
             total = total + cfg["velocity_weight"] * terms["loss_velocity"]
+        if cfg["contact_weight"] > 0:
+            terms["loss_contact"] = foot_contact_error(
+                pred_all, true_all, valid, batch.fps, cfg["contact_speed"]
+            )
+            total = total + cfg["contact_weight"] * terms["loss_contact"]
         total = total + out.quant.loss
         return {"loss": total, **terms, "loss_quant": out.quant.loss}
 

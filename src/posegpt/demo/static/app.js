@@ -80,6 +80,7 @@ function requestBody() {
     top_k: optionalNumber("top-k"),
     top_p: optionalNumber("top-p"),
     guidance: Number($("guidance").value),
+    foot_lock: $("foot-lock").checked,
     observed: upload ? upload.id : null,
     observed_frames: upload ? optionalNumber("observed-frames") : null,
   };
