@@ -8,9 +8,11 @@ reconstruction, samples on real motion capture retargeted to SMPL; the data must
 reads a finished run's folder instead, and writes the figures the issue asks for to JSON
 (``benchmarks/results/real_motion.json``): the wall time (whole and per stage), the
 classifier's test accuracy on real clips, the generated motions' accuracy, FID and
-diversity, foot skating of real, reconstructed and generated motions, the reconstruction
-errors (full, pelvis-aligned, root) and codebook usage, beside the machine and its matmul
-rate. Extra arguments are passed to train.py as overrides.
+diversity, the motion quality (skating ratio, foot sliding, floating, penetration,
+acceleration, jerk) of real, reconstructed and generated motions with the generated /
+real ratios, the novelty of generated and real test motions, the reconstruction errors
+(full, pelvis-aligned, root) and codebook usage, beside the machine and its matmul rate.
+Extra arguments are passed to train.py as overrides.
 """
 
 from __future__ import annotations
@@ -39,15 +41,29 @@ FIGURES = {
     "real_diversity": "eval/real/diversity",
     "generated_multimodality": "eval/multimodality",
     "real_multimodality": "eval/real/multimodality",
-    "generated_foot_skating_cm_s": "eval/foot_skating_cm_s",
-    "real_foot_skating_cm_s": "eval/real/foot_skating_cm_s",
-    "reconstructed_foot_skating_cm_s": "reconstruction/foot_skating_cm_s",
-    "real_test_clips_foot_skating_cm_s": "reconstruction/real_foot_skating_cm_s",
     "reconstruction_mpjpe_mm": "reconstruction/mpjpe_mm",
     "reconstruction_mpjpe_aligned_mm": "reconstruction/mpjpe_aligned_mm",
     "reconstruction_root_mm": "reconstruction/root_mm",
     "codebook_usage": "reconstruction/codebook_usage",
 }
+# The motion quality (posegpt.metrics.motion_quality) and novelty figures, each for the
+# generated motions, the real draws, the reconstructions and the real test clips.
+QUALITY = (
+    "skating_ratio",
+    "foot_sliding_cm_s",
+    "floating_fraction",
+    "penetration_fraction",
+    "acceleration_m_s2",
+    "jerk_m_s3",
+    "contact_fraction",
+)
+NOVELTY = ("novelty_features", "novelty_joints_m")
+for _key in (*QUALITY, *NOVELTY):
+    FIGURES[f"generated_{_key}"] = f"eval/{_key}"
+    FIGURES[f"real_{_key}"] = f"eval/real/{_key}"
+for _key in QUALITY:
+    FIGURES[f"reconstructed_{_key}"] = f"reconstruction/{_key}"
+    FIGURES[f"real_test_clips_{_key}"] = f"reconstruction/real_{_key}"
 
 
 def cpu_model() -> str | None:
@@ -64,8 +80,9 @@ def figures(run: Path) -> dict:
     summary = json.loads((run / "summary.json").read_text())
     metrics = summary["metrics"]
     out = {name: metrics.get(key) for name, key in FIGURES.items()}
-    real, generated = out["real_foot_skating_cm_s"], out["generated_foot_skating_cm_s"]
-    out["foot_skating_ratio"] = generated / real if real and generated is not None else None
+    for key in (*QUALITY, *NOVELTY):  # generated against the real draws: closer to 1 is better
+        real, generated = out[f"real_{key}"], out[f"generated_{key}"]
+        out[f"{key}_vs_real"] = generated / real if real and generated is not None else None
     out["stage_seconds"] = {k: round(v, 1) for k, v in summary["seconds"].items()}
     out["report"] = str(run / "report.md")
     return out
