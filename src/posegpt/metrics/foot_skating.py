@@ -50,6 +50,7 @@ import torch.nn.functional as F
 from torchmetrics import Metric
 
 from posegpt.body import NUM_JOINTS, smpl_skeleton
+from posegpt.body.transforms import resample_joints
 
 TOE_JOINTS = ("left_foot", "right_foot")  # SMPL's "foot" joints are the toes (10, 11)
 FOOT_JOINTS = ("left_ankle", "right_ankle", "left_foot", "right_foot")
@@ -94,31 +95,24 @@ def at_reference_rate(
     joints: torch.Tensor, mask: torch.Tensor, fps: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Joints (B, T, 24, 3) with their mask at :data:`REFERENCE_FPS`: each motion's valid
-    frames (its first ``mask.sum(1)``) linearly resampled, float64; unchanged at 20 fps.
+    frames (its first ``mask.sum(1)``) linearly resampled
+    (:func:`posegpt.body.transforms.resample_joints`), float64; unchanged at 20 fps.
     Frames past a motion's new length are zeros."""
     joints = joints.to(torch.float64)
+    valid = mask.bool()
     if abs(fps - REFERENCE_FPS) < 1e-9:
-        return torch.where(mask.bool()[..., None, None], joints, 0.0), mask.bool()
-    length = mask.sum(1)  # (B,)
-    span = (length - 1).clamp(min=0).to(torch.float64) / fps  # seconds from first to last
-    new_length = torch.where(
-        length > 0, (span * REFERENCE_FPS + 1e-9).floor().long() + 1, torch.zeros_like(length)
-    )
-    frames = int(new_length.max()) if len(new_length) else 0
-    k = torch.arange(frames, dtype=torch.float64, device=joints.device)
-    pos = (k[None] * fps / REFERENCE_FPS).minimum((length - 1).clamp(min=0)[:, None])
-    lo = pos.floor().long()
-    hi = (lo + 1).minimum((length - 1).clamp(min=0)[:, None])
-    frac = (pos - lo)[..., None, None]
-    valid = mask.bool()[..., None, None]
-    safe = torch.where(valid, joints, 0.0)
-
-    def take(index: torch.Tensor) -> torch.Tensor:
-        return safe.gather(1, index[..., None, None].expand(-1, -1, *joints.shape[2:]))
-
-    out_mask = k[None] < new_length[:, None]
-    out = take(lo) * (1 - frac) + take(hi) * frac
-    return torch.where(out_mask[..., None, None], out, 0.0), out_mask
+        return torch.where(valid[..., None, None], joints, 0.0), valid
+    motions = [
+        resample_joints(motion[:n], fps, REFERENCE_FPS)
+        for motion, n in zip(joints, valid.sum(1).tolist(), strict=True)
+    ]
+    frames = max((len(m) for m in motions), default=0)
+    out = joints.new_zeros(len(motions), frames, *joints.shape[2:])
+    out_mask = torch.zeros(len(motions), frames, dtype=torch.bool, device=joints.device)
+    for i, motion in enumerate(motions):
+        out[i, : len(motion)] = motion
+        out_mask[i, : len(motion)] = True
+    return out, out_mask
 
 
 def _pairs(joints: torch.Tensor, mask: torch.Tensor, fps: float, names: tuple[str, ...]):
