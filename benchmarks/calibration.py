@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from common import machine
+from common import machine, write_result
 
 from posegpt.body.rotations import axis_angle_to_matrix
 from posegpt.data.bvh import read_bvh
@@ -122,9 +121,7 @@ def main() -> None:
         "pairs": args.pairs,
         **machine(),
     }
-    print(json.dumps(result, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import platform
 import subprocess
@@ -21,6 +20,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from common import write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,9 +98,7 @@ def main() -> None:
         "final_val_accuracy": float(rows[-1]["val/accuracy"]),
         "train_process_s": round(total_s, 2),
     }
-    print(json.dumps(result, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
@@ -58,3 +60,11 @@ def bf16_skipped() -> str | None:
 def bf16_matmul_gflops() -> float | None:
     """GFLOP/s of a 2048 x 2048 bf16 matmul now; None where bf16 is emulated."""
     return None if bf16_skipped() else matmul_gflops(torch.bfloat16)
+
+
+def write_result(result: dict, out: Path) -> None:
+    """Print a benchmark's figures as JSON and write them to ``out`` (its folder made)."""
+    text = json.dumps(result, indent=2)
+    print(text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")

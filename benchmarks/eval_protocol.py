@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from common import matmul_gflops
+from common import matmul_gflops, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_GRU = ROOT.parent / "shared" / "data" / "action2motion" / "humanact12_gru.tar"
@@ -203,9 +203,7 @@ def main() -> None:
         "fid": metrics["metrics"]["fid"],
         "real_fid": metrics["real"]["fid"],
     }
-    print(json.dumps(result, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

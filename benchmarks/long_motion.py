@@ -39,13 +39,12 @@ Writes benchmarks/results/long_motion_real.json (``--out``).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from common import machine, matmul_gflops, timed
+from common import machine, matmul_gflops, timed, write_result
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -260,9 +259,7 @@ def main() -> None:
     if args.ckpt is not None:
         result = quality_report(args)
         out = args.out or ROOT / "benchmarks" / "results" / "long_motion_real.json"
-        print(json.dumps(result, indent=2))
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2) + "\n")
+        write_result(result, out)
         return
     args.out = args.out or ROOT / "benchmarks" / "results" / "long_motion.json"
     gpt, vq, window = models()
@@ -311,9 +308,7 @@ def main() -> None:
         "machine": machine(),
         "matmul_2048_gflops_per_s": matmul_gflops(),
     }
-    print(json.dumps(result, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

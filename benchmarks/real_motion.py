@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import machine, matmul_gflops
+from common import machine, matmul_gflops, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 BUDGET_S = 3600.0
@@ -124,9 +124,7 @@ def main() -> None:
         run = args.run
     result.update(figures(run))
     result["matmul_gflops_fp32_after"] = matmul_gflops()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result, indent=2))
+    write_result(result, args.out)
 
 
 if __name__ == "__main__":

@@ -22,14 +22,13 @@ writes benchmarks/results/sampling.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
 from pathlib import Path
 
 import torch
-from common import bf16_skipped
+from common import bf16_skipped, write_result
 from omegaconf import OmegaConf
 
 from posegpt.models.gpt import MotionGPT
@@ -164,9 +163,7 @@ def main() -> None:
         },
         "matmul_2048_gflops_per_s": round(2 * 2048**3 / matmul / 1e9, 1),
     }
-    print(json.dumps(result, indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, args.out)
 
 
 def _rounded(seconds: float | None) -> float | None:

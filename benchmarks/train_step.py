@@ -27,11 +27,10 @@ so; elsewhere it reads ``native``.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import torch
-from common import bf16_matmul_gflops, bf16_skipped, machine, matmul_gflops, timed
+from common import bf16_matmul_gflops, bf16_skipped, machine, matmul_gflops, timed, write_result
 from omegaconf import OmegaConf
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -208,9 +207,7 @@ def main() -> None:
 
 def write(result: dict, out: Path) -> None:
     """Print ``result`` and write it to ``out`` as JSON."""
-    print(json.dumps(result, indent=2))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(result, out)
 
 
 if __name__ == "__main__":
