@@ -4,8 +4,9 @@ real walk whose feet were made to slide: pinned, with the rest of the body untou
 import torch
 
 from posegpt.body import forward_kinematics_matrix, smpl_skeleton
+from posegpt.body.kinematics import world_rotations
 from posegpt.metrics.motion_quality import motion_quality
-from posegpt.sampling.foot_lock import foot_lock, swing, two_bone_ik, world_rotations
+from posegpt.sampling.foot_lock import foot_lock, swing, two_bone_ik
 from tests.motion_quality_helpers import real_walk_rotations
 
 SKELETON = smpl_skeleton()

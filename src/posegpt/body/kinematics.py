@@ -28,13 +28,21 @@ def forward_kinematics_matrix(
             f"forward_kinematics: trans {tuple(trans.shape)} does not match rotations {tuple(rotmat.shape)}"
         )
     offsets = skeleton.offsets.to(device=rotmat.device, dtype=rotmat.dtype)
-    glob_rot = [rotmat[..., 0, :, :]]
+    glob_rot = world_rotations(rotmat, skeleton)
     joints = [offsets[0] + trans]
     for j in range(1, skeleton.num_joints):
         p = skeleton.parents[j]
-        joints.append(joints[p] + (glob_rot[p] @ offsets[j].unsqueeze(-1)).squeeze(-1))
-        glob_rot.append(glob_rot[p] @ rotmat[..., j, :, :])
+        joints.append(joints[p] + (glob_rot[..., p, :, :] @ offsets[j].unsqueeze(-1)).squeeze(-1))
     return torch.stack(joints, dim=-2)
+
+
+def world_rotations(rotmat: torch.Tensor, skeleton: Skeleton | None = None) -> torch.Tensor:
+    """Local (parent-relative) rotations (..., J, 3, 3) -> world rotations (..., J, 3, 3)."""
+    skeleton = skeleton or smpl_skeleton()
+    world = [rotmat[..., 0, :, :]]
+    for j in range(1, skeleton.num_joints):
+        world.append(world[skeleton.parents[j]] @ rotmat[..., j, :, :])
+    return torch.stack(world, dim=-3)
 
 
 def forward_kinematics(

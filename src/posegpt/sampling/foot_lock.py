@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import torch
 
-from posegpt.body.kinematics import forward_kinematics_matrix
-from posegpt.body.skeleton import NUM_JOINTS, smpl_skeleton
+from posegpt.body.kinematics import forward_kinematics_matrix, world_rotations
+from posegpt.body.rotations import axis_angle_to_matrix
+from posegpt.body.skeleton import smpl_skeleton
+from posegpt.data.segments import frame_segments
 
 LEGS = (
     ("left_hip", "left_knee", "left_ankle", "left_foot"),
@@ -42,45 +44,24 @@ BLEND = 3
 REACH = 0.999  # of the leg's full length: a straight knee has no defined bend
 
 
-def world_rotations(rotmat: torch.Tensor) -> torch.Tensor:
-    """Local rotations (..., 24, 3, 3) -> world rotations (..., 24, 3, 3)."""
-    parents = smpl_skeleton().parents
-    world = [rotmat[..., 0, :, :]]
-    for j in range(1, NUM_JOINTS):
-        world.append(world[parents[j]] @ rotmat[..., j, :, :])
-    return torch.stack(world, dim=-3)
-
-
 def swing(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """The minimal rotations (..., 3, 3) taking directions a onto b (..., 3) (Rodrigues;
-    opposite directions turn about an axis orthogonal to a)."""
+    """The minimal rotations (..., 3, 3) taking directions a onto b (..., 3): about a x b
+    by the angle between them (opposite directions: by pi about an axis orthogonal to a)."""
     a = a / a.norm(dim=-1, keepdim=True).clamp(min=1e-12)
     b = b / b.norm(dim=-1, keepdim=True).clamp(min=1e-12)
-    v = torch.cross(a, b, dim=-1)
-    c = (a * b).sum(-1)
-    opposite = c < -1 + 1e-6
-    if opposite.any():
-        helper = torch.where(
-            a[..., :1].abs() < 0.9,
-            torch.tensor([1.0, 0.0, 0.0], dtype=a.dtype, device=a.device).expand_as(a),
-            torch.tensor([0.0, 1.0, 0.0], dtype=a.dtype, device=a.device).expand_as(a),
-        )
-        axis = torch.cross(a, helper, dim=-1)
-        axis = axis / axis.norm(dim=-1, keepdim=True)
-        v = torch.where(opposite[..., None], axis, v)
-    zero = torch.zeros_like(c)
-    k = torch.stack(
-        [
-            torch.stack([zero, -v[..., 2], v[..., 1]], -1),
-            torch.stack([v[..., 2], zero, -v[..., 0]], -1),
-            torch.stack([-v[..., 1], v[..., 0], zero], -1),
-        ],
-        -2,
+    axis = torch.cross(a, b, dim=-1)
+    sin, cos = axis.norm(dim=-1, keepdim=True), (a * b).sum(-1, keepdim=True)
+    x, y = a.new_tensor([1.0, 0.0, 0.0]), a.new_tensor([0.0, 1.0, 0.0])
+    across = torch.cross(a, torch.where(a[..., :1].abs() < 0.9, x, y), dim=-1)
+    axis = torch.where(
+        sin > 1e-9, axis / sin.clamp(min=1e-12), across / across.norm(dim=-1, keepdim=True)
     )
-    eye = torch.eye(3, dtype=a.dtype, device=a.device).expand_as(k)
-    scale = torch.where(opposite, torch.full_like(c, 2.0), 1.0 / (1.0 + c).clamp(min=1e-12))
-    out = eye + torch.where(opposite[..., None, None], 0.0, k) + k @ k * scale[..., None, None]
-    return out
+    return axis_angle_to_matrix(axis * torch.atan2(sin, cos))
+
+
+def planted_runs(planted: torch.Tensor) -> list[tuple[int, int]]:
+    """The frames [start, end) of each run of planted frames (T,)."""
+    return [(s.start, s.end) for s in frame_segments(planted.cpu().numpy()) if s.label]
 
 
 def contact_stretches(
@@ -95,17 +76,9 @@ def contact_stretches(
     gaps = ~planted[1:-1] & planted[:-2] & planted[2:]  # one-frame gaps closed
     planted[1:-1] |= gaps
     out = torch.zeros_like(planted)
-    t, n = 0, len(planted)
-    while t < n:
-        if planted[t]:
-            end = t
-            while end < n and planted[end]:
-                end += 1
-            if end - t >= min_frames:
-                out[t:end] = True
-            t = end
-        else:
-            t += 1
+    for start, end in planted_runs(planted):
+        if end - start >= min_frames:
+            out[start:end] = True
     return out
 
 
@@ -118,14 +91,7 @@ def pin_offsets(
     n = len(toe)
     offset = torch.zeros_like(toe)
     weight = torch.zeros(n, dtype=toe.dtype, device=toe.device)
-    t = 0
-    while t < n:
-        if not planted[t]:
-            t += 1
-            continue
-        end = t
-        while end < n and planted[end]:
-            end += 1
+    for t, end in planted_runs(planted):
         pin = toe[fixed - 1] if t < fixed else toe[t:end].mean(0)
         offset[t:end, [0, 2]] = pin[[0, 2]] - toe[t:end, [0, 2]]
         weight[t:end] = 1.0
@@ -136,7 +102,6 @@ def pin_offsets(
                 if fixed <= f < n and not planted[f] and w > weight[f]:
                     offset[f, [0, 2]] = offset[edge, [0, 2]] * w
                     weight[f] = w
-        t = end
     offset[:fixed] = 0.0
     return offset
 
