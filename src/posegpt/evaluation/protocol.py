@@ -39,7 +39,7 @@ import torch
 
 from posegpt.body.skeleton import NUM_JOINTS
 from posegpt.data.batch import MotionBatch, collate_motion
-from posegpt.data.datamodule import MotionDataset, prepared_datamodule
+from posegpt.data.datamodule import MotionDataModule, MotionDataset
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.evaluation.motion_set import (
     MotionSet,
@@ -572,18 +572,19 @@ def check_labels(
 
 def real_motions(
     evaluator: MotionEvaluator,
-    data_cfg: dict[str, Any] | None,
+    datamodule: MotionDataModule | None,
     split: str,
     reference: str | None = None,
     frame: str = "posegpt",
 ) -> tuple[MotionPool, str]:
     """The protocol's real motions and their description: a ``reference`` motion file (in
-    ``frame``), or the clips of ``split`` of the data ``data_cfg`` (default: the data the
-    evaluator was trained on)."""
+    ``frame``), or the clips of ``split`` of ``datamodule`` (prepared: see
+    :func:`posegpt.data.datamodule.prepared_datamodule`)."""
     if reference:
         pool = read_motion_set(reference, "reference", frame, evaluator.num_classes)
         return pool, f"reference={reference}"
-    datamodule = prepared_datamodule(data_cfg or evaluator.data_config, "eval.py")
+    if datamodule is None:
+        raise ValueError("real_motions: give a datamodule or a reference motion file")
     name = type(datamodule).__name__
     check_labels(evaluator, datamodule.num_classes, datamodule.multi_label, f"data ({name})")
     if evaluator.class_names is not None and list(evaluator.class_names) != datamodule.class_names:

@@ -225,8 +225,9 @@ class VQStage(Stage):
         """The loss terms and their weighted sum (``loss``)."""
         cfg, valid = self.loss_cfg, batch.mask
         target_trans = ground_relative(batch.trans)
+        true_rotmat = rot6d_to_matrix(batch.rot6d)
         if cfg["rot_space"] == "rotmat":
-            rot = masked_mean((out.rotmat - rot6d_to_matrix(batch.rot6d)).pow(2), valid)
+            rot = masked_mean((out.rotmat - true_rotmat).pow(2), valid)
         else:
             rot = masked_mean((out.rot6d - batch.rot6d).pow(2), valid)
         kind = cfg["position_loss"]
@@ -236,21 +237,25 @@ class VQStage(Stage):
         )
         if not picked.any():
             picked = valid
-        true_rotmat = rot6d_to_matrix(batch.rot6d[picked])
-        joints = forward_kinematics_matrix(out.rotmat[picked], out.trans[picked])
-        true_joints = forward_kinematics_matrix(true_rotmat, target_trans[picked])
+        whole_clip = cfg["velocity_weight"] > 0 or cfg["contact_weight"] > 0
+        if whole_clip:
+            # the velocity and contact terms need every frame's joints: the joint term
+            # takes its picked frames from them rather than from a second FK pass
+            pred_all = forward_kinematics_matrix(out.rotmat, out.trans)
+            true_all = forward_kinematics_matrix(true_rotmat, target_trans)
+            joints, true_joints = pred_all[picked], true_all[picked]
+        else:
+            joints = forward_kinematics_matrix(out.rotmat[picked], out.trans[picked])
+            true_joints = forward_kinematics_matrix(true_rotmat[picked], target_trans[picked])
         joint = position_error(joints, true_joints, kind).sum(-1).mean()
         terms = {"loss_rot": rot, "loss_trans": trans, "loss_joints": joint}
         total = cfg["rot_weight"] * rot + cfg["trans_weight"] * trans + cfg["joint_weight"] * joint
         if self.vertices is not None:
             vertices = self.vertices.to(joints.device)
             pred = vertices(out.rotmat[picked], out.trans[picked])
-            true = vertices(true_rotmat, target_trans[picked])
+            true = vertices(true_rotmat[picked], target_trans[picked])
             terms["loss_vertices"] = position_error(pred, true, kind).mean()
             total = total + cfg["vertex_weight"] * terms["loss_vertices"]
-        if cfg["velocity_weight"] > 0 or cfg["contact_weight"] > 0:
-            pred_all = forward_kinematics_matrix(out.rotmat, out.trans)
-            true_all = forward_kinematics_matrix(rot6d_to_matrix(batch.rot6d), target_trans)
         if cfg["velocity_weight"] > 0:
             terms["loss_velocity"] = joint_velocity_error(pred_all, true_all, valid)
             total = total + cfg["velocity_weight"] * terms["loss_velocity"]
