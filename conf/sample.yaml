@@ -3,6 +3,8 @@
 #   python sample.py ckpt=<prior ckpt> action=jump num_samples=4 length=80
 #   python sample.py ckpt=<prior ckpt> action=turn observed=clip.npz observed_frames=10
 #   python sample.py ckpt=<prior ckpt> action=jump sampling.temperature=0.8 sampling.top_k=50
+#   python sample.py ckpt=<prior ckpt> format=bvh rig=bandai_namco      also on the Bandai rig
+#   python sample.py ckpt=<prior ckpt> format=bvh rig=my_rig rig_reference=clip.bvh
 # ckpt=null draws reference motions from the dataset; a prior checkpoint samples new ones.
 defaults:
   - _self_
@@ -52,7 +54,18 @@ foot_lock: false
 device: auto
 # Where samples.npz and the renderings go.
 out: ${paths.output_dir}
-# npz | bvh (also one BVH file per motion)
+# npz | bvh (also one BVH file per motion, of the SMPL skeleton)
 format: npz
+# With format=bvh, also each motion on a rig of your own, <stem>.<rig>.bvh: its hierarchy,
+# joint names, offsets, channels, Euler orders, units and axes (posegpt.export.rig_bvh).
+# rig=<name> picks conf/data/rig/<name>.yaml, the rig files data/rig=<name> picks (drop
+# yours there), or give a rig file's path: rig=path/to/my_rig.yaml. null: SMPL only.
+# The rig's calibration: for the rig the prior was trained on, the one its library was
+# prepared with (calibration-<rig>.json in the checkpoint's data.cache_dir); another rig
+# is calibrated from its reference clip.
+rig: null
+# A BVH file of the rig (its skeleton; any clip of it). null: the rig file's `reference`
+# key, else the first BVH file of the library the prior was trained on (with this rig).
+rig_reference: null
 # gif | mp4 | none
 render: gif

@@ -2,6 +2,9 @@
 
 With ``ckpt`` a prior checkpoint, it generates (from scratch, or continuing the first
 ``observed_frames`` frames of ``observed``); without, it draws reference clips of a split.
+With ``format=bvh rig=<rig>`` each motion is also written onto that rig
+(:mod:`posegpt.export.rig_choice`: the prior's data, or without ``ckpt`` ``data``, says
+which calibration).
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from posegpt.body.rotations import rot6d_to_matrix
 from posegpt.data.datamodule import build_datamodule
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.export.npz import read_motion
+from posegpt.export.rig_bvh import RigTarget
+from posegpt.export.rig_choice import rig_target
 from posegpt.sampling.actions import resolve_action
 from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.generation import generate_motions, observed_clip
@@ -55,6 +60,17 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"foot_lock must be true or false, got {cfg.foot_lock!r}")
     if cfg.get("foot_lock") and not cfg.get("ckpt"):
         raise ConfigError("foot_lock=true cleans up generated motion: give ckpt=<prior ckpt>")
+    if cfg.get("rig") is not None and cfg.format != "bvh":
+        raise ConfigError(f"rig={cfg.rig} writes BVH files of the rig: set format=bvh")
+    if cfg.get("rig_reference") is not None and cfg.get("rig") is None:
+        raise ConfigError("rig_reference=... is the skeleton of a rig: give rig=<rig> too")
+
+
+def sample_rig(cfg: DictConfig, data: dict | None) -> RigTarget | None:
+    """The rig ``rig=`` names, for motions of a prior trained on ``data`` (None: no rig)."""
+    if cfg.get("rig") is None:
+        return None
+    return rig_target(str(cfg.rig), cfg.get("rig_reference"), data)
 
 
 @report_user_errors
@@ -72,13 +88,16 @@ def sample(cfg: DictConfig) -> Path:
         with torch.no_grad():
             sampling = SamplingSettings.from_config(cfg.get("sampling"))
             observed = observed_frames(cfg, module.fps)
+            rig = sample_rig(cfg, stored.get("data"))
             motions = generate_motions(module, stored, cfg, sampling, observed)
-            return write_motions(motions, cfg.out, cfg.render, cfg.format)
+            return write_motions(motions, cfg.out, cfg.render, cfg.format, rig)
     if cfg.get("observed"):
         raise ConfigError(
             "observed=... continues a motion with a prior: give ckpt=<prior checkpoint>"
         )
-    datamodule = build_datamodule(to_primitive(cfg.data))
+    data = to_primitive(cfg.data)
+    rig = sample_rig(cfg, data)
+    datamodule = build_datamodule(data)
     datamodule.require_rotations("samples.npz (SMPL poses)")
     datamodule.prepare_data()
     action = resolve_action(cfg.action, datamodule.class_names)
@@ -92,4 +111,4 @@ def sample(cfg: DictConfig) -> Path:
         datamodule.class_names,
     )
     with torch.no_grad():
-        return write_motions(motions, cfg.out, cfg.render, cfg.format)
+        return write_motions(motions, cfg.out, cfg.render, cfg.format, rig)

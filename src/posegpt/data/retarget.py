@@ -76,7 +76,9 @@ AXES = {
 }
 
 SMPL_INDEX = {name: j for j, name in enumerate(smpl_skeleton().joint_names)}
-RIG_KEYS = ("joints", "unit_m", "up", "forward", "calibrate")
+# ``reference`` (a BVH file of the rig) is read by the export onto the rig
+# (:mod:`posegpt.export.rig_bvh`), not by retargeting from it.
+RIG_KEYS = ("joints", "unit_m", "up", "forward", "calibrate", "reference")
 CALIBRATIONS = ("motion", "rest")
 
 # Every rig must map these: the legs set the scale, the pelvis the root (with
@@ -259,6 +261,7 @@ class Rig:
         unit_m = cfg.get("unit_m", 1.0)
         if isinstance(unit_m, bool) or not isinstance(unit_m, int | float):
             raise ConfigError(f"rig {name!r}: unit_m must be a positive number, got {unit_m!r}")
+        cfg.pop("reference", None)
         return cls(
             name=name,
             joints={str(k): v for k, v in joints.items() if v is not None},
@@ -271,14 +274,7 @@ class Rig:
     @classmethod
     def from_file(cls, path: str | Path) -> Rig:
         """A rig from a YAML rig file (``conf/data/rig/<name>.yaml``)."""
-        path = Path(path)
-        try:
-            cfg = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as err:
-            raise ConfigError(f"{path}: unreadable rig file ({err})") from None
-        if not isinstance(cfg, Mapping):
-            raise ConfigError(f"{path}: a rig file is a mapping of keys")
-        return cls.from_config({"name": path.stem, **cfg})
+        return cls.from_config(rig_file_keys(path))
 
     @property
     def key(self) -> str:
@@ -306,6 +302,30 @@ class Rig:
                 f"{motion.path}: joints {missing} of rig {self.name!r} are not in the file "
                 f"(it has {', '.join(motion.joint_names)})"
             )
+
+
+def rig_file_keys(path: str | Path) -> dict[str, Any]:
+    """The keys of a YAML rig file, ``name`` its stem unless it names itself."""
+    path = Path(path)
+    try:
+        cfg = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f"{path}: unreadable rig file ({err})") from None
+    if not isinstance(cfg, Mapping):
+        raise ConfigError(f"{path}: a rig file is a mapping of keys")
+    return {"name": path.stem, **cfg}
+
+
+def joint_constants(rig: Rig, calibration: RigCalibration | None) -> dict[str, np.ndarray]:
+    """``C`` (3, 3) of every SMPL joint the rig maps, ``G(t) = R(t) @ C`` with ``R(t)`` the
+    BVH joint's world frame in the project's axes: a rig calibrated from its rest pose has
+    SMPL's rest frames written in the file's axes (``G = F R F^T``, so ``C = F^T``),
+    any other rig takes them from ``calibration``."""
+    if rig.calibrate == "rest":
+        return {name: rig.frame.T for name in rig.joints}
+    if calibration is None:
+        raise ValueError(f"rig {rig.name!r} is calibrated from its motion: give its calibration")
+    return calibration.constants
 
 
 def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
@@ -622,15 +642,11 @@ def world_rotations(
     this clip alone when None); every other joint keeps its parent's world rotation
     (identity local rotation).
     """
-    if rig.calibrate == "rest":
-        # The file's rest frames are SMPL's, written in the file's axes: G = F R F^T.
-        constants = {name: rig.frame.T for name in posed.bvh}
-    else:
-        if calibration is None:
-            sums = CalibrationSums(rig)
-            sums._add(posed)
-            calibration = sums.calibration(posed.path)
-        constants = calibration.constants
+    if rig.calibrate == "motion" and calibration is None:
+        sums = CalibrationSums(rig)
+        sums._add(posed)
+        calibration = sums.calibration(posed.path)
+    constants = joint_constants(rig, calibration)
     skeleton = smpl_skeleton()
     out = np.empty((posed.num_frames, skeleton.num_joints, 3, 3))
     for j, name in enumerate(skeleton.joint_names):

@@ -12,6 +12,7 @@ position, which every importer reads the same way.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +25,9 @@ ROTATION_CHANNELS = "Zrotation Xrotation Yrotation"
 EULER_ORDER = "ZXY"  # roma: upper case is intrinsic, R = Rz @ Rx @ Ry
 
 
-def _children(skeleton: Skeleton) -> dict[int, list[int]]:
-    children: dict[int, list[int]] = {j: [] for j in range(skeleton.num_joints)}
-    for j, p in enumerate(skeleton.parents):
+def _children(parents: Sequence[int]) -> dict[int, list[int]]:
+    children: dict[int, list[int]] = {j: [] for j in range(len(parents))}
+    for j, p in enumerate(parents):
         if p >= 0:
             children[p].append(j)
     return children
@@ -34,7 +35,7 @@ def _children(skeleton: Skeleton) -> dict[int, list[int]]:
 
 def depth_first(skeleton: Skeleton) -> list[int]:
     """Joint indices in the order a BVH file lists them (children by index)."""
-    children = _children(skeleton)
+    children = _children(skeleton.parents)
     order, stack = [], [skeleton.parents.index(-1)]
     while stack:
         j = stack.pop()
@@ -43,10 +44,17 @@ def depth_first(skeleton: Skeleton) -> list[int]:
     return order
 
 
-def hierarchy(skeleton: Skeleton, scale: float = 1.0) -> str:
-    """The HIERARCHY section of the skeleton."""
-    offsets = skeleton.offsets.numpy() * scale
-    children = _children(skeleton)
+def hierarchy_text(
+    names: Sequence[str],
+    parents: Sequence[int],
+    offsets: np.ndarray,
+    channels: Sequence[Sequence[str]],
+    end_sites: Mapping[int, np.ndarray],
+) -> str:
+    """The HIERARCHY section of a skeleton: joint ``j`` named ``names[j]``, under
+    ``parents[j]`` (-1: the root), at ``offsets[j]`` with ``channels[j]``, and an End
+    Site at ``end_sites[j]`` where given; joints depth-first, children by index."""
+    children = _children(parents)
     lines = ["HIERARCHY"]
 
     def fmt(v: np.ndarray) -> str:
@@ -54,26 +62,45 @@ def hierarchy(skeleton: Skeleton, scale: float = 1.0) -> str:
 
     def joint(j: int, depth: int) -> None:
         pad = "  " * depth
-        root = skeleton.parents[j] < 0
-        lines.append(f"{pad}{'ROOT' if root else 'JOINT'} {skeleton.joint_names[j]}")
+        lines.append(f"{pad}{'ROOT' if parents[j] < 0 else 'JOINT'} {names[j]}")
         lines.append(pad + "{")
-        lines.append(f"{pad}  OFFSET {fmt(np.zeros(3) if root else offsets[j])}")
-        channels = (
-            f"6 Xposition Yposition Zposition {ROTATION_CHANNELS}"
-            if root
-            else f"3 {ROTATION_CHANNELS}"
-        )
-        lines.append(f"{pad}  CHANNELS {channels}")
+        lines.append(f"{pad}  OFFSET {fmt(offsets[j])}")
+        lines.append(f"{pad}  CHANNELS {len(channels[j])} {' '.join(channels[j])}".rstrip())
         for child in children[j]:
             joint(child, depth + 1)
-        if not children[j]:
-            lines.extend(
-                [f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET {fmt(offsets[j])}", pad + "  }"]
-            )
+        if j in end_sites:
+            site = f"{pad}    OFFSET {fmt(end_sites[j])}"
+            lines.extend([f"{pad}  End Site", pad + "  {", site, pad + "  }"])
         lines.append(pad + "}")
 
-    joint(skeleton.parents.index(-1), 0)
+    joint(list(parents).index(-1), 0)
     return "\n".join(lines)
+
+
+def hierarchy(skeleton: Skeleton, scale: float = 1.0) -> str:
+    """The HIERARCHY section of the skeleton."""
+    offsets = skeleton.offsets.numpy() * scale
+    children = _children(skeleton.parents)
+    root = skeleton.parents.index(-1)
+    rotation = tuple(ROTATION_CHANNELS.split())
+    channels = [rotation] * skeleton.num_joints
+    channels[root] = ("Xposition", "Yposition", "Zposition", *rotation)
+    at_root = offsets.copy()
+    at_root[root] = 0.0
+    ends = {j: offsets[j] for j in range(skeleton.num_joints) if not children[j]}
+    return hierarchy_text(skeleton.joint_names, skeleton.parents, at_root, channels, ends)
+
+
+def write_motion_text(path: str | Path, header: str, values: np.ndarray, fps: float) -> Path:
+    """Write a BVH file: the HIERARCHY ``header``, then the frames of channel ``values``
+    (T, columns) at ``fps``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as f:
+        f.write(header + "\n")
+        f.write(f"MOTION\nFrames: {len(values)}\nFrame Time: {1.0 / fps:.8f}\n")
+        np.savetxt(f, values, fmt="%.6f")
+    return path
 
 
 def write_bvh(
@@ -101,10 +128,4 @@ def write_bvh(
     euler = roma.rotmat_to_euler(EULER_ORDER, rotmat[:, order], degrees=True)  # (T, J, 3)
     pelvis = (trans + skeleton.offsets[0].double()) * scale
     values = torch.cat([pelvis, euler.flatten(1)], 1).numpy()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:
-        f.write(hierarchy(skeleton, scale) + "\n")
-        f.write(f"MOTION\nFrames: {frames}\nFrame Time: {1.0 / fps:.8f}\n")
-        np.savetxt(f, values, fmt="%.6f")
-    return path
+    return write_motion_text(path, hierarchy(skeleton, scale), values, fps)

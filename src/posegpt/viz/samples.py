@@ -13,6 +13,7 @@ from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import matrix_to_axis_angle
 from posegpt.export.bvh import write_bvh
 from posegpt.export.npz import write_samples
+from posegpt.export.rig_bvh import RigTarget
 from posegpt.utils.filenames import slug
 from posegpt.viz.skeleton import render_animation
 
@@ -57,10 +58,17 @@ def sample_title(motions: Motions, index: int) -> str | list[str]:
     return [label_name(label, m.class_names) for label in m.frame_action[index, :frames]]
 
 
-def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: str = "npz") -> Path:
+def write_motions(
+    motions: Motions,
+    out: str | Path,
+    render: str = "gif",
+    fmt: str = "npz",
+    rig: RigTarget | None = None,
+) -> Path:
     """``out``/samples.npz, plus a rendering per motion (``render``: gif, mp4 or none) and
-    with ``fmt="bvh"`` a BVH file, named :func:`sample_stem` (the label names themselves
-    are in samples.npz and the renderings' titles)."""
+    with ``fmt="bvh"`` a BVH file of the SMPL skeleton, named :func:`sample_stem` (the
+    label names themselves are in samples.npz and the renderings' titles), and with a
+    ``rig`` also one of that rig, ``<stem>.<rig name>.bvh``."""
     m = motions
     n, t = m.rotmat.shape[:2]
     joints = forward_kinematics_matrix(m.rotmat, m.trans)
@@ -88,5 +96,8 @@ def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: s
             )
         if fmt == "bvh":
             write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
+            if rig is not None:
+                path_on_rig = out / f"{stem}.{rig.rig.name}.bvh"
+                rig.write(path_on_rig, m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
     log.info("wrote %d motions to %s", n, path)
     return path
