@@ -50,3 +50,10 @@ demo:
   # do. Where the file is absent, an upload is calibrated from its own frames.
   calibrations:
     bandai_namco: ${paths.cache_dir}/bandai_namco/calibration-bandai_namco.json
+  # Every sample is also offered as a BVH file of a rig (as sample.py's rig=): null, the
+  # rig of the BVH library the prior was trained on (none for SMPL data), with the
+  # calibration its data was prepared with; or a rig of conf/data/rig/ or a rig file's path.
+  rig: null
+  # A BVH file of that rig (its skeleton); null: the rig file's reference, else the first
+  # BVH file of the prior's library.
+  rig_reference: null

@@ -185,8 +185,10 @@ def scored_prior(
 @pytest.fixture(scope="session")
 def demo(tmp_path_factory: pytest.TempPathFactory, scored_prior: tuple[Path, dict]):
     """``python demo.py`` over the tiny scored prior, once per session: a queue of 2, 400
-    frames (20 s) per request at most, 4 samples, 2 s for a request body to arrive."""
+    frames (20 s) per request at most, 4 samples, 2 s for a request body to arrive, and
+    BVH downloads on the CMU-style rig too."""
     from tests.demo_server import demo_server
+    from tests.fixtures.cmu import write_cmu_bvh
 
     run_dir = tmp_path_factory.mktemp("demo")
     ckpt = scored_prior[0] / "checkpoints" / "last.ckpt"
@@ -195,6 +197,8 @@ def demo(tmp_path_factory: pytest.TempPathFactory, scored_prior: tuple[Path, dic
         "demo.max_frames=400",
         "demo.max_samples=4",
         "demo.body_timeout_s=2",
+        "demo.rig=cmu",
+        f"demo.rig_reference={write_cmu_bvh(run_dir / 'cmu.bvh')}",
     ]
     with demo_server(ckpt, run_dir, overrides) as server:
         yield server

@@ -36,6 +36,7 @@ def test_info_names_the_actions_and_limits(demo: Server):
     assert "walk" in info["actions"] and info["fps"] == 20
     assert info["limits"]["max_frames"] == 400 and info["limits"]["max_samples"] == 4
     assert info["rigs"] == ["smpl", "bandai_namco"]
+    assert info["rig_download"] == "cmu"
 
 
 def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
@@ -53,6 +54,8 @@ def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
     assert per_frame == ["walk"] * 15 + ["jump"] * 25
     bvh = parse_bvh(demo.download(f"/api/jobs/{job['id']}/1.bvh").decode())
     assert bvh.num_frames == 40 and bvh.fps == pytest.approx(20)
+    on_rig = parse_bvh(demo.download(f"/api/jobs/{job['id']}/1.cmu.bvh").decode())
+    assert on_rig.num_frames == 40 and on_rig.joint_names[:3] == ("Hips", "LHipJoint", "LeftUpLeg")
     with np.load(io.BytesIO(demo.download(f"/api/jobs/{job['id']}/samples.npz"))) as npz:
         assert npz["joints"].shape == (2, 40, 24, 3)
         assert npz["frame_action"].shape == (2, 40)

@@ -222,3 +222,21 @@ def test_a_broken_reference_names_its_file_and_line(tmp_path):
     path.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n")
     with pytest.raises(BvhError, match=rf"^{path}:4: OFFSET needs 3 numbers"):
         rig_target("cmu", str(path), None)
+
+
+def test_the_demo_offers_the_rig_of_a_bvh_library_prior(compose_cfg, tmp_path, caplog):
+    from posegpt.cli.demo import demo_rig
+
+    cfg = compose_cfg("demo")
+    assert demo_rig(cfg, None) is None  # a prior of SMPL data: the SMPL skeleton only
+    root = tmp_path / "library"
+    write_cmu_bvh(root / "walk_0.bvh", frames=30)
+    data = library_data(root, tmp_path / "cache")
+    target = demo_rig(cfg, data)
+    assert target.rig.name == "cmu" and target.reference.path == str(root / "walk_0.bvh")
+    (tmp_path / "cache" / "calibration-cmu.json").unlink()
+    (root / "walk_0.bvh").unlink()
+    assert demo_rig(cfg, data) is None
+    assert (
+        "demo: no BVH downloads of the prior's rig: demo.rig=cmu: no reference BVH" in caplog.text
+    )

@@ -15,7 +15,9 @@ from posegpt.demo.prior_choice import demo_checkpoint
 from posegpt.demo.server import check_allowed_hosts, create_app, serve
 from posegpt.demo.state import Demo, Settings
 from posegpt.demo.validation import Limits, check_positive_number
-from posegpt.errors import CheckpointError, ConfigError, report_user_errors
+from posegpt.errors import CheckpointError, ConfigError, PosegptError, report_user_errors
+from posegpt.export.rig_bvh import RigTarget
+from posegpt.export.rig_choice import rig_target
 from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
@@ -73,6 +75,22 @@ def demo_calibrations(
     return out
 
 
+def demo_rig(cfg: DictConfig, data: Mapping[str, Any] | None) -> RigTarget | None:
+    """The rig whose BVH files the demo offers beside the SMPL skeleton's, for a prior
+    trained on ``data``: ``demo.rig``, else the rig of the BVH library it was trained on
+    (None, said in one line, where it cannot be written: no reference, no calibration)."""
+    rig, reference = cfg.demo.get("rig"), cfg.demo.get("rig_reference")
+    if rig is not None:
+        return rig_target(str(rig), reference, data, key="demo.rig")
+    if not data or not isinstance(data.get("rig"), Mapping):
+        return None
+    try:
+        return rig_target(data["rig"], reference, data, key="demo.rig")
+    except PosegptError as err:
+        log.warning("demo: no BVH downloads of the prior's rig: %s", err)
+        return None
+
+
 @report_user_errors
 def demo(cfg: DictConfig) -> None:
     """Load the prior (``ckpt``, ``run`` or the newest quickstart run) and serve the page
@@ -88,7 +106,8 @@ def demo(cfg: DictConfig) -> None:
         )
     module = module.to(resolve_device(cfg.device))
     log.info("demo: serving the prior %s", ckpt)
-    server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs")
+    rig = demo_rig(cfg, stored.get("data"))
+    server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs", rig)
     try:
         serve(create_app(server, cfg.demo.host, hosts), cfg.demo.host, cfg.demo.port)
     finally:

@@ -8,7 +8,8 @@
     GET  /api/jobs/<id>                   state, queue position, progress, error
     GET  /api/jobs/<id>/motion            joints of every sample for the 3D view
     GET  /api/jobs/<id>/samples.npz       the samples (posegpt.export.npz)
-    GET  /api/jobs/<id>/<i>.bvh           sample i as BVH; <i>.gif: its rendering
+    GET  /api/jobs/<id>/<i>.bvh           sample i as BVH; <i>.<rig>.bvh: on the rig (demo.rig);
+                                          <i>.gif: its rendering
 
 Every refusal is ``{"error": message}``: 400 (a bad request), 403 (another site's page,
 host name or no token), 404, 408 (a body slower than ``demo.body_timeout_s``), 413 (a

@@ -35,6 +35,7 @@ from posegpt.demo.validation import (
     check_positive_whole,
     parse_request,
 )
+from posegpt.export.rig_bvh import RigTarget
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
 from posegpt.viz.samples import Motions, label_name, sample_stem, sample_title, write_motions
@@ -94,12 +95,19 @@ def motion_payload(motions: Motions, joints: torch.Tensor, observed: int) -> dic
 
 
 class Demo:
-    """The state behind the app: the prior, the generation queue and the uploads."""
+    """The state behind the app: the prior, the generation queue and the uploads; with a
+    ``rig``, every sample is also offered as a BVH file of that rig."""
 
     def __init__(
-        self, module: PriorStage, stored: Mapping, settings: Settings, folder: Path
+        self,
+        module: PriorStage,
+        stored: Mapping,
+        settings: Settings,
+        folder: Path,
+        rig: RigTarget | None = None,
     ) -> None:
         self.module, self.stored, self.settings = module.eval(), stored, settings
+        self.rig = rig
         self.model = Model(module.class_names, module.fps, bool(module.gpt.cond_dropout > 0))
         self.uploads: OrderedDict[str, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()
         self._lock = threading.Lock()
@@ -124,6 +132,7 @@ class Demo:
                 "max_upload_bytes": limits.max_upload_bytes,
             },
             "rigs": list(self.settings.rigs),
+            "rig_download": None if self.rig is None else self.rig.rig.name,
         }
 
     @contextmanager
@@ -195,7 +204,7 @@ class Demo:
             motions = generate_motions(
                 self.module, self.stored, request, request["sampling"], observed, progress
             )
-        write_motions(motions, job.folder, render="none", fmt="bvh")
+        write_motions(motions, job.folder, render="none", fmt="bvh", rig=self.rig)
         start = 0 if observed is None else int(observed[0].shape[0])
         joints = forward_kinematics_matrix(motions.rotmat, motions.trans)
         payload = json.dumps(motion_payload(motions, joints, start)).encode()
@@ -229,16 +238,20 @@ class Demo:
 
     def download(self, job_id: str, name: str) -> tuple[bytes, str]:
         """The bytes and file name of a finished job's ``samples.npz``, or of sample
-        ``<i>.bvh`` (written with it) or ``<i>.gif`` (rendered on the first request, one
-        rendering at a time: Busy while another runs)."""
+        ``<i>.bvh`` (written with it; with a rig also ``<i>.<rig>.bvh``) or ``<i>.gif``
+        (rendered on the first request, one rendering at a time: Busy while another runs)."""
         job = self.finished(job_id)
         if name == "samples.npz":
             return self._read(job, job.folder / name), name
         index, _, suffix = name.partition(".")
         motions: Motions = job.result["motions"]
         count = motions.rotmat.shape[0]
-        if suffix not in ("bvh", "gif") or not index.isdigit():
-            raise NotFound(f"no download {name[:40]!r} (samples.npz, <i>.bvh or <i>.gif)")
+        suffixes = (
+            ("bvh", "gif") if self.rig is None else ("bvh", "gif", f"{self.rig.rig.name}.bvh")
+        )
+        if suffix not in suffixes or not index.isdigit():
+            shown = ", ".join(f"<i>.{s}" for s in suffixes)
+            raise NotFound(f"no download {name[:40]!r} (samples.npz, {shown})")
         if int(index) >= count:
             raise NotFound(f"sample {index}: this job has {count}")
         stem = sample_stem(int(index), label_name(motions.action[int(index)], motions.class_names))

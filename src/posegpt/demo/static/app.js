@@ -163,8 +163,12 @@ function show(job, motion) {
   const downloads = [link(`${base}/samples.npz`, "samples.npz")];
   motion.samples.forEach((sample, i) => {
     const span = document.createElement("span");
-    span.append(`sample ${i + 1}: `, link(`${base}/${i}.bvh`, "BVH", "bvh"), " ",
-      link(`${base}/${i}.gif`, "GIF", "gif"));
+    span.append(`sample ${i + 1}: `, link(`${base}/${i}.bvh`, "BVH", "bvh"), " ");
+    if (info.rig_download) {
+      const rig = info.rig_download;
+      span.append(link(`${base}/${i}.${rig}.bvh`, `BVH (${rig} rig)`, "bvh-rig"), " ");
+    }
+    span.append(link(`${base}/${i}.gif`, "GIF", "gif"));
     downloads.push(span);
   });
   $("downloads").replaceChildren(...downloads);
