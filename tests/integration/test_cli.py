@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from posegpt.data.bvh import read_bvh
 from posegpt.sampling.foot_lock import foot_lock
 from tests.conftest import ROOT, TINY_DATA
+from tests.fixtures.cmu import write_cmu_bvh
 
 
 def cli(script: str, *args: str, env: dict, timeout: int = 240) -> subprocess.CompletedProcess:
@@ -175,6 +177,8 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         "sampling.top_p=0.9",
         "seed=3",
         "format=bvh",
+        "rig=cmu",
+        f"rig_reference={write_cmu_bvh(tmp_path / 'cmu.bvh')}",
         f"out={out}",
         env=env,
     )
@@ -189,13 +193,18 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     names = sorted(p.name for p in out.iterdir())
     assert names == [
         "sample_000_jump.bvh",
+        "sample_000_jump.cmu.bvh",
         "sample_000_jump.gif",
         "sample_001_jump.bvh",
+        "sample_001_jump.cmu.bvh",
         "sample_001_jump.gif",
         "samples.npz",
     ]
     bvh = (out / "sample_000_jump.bvh").read_text()
     assert bvh.startswith("HIERARCHY\nROOT pelvis") and "Frames: 23" in bvh
+    on_rig = read_bvh(out / "sample_000_jump.cmu.bvh")
+    assert on_rig.joint_names == read_bvh(tmp_path / "cmu.bvh").joint_names
+    assert on_rig.num_frames == 23
     # a switch context past the context would send windows longer than the trained 32
     proc = cli(
         "sample.py",
