@@ -6,6 +6,9 @@ name: bandai_namco
 unit_m: 0.01
 up: y
 forward: z
+# reference: a BVH file of this rig, the skeleton sample.py rig=<name> writes motions onto
+# (posegpt.export.rig_bvh; rig_reference= overrides it). Left out: the first BVH file of
+# the library the prior was trained on.
 joints:
   pelvis: Hips
   left_hip: UpperLeg_L

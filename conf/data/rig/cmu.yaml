@@ -11,6 +11,9 @@ name: cmu
 unit_m: 0.05644
 up: y
 forward: z
+# reference: a BVH file of this rig, the skeleton sample.py rig=<name> writes motions onto
+# (posegpt.export.rig_bvh; rig_reference= overrides it). Left out: the first BVH file of
+# the library the prior was trained on.
 joints:
   pelvis: Hips
   left_hip: LeftUpLeg
