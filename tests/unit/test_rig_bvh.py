@@ -17,10 +17,11 @@ from posegpt.data.bvh import BvhError, BvhMotion, read_bvh
 from posegpt.data.calibration import RigCalibration
 from posegpt.data.retarget import CalibrationSums, Rig, calibrate, retarget
 from posegpt.errors import BadInputError, ConfigError
+from posegpt.export.bvh import write_bvh
 from posegpt.export.rig_bvh import RigTarget, mapped_agreement
 from posegpt.export.rig_choice import rig_keys, rig_target
 from tests.fixtures.cmu import write_cmu_bvh
-from tests.unit.test_bvh_reader import bvhio_world_positions
+from tests.unit.test_bvh_reader import bvhio_world_positions, random_smpl_motion
 
 CM, DEGREES = 0.01, 1.0  # the round trip's tolerances: 1 cm, 1 degree
 
@@ -74,6 +75,17 @@ def test_cmu_round_trip_lands_every_mapped_joint(cmu, cmu_rig, tmp_path):
     # an independent parser reads it, with the joints where ours puts them
     theirs = bvhio_world_positions(tmp_path / "out.bvh", [0, 45, 89])
     np.testing.assert_allclose(theirs, written.world_transforms()[1][[0, 45, 89]], atol=1e-3)
+
+
+def test_a_rest_calibrated_rig_round_trips_our_smpl_export(tmp_path):
+    # rig=smpl (calibrate: rest) takes no calibration: C is the file's axes
+    rotmat, trans = random_smpl_motion(20, seed=2)
+    source = read_bvh(write_bvh(tmp_path / "smpl.bvh", rotmat, trans, fps=30))
+    rig = Rig.from_config(rig_keys("smpl"))
+    written = round_trip(source, RigTarget(rig, source), tmp_path / "out.bvh", None)
+    assert_same_skeleton(written, source)
+    positions, bones = mapped_agreement(source, written, rig)
+    assert positions.max() < CM and bones.max() < DEGREES
 
 
 def test_unmapped_joints_keep_a_posed_reference_and_the_mapped_ones_compensate(
