@@ -27,6 +27,7 @@ from posegpt.data.datamodule import SPLITS, MotionDataset, build_datamodule
 from posegpt.data.retarget import CalibrationSums, retarget
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
+from posegpt.utils.checkpoint_io import stored_calibration
 from posegpt.utils.config import to_primitive
 from tests.conftest import ROOT, SHARED_DATA
 from tests.fixtures.cmu import write_cmu_bvh
@@ -558,7 +559,11 @@ def test_bandai_namco_dataset_1_contents_and_mirror_pairs(compose_cfg, tmp_path,
 @pytest.mark.parametrize("stage", ["classifier", "vq"])
 def test_a_stage_trains_on_the_bandai_namco_sample(compose_cfg, bandai, stage):
     overrides = ["data=bandai_namco", f"data.root={bandai}", *STEPS]
-    metrics = train(
-        compose_cfg("train", [*overrides, *(VQ if stage == "vq" else [f"stage={stage}"])])
-    )
+    cfg = compose_cfg("train", [*overrides, *(VQ if stage == "vq" else [f"stage={stage}"])])
+    metrics = train(cfg)
     assert np.isfinite(metrics["train/loss"])
+    # the checkpoint keeps the rig calibration its clips were retargeted with
+    ckpt = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
+    stored = RigCalibration.from_json(stored_calibration(ckpt), str(ckpt))
+    library = build_datamodule(to_primitive(cfg.data)).library_calibration()
+    assert stored.digest == library.digest and stored.clips == library.clips

@@ -195,6 +195,13 @@ def test_the_trained_rig_takes_its_library_calibration(tmp_path, cmu_rig):
     stored.unlink()
     with pytest.raises(ConfigError, match="the calibration of rig 'cmu' the prior was trained"):
         rig_target("cmu", str(reference), data)
+    # the calibration a checkpoint stores serves with neither the library nor the cache
+    from_ckpt = rig_target("cmu", str(reference), data, calibration=library.to_json())
+    for name, c in library.constants.items():
+        np.testing.assert_array_equal(from_ckpt.constants[name], c)
+    other_rig = {**library.to_json(), "rig_key": "0" * 16}
+    with pytest.raises(ConfigError, match="the checkpoint.s calibration: made for rig"):
+        rig_target("cmu", str(reference), data, calibration=other_rig)
     # another rig than the prior's: calibrated from its reference alone
     alone = rig_target("cmu", str(reference), None)
     expected = calibrate(read_bvh(reference), cmu_rig).constants

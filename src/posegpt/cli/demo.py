@@ -20,6 +20,7 @@ from posegpt.export.rig_bvh import RigTarget
 from posegpt.export.rig_choice import rig_target
 from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
+from posegpt.utils.checkpoint_io import stored_calibration
 from posegpt.utils.config import to_primitive
 from posegpt.utils.device import resolve_device
 
@@ -75,17 +76,22 @@ def demo_calibrations(
     return out
 
 
-def demo_rig(cfg: DictConfig, data: Mapping[str, Any] | None) -> RigTarget | None:
+def demo_rig(
+    cfg: DictConfig,
+    data: Mapping[str, Any] | None,
+    calibration: Mapping[str, Any] | None = None,
+) -> RigTarget | None:
     """The rig whose BVH files the demo offers beside the SMPL skeleton's, for a prior
-    trained on ``data``: ``demo.rig``, else the rig of the BVH library it was trained on
-    (None, said in one line, where it cannot be written: no reference, no calibration)."""
+    trained on ``data`` (with the ``calibration`` its checkpoint stores, if any):
+    ``demo.rig``, else the rig of the BVH library it was trained on (None, said in one
+    line, where it cannot be written: no reference, no calibration)."""
     rig, reference = cfg.demo.get("rig"), cfg.demo.get("rig_reference")
     if rig is not None:
-        return rig_target(str(rig), reference, data, key="demo.rig")
+        return rig_target(str(rig), reference, data, key="demo.rig", calibration=calibration)
     if not data or not isinstance(data.get("rig"), Mapping):
         return None
     try:
-        return rig_target(data["rig"], reference, data, key="demo.rig")
+        return rig_target(data["rig"], reference, data, key="demo.rig", calibration=calibration)
     except PosegptError as err:
         log.warning("demo: no BVH downloads of the prior's rig: %s", err)
         return None
@@ -106,7 +112,7 @@ def demo(cfg: DictConfig) -> None:
         )
     module = module.to(resolve_device(cfg.device))
     log.info("demo: serving the prior %s", ckpt)
-    rig = demo_rig(cfg, stored.get("data"))
+    rig = demo_rig(cfg, stored.get("data"), stored_calibration(ckpt))
     server = Demo(module, stored, settings, Path(cfg.paths.output_dir) / "jobs", rig)
     try:
         serve(create_app(server, cfg.demo.host, hosts), cfg.demo.host, cfg.demo.port)

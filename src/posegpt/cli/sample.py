@@ -26,6 +26,7 @@ from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
+from posegpt.utils.checkpoint_io import stored_calibration
 from posegpt.utils.config import to_primitive
 from posegpt.viz.samples import Motions, write_motions
 
@@ -70,7 +71,8 @@ def sample_rig(cfg: DictConfig, data: dict | None) -> RigTarget | None:
     """The rig ``rig=`` names, for motions of a prior trained on ``data`` (None: no rig)."""
     if cfg.get("rig") is None:
         return None
-    return rig_target(str(cfg.rig), cfg.get("rig_reference"), data)
+    calibration = stored_calibration(cfg.ckpt) if cfg.get("ckpt") else None
+    return rig_target(str(cfg.rig), cfg.get("rig_reference"), data, calibration=calibration)
 
 
 @report_user_errors

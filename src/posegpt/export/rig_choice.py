@@ -8,8 +8,9 @@ reference BVH and which calibration.
   ``reference`` key, else, for the rig the prior was trained on, the first BVH file of its
   library (``data.root``, sorted).
 - The calibration: for the rig the prior was trained on (the same joints, axes and mode),
-  the one its data was prepared with: ``calibration-<rig>.json`` in the checkpoint's
-  ``data.cache_dir``, or where that file is gone, pooled again from the library
+  the one its data was prepared with: the one its checkpoint stores (train.py keeps it
+  there), else ``calibration-<rig>.json`` in the checkpoint's ``data.cache_dir`` (a
+  checkpoint from before), or where that file is gone, pooled again from the library
   (deterministic: the same files give the same constants); where neither is there, a
   one-line error says so. Any other rig is calibrated from its reference clip alone, and a
   rig calibrated from its rest pose needs none.
@@ -58,8 +59,15 @@ def trained_rig(data: Mapping[str, Any] | None) -> Rig | None:
     return Rig.from_config(data["rig"])
 
 
-def library_calibration(data: Mapping[str, Any], rig: Rig, where: str) -> RigCalibration:
-    """The calibration a BVH library's clips were prepared with (see the module docstring)."""
+def library_calibration(
+    data: Mapping[str, Any], rig: Rig, where: str, stored: Mapping[str, Any] | None = None
+) -> RigCalibration:
+    """The calibration a BVH library's clips were prepared with (see the module docstring):
+    ``stored``, the one the checkpoint keeps (its JSON form), where given."""
+    if stored is not None:
+        calibration = RigCalibration.from_json(stored, f"{where}: the checkpoint's calibration")
+        calibration.check(rig.name, rig.key, f"{where}: the checkpoint's calibration")
+        return calibration
     datamodule = build_datamodule(dict(data))
     if not isinstance(datamodule, BvhDataModule):
         raise ConfigError(f"{where}: data._target_ is not a BVH library, so it has no calibration")
@@ -87,11 +95,13 @@ def rig_target(
     reference: str | None,
     data: Mapping[str, Any] | None,
     key: str = "rig",
+    calibration: Mapping[str, Any] | None = None,
 ) -> RigTarget:
     """The :class:`RigTarget` of ``rig`` (a rig name or path, or a rig's keys) for a prior
     trained on ``data`` (its data config; None: unknown), with the reference BVH
-    ``reference`` (None: chosen as the module docstring says); ``key`` names the config key
-    in errors."""
+    ``reference`` (None: chosen as the module docstring says) and the ``calibration`` its
+    checkpoint stored (JSON form; None: found as the module docstring says); ``key`` names
+    the config key in errors."""
     keys = rig_keys(rig, key) if isinstance(rig, str) else dict(rig)
     target = Rig.from_config(keys)
     trained = trained_rig(data)
@@ -109,11 +119,11 @@ def rig_target(
         raise ConfigError(f"{where}: reference must be the path of a BVH file, got {reference!r}")
     motion = read_bvh(reference)
     target.check(motion)
-    calibration = None
+    constants = None
     if target.calibrate == "motion":
         if same:
-            calibration = library_calibration(data, target, where)
+            constants = library_calibration(data, target, where, calibration)
         else:
             log.info("%s: calibrated from its reference %s alone", where, reference)
-            calibration = calibrate(motion, target)
-    return RigTarget(target, motion, calibration)
+            constants = calibrate(motion, target)
+    return RigTarget(target, motion, constants)

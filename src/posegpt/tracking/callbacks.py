@@ -10,6 +10,9 @@ import lightning as L
 import numpy as np
 from lightning.pytorch.callbacks import ModelCheckpoint
 
+from posegpt.data.bvh_library import BvhDataModule
+from posegpt.utils.checkpoint_io import CALIBRATION_KEY
+
 
 class EpochSeed(L.Callback):
     """Reseed every RNG at the start of each training epoch from (seed, epoch, rank).
@@ -28,10 +31,14 @@ class EpochSeed(L.Callback):
 
 
 class ConfigInCheckpoint(L.Callback):
-    """Store the run's resolved config (plain containers) in every checkpoint.
+    """Store the run's resolved config (plain containers) in every checkpoint, and for a
+    BVH library its rig's calibration (``posegpt_calibration``).
 
-    ``eval.py`` and ``sample.py`` read it back to rebuild the stage and its dataset from
-    the checkpoint alone; plain containers keep the checkpoint loadable with weights_only.
+    ``eval.py`` and ``sample.py`` read the config back to rebuild the stage and its dataset
+    from the checkpoint alone; the calibration is the one the clips were retargeted with,
+    which writing motion back onto the rig needs (:mod:`posegpt.export.rig_choice`), so a
+    checkpoint carries it where its library and cache are not. Plain containers keep the
+    checkpoint loadable with weights_only.
     """
 
     def __init__(self, config: dict) -> None:
@@ -41,6 +48,11 @@ class ConfigInCheckpoint(L.Callback):
         self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict
     ) -> None:
         checkpoint["posegpt_config"] = self.config
+        datamodule = getattr(trainer, "datamodule", None)
+        if isinstance(datamodule, BvhDataModule):
+            calibration = datamodule.library_calibration()
+            if calibration is not None:
+                checkpoint[CALIBRATION_KEY] = calibration.to_json()
 
 
 class Stopwatch(L.Callback):

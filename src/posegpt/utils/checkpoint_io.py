@@ -10,6 +10,9 @@ import torch
 
 from posegpt.errors import CheckpointError
 
+# The checkpoint entry holding the rig calibration of a BVH library's run (its JSON form).
+CALIBRATION_KEY = "posegpt_calibration"
+
 
 def read_checkpoint(path: str | Path, key: str = "ckpt", mmap: bool = False) -> dict[str, Any]:
     """The checkpoint dict, loaded with ``weights_only=True`` (a checkpoint never runs code).
@@ -45,3 +48,11 @@ def stored_config(data: dict[str, Any], path: str | Path, key: str = "ckpt") -> 
 def checkpoint_config(path: str | Path, key: str = "ckpt") -> dict[str, Any]:
     """The resolved run config that train.py stored in the checkpoint at ``path``."""
     return stored_config(read_checkpoint(path, key), path, key)
+
+
+def stored_calibration(path: str | Path, key: str = "ckpt") -> dict[str, Any] | None:
+    """The rig calibration (JSON form, :class:`posegpt.data.calibration.RigCalibration`)
+    that a run on a BVH library stored in its checkpoint at ``path``; None where the run
+    stored none (other data, a rest-calibrated rig, or a checkpoint from before it was kept)."""
+    calibration = read_checkpoint(path, key, mmap=True).get(CALIBRATION_KEY)
+    return calibration if isinstance(calibration, dict) else None
