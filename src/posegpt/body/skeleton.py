@@ -10,6 +10,9 @@ from importlib import resources
 import torch
 
 NUM_JOINTS = 24
+# The colour of each side of the body (Skeleton.side) wherever a body is drawn: the GIF
+# renderings' bones and the glTF export's body.
+SIDE_COLOURS = {"left": "#1f77b4", "right": "#d62728", "center": "#555555"}
 
 
 @dataclass(frozen=True)

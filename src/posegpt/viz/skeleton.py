@@ -17,9 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-from posegpt.body.skeleton import Skeleton, smpl_skeleton
-
-SIDE_COLOURS = {"left": "#1f77b4", "right": "#d62728", "center": "#555555"}
+from posegpt.body.skeleton import SIDE_COLOURS, Skeleton, smpl_skeleton
 
 
 def _bones(skeleton: Skeleton) -> tuple[list[tuple[int, int]], list[str]]:
