@@ -52,7 +52,11 @@ foot_lock: false
 device: auto
 # Where samples.npz and the renderings go.
 out: ${paths.output_dir}
-# npz | bvh (also one BVH file per motion)
+# npz | bvh (also one BVH file per motion) | glb (also glTF 2.0 binary: skeleton,
+# a simple skinned body and the animation, for game engines and web viewers)
 format: npz
+# format=glb: per_motion (a sample_<i>_<action>.glb per motion) | one_file (one
+# samples.glb with an animation per motion, named sample_<i>_<action>)
+glb_layout: per_motion
 # gif | mp4 | none
 render: gif

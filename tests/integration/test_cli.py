@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pygltflib
 import pytest
 
 from posegpt.sampling.foot_lock import foot_lock
@@ -93,6 +94,11 @@ def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
     assert proc.returncode == 2 and "error: data.batch_size must be positive, got 0" in proc.stderr
     proc = cli("sample.py", *TINY_DATA, "action=fly", env=env)
     assert proc.returncode == 2 and "action='fly': unknown; actions: walk, run" in proc.stderr
+    proc = cli("sample.py", *TINY_DATA, "format=glb", "length=0", env=env)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "error: length must be a number of frames, at least 1 (or null); got 0"
+    )
 
 
 @pytest.mark.slow
@@ -261,6 +267,24 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         assert data["segment_start"].tolist() == [0, 45, 65] * 2
         assert np.array_equal(data["trans"][:, :5], np.broadcast_to(trans[:5], (2, 5, 3)))
     assert "Frames: 77" in (sequence / "sample_000_walk.bvh").read_text()
+    # format=glb: a .glb per motion, or one samples.glb with an animation per motion
+    for layout, files in (
+        ("per_motion", ["sample_000_walk.glb", "sample_001_run.glb"]),
+        ("one_file", ["samples.glb"]),
+    ):
+        out = tmp_path / layout
+        args = ["num_samples=2", "length=21", "render=none"]
+        cfg = compose_cfg(
+            "sample", [f"ckpt={prior}", *args, "format=glb", f"glb_layout={layout}", f"out={out}"]
+        )
+        sample(cfg)
+        assert sorted(p.name for p in out.iterdir()) == [*files, "samples.npz"]
+        animations = [
+            (a.name, gltf.accessors[a.samplers[0].input].count)
+            for gltf in (pygltflib.GLTF2.load(out / name) for name in files)
+            for a in gltf.animations
+        ]
+        assert animations == [("sample_000_walk", 21), ("sample_001_run", 21)]
     for overrides, message in (
         ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
         ([f"ckpt={prior}", "sampling.guidance=-1"], "sampling.guidance must be non-negative"),
@@ -278,6 +302,9 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
             "switch_context=24 must be from 1 to the context (16 frames)",
         ),
         ([f"ckpt={prior}", "actions=[walk:40,run:20]", "switch_context=0"], "switch_context=0"),
+        ([f"ckpt={prior}", "format=glb", "length=-3"], "length must be a number of frames"),
+        ([f"ckpt={prior}", "format=glb", "glb_layout=zip"], "glb_layout must be per_motion or"),
+        ([f"ckpt={prior}", "format=fbx"], "format must be npz, bvh or glb; got 'fbx'"),
     ):
         with pytest.raises(SystemExit) as stop:
             sample(compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"]))

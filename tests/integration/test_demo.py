@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from urllib.parse import urlsplit
 
 import numpy as np
+import pygltflib
 import pytest
 
 from posegpt.data.bvh import parse_bvh
@@ -58,6 +59,10 @@ def test_a_sequence_generates_its_frames_and_downloads(demo: Server):
         assert npz["frame_action"].shape == (2, 40)
     gif = demo.download(f"/api/jobs/{job['id']}/0.gif")
     assert gif[:6] in (b"GIF87a", b"GIF89a")
+    gltf = pygltflib.GLTF2.load_from_bytes(demo.download(f"/api/jobs/{job['id']}/1.glb"))
+    (animation,) = gltf.animations
+    assert animation.name == "sample_001_walk"
+    assert gltf.accessors[animation.samplers[0].input].count == 40
 
 
 def test_a_motion_continues_an_uploaded_npz(demo: Server, tmp_path):

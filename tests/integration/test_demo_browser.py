@@ -119,6 +119,9 @@ def test_generate_plays_in_3d_and_downloads_a_bvh(page, tmp_path: Path):
     download.value.save_as(path)
     motion = read_bvh(path)
     assert motion.num_frames == 40 and motion.fps == pytest.approx(20)
+    with page.expect_download() as download:
+        page.locator("#downloads a.glb").first.click()
+    assert download.value.suggested_filename == "sample_000_jump.glb"
 
 
 def frame_after(page, seconds: float) -> int:

@@ -22,7 +22,7 @@ from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.loading import load_stage
 from posegpt.stages.prior import PriorStage
 from posegpt.utils.config import to_primitive
-from posegpt.viz.samples import Motions, write_motions
+from posegpt.viz.samples import GLB_LAYOUTS, Motions, write_motions
 
 
 def observed_frames(cfg: DictConfig, fps: float) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -49,8 +49,17 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"num_samples must be at least 1, got {cfg.num_samples}")
     if cfg.render not in ("gif", "mp4", "none"):
         raise ConfigError(f"render must be gif, mp4 or none; got {cfg.render!r}")
-    if cfg.format not in ("npz", "bvh"):
-        raise ConfigError(f"format must be npz or bvh; got {cfg.format!r}")
+    if cfg.format not in ("npz", "bvh", "glb"):
+        raise ConfigError(f"format must be npz, bvh or glb; got {cfg.format!r}")
+    if cfg.get("glb_layout", "per_motion") not in GLB_LAYOUTS:
+        raise ConfigError(f"glb_layout must be {' or '.join(GLB_LAYOUTS)}; got {cfg.glb_layout!r}")
+    length = cfg.get("length")
+    if length is not None and (
+        isinstance(length, bool) or not isinstance(length, int) or length < 1
+    ):
+        raise ConfigError(
+            f"length must be a number of frames, at least 1 (or null); got {length!r}"
+        )
     if not isinstance(cfg.get("foot_lock", False), bool):
         raise ConfigError(f"foot_lock must be true or false, got {cfg.foot_lock!r}")
     if cfg.get("foot_lock") and not cfg.get("ckpt"):
@@ -73,7 +82,7 @@ def sample(cfg: DictConfig) -> Path:
             sampling = SamplingSettings.from_config(cfg.get("sampling"))
             observed = observed_frames(cfg, module.fps)
             motions = generate_motions(module, stored, cfg, sampling, observed)
-            return write_motions(motions, cfg.out, cfg.render, cfg.format)
+            return write_motions(motions, cfg.out, cfg.render, cfg.format, cfg.glb_layout)
     if cfg.get("observed"):
         raise ConfigError(
             "observed=... continues a motion with a prior: give ckpt=<prior checkpoint>"
@@ -92,4 +101,4 @@ def sample(cfg: DictConfig) -> Path:
         datamodule.class_names,
     )
     with torch.no_grad():
-        return write_motions(motions, cfg.out, cfg.render, cfg.format)
+        return write_motions(motions, cfg.out, cfg.render, cfg.format, cfg.glb_layout)

@@ -8,7 +8,7 @@
     GET  /api/jobs/<id>                   state, queue position, progress, error
     GET  /api/jobs/<id>/motion            joints of every sample for the 3D view
     GET  /api/jobs/<id>/samples.npz       the samples (posegpt.export.npz)
-    GET  /api/jobs/<id>/<i>.bvh           sample i as BVH; <i>.gif: its rendering
+    GET  /api/jobs/<id>/<i>.bvh           sample i as BVH; <i>.glb: as glTF; <i>.gif: its rendering
 
 Every refusal is ``{"error": message}``: 400 (a bad request), 403 (another site's page,
 host name or no token), 404, 408 (a body slower than ``demo.body_timeout_s``), 413 (a
@@ -54,7 +54,12 @@ from posegpt.errors import ConfigError
 STATIC = resources.files("posegpt.demo") / "static"
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 MAX_REQUEST_BYTES = 1 << 20
-MEDIA = {"npz": "application/octet-stream", "bvh": "text/plain", "gif": "image/gif"}
+MEDIA = {
+    "npz": "application/octet-stream",
+    "bvh": "text/plain",
+    "glb": "model/gltf-binary",
+    "gif": "image/gif",
+}
 
 
 def _error(message: str, status: int) -> JSONResponse:

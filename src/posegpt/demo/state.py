@@ -35,9 +35,17 @@ from posegpt.demo.validation import (
     check_positive_whole,
     parse_request,
 )
+from posegpt.export.gltf import glb_bytes
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
-from posegpt.viz.samples import Motions, label_name, sample_stem, sample_title, write_motions
+from posegpt.viz.samples import (
+    Motions,
+    label_name,
+    motion_clip,
+    sample_stem,
+    sample_title,
+    write_motions,
+)
 from posegpt.viz.skeleton import render_animation
 
 # Uploads parsed at once (each may be an 8 MB BVH to retarget); more are refused as busy.
@@ -229,18 +237,22 @@ class Demo:
 
     def download(self, job_id: str, name: str) -> tuple[bytes, str]:
         """The bytes and file name of a finished job's ``samples.npz``, or of sample
-        ``<i>.bvh`` (written with it) or ``<i>.gif`` (rendered on the first request, one
-        rendering at a time: Busy while another runs)."""
+        ``<i>.bvh`` (written with it), ``<i>.glb`` (glTF binary, made on each request: a
+        few milliseconds) or ``<i>.gif`` (rendered on the first request, one rendering at
+        a time: Busy while another runs)."""
         job = self.finished(job_id)
         if name == "samples.npz":
             return self._read(job, job.folder / name), name
         index, _, suffix = name.partition(".")
         motions: Motions = job.result["motions"]
         count = motions.rotmat.shape[0]
-        if suffix not in ("bvh", "gif") or not index.isdigit():
-            raise NotFound(f"no download {name[:40]!r} (samples.npz, <i>.bvh or <i>.gif)")
+        if suffix not in ("bvh", "glb", "gif") or not index.isdigit():
+            raise NotFound(f"no download {name[:40]!r} (samples.npz, <i>.bvh, <i>.glb or <i>.gif)")
         if int(index) >= count:
             raise NotFound(f"sample {index}: this job has {count}")
+        if suffix == "glb":
+            clip = motion_clip(motions, int(index))
+            return glb_bytes([clip], motions.fps), f"{clip.name}.glb"
         stem = sample_stem(int(index), label_name(motions.action[int(index)], motions.class_names))
         path = job.folder / f"{stem}.{suffix}"
         if suffix == "gif" and not path.is_file():

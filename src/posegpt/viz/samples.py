@@ -1,5 +1,5 @@
-"""Writing generated or reference motions to a folder: samples.npz, a rendering and a BVH
-file per motion, named after their labels."""
+"""Writing generated or reference motions to a folder: samples.npz, a rendering per motion
+and its BVH or glTF (.glb) files, named after their labels."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import torch
 from posegpt.body.kinematics import forward_kinematics_matrix
 from posegpt.body.rotations import matrix_to_axis_angle
 from posegpt.export.bvh import write_bvh
+from posegpt.export.gltf import Clip, write_glb
 from posegpt.export.npz import write_samples
 from posegpt.utils.filenames import slug
 from posegpt.viz.skeleton import render_animation
@@ -57,10 +58,29 @@ def sample_title(motions: Motions, index: int) -> str | list[str]:
     return [label_name(label, m.class_names) for label in m.frame_action[index, :frames]]
 
 
-def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: str = "npz") -> Path:
+def motion_clip(motions: Motions, index: int) -> Clip:
+    """Sample ``index``'s valid frames as a glTF clip named :func:`sample_stem`."""
+    m, frames = motions, int(motions.length[index])
+    stem = sample_stem(index, label_name(m.action[index], m.class_names))
+    return Clip(stem, m.rotmat[index, :frames], m.trans[index, :frames])
+
+
+# How format=glb lays its motions out: a .glb per motion, or one samples.glb holding an
+# animation per motion (the skeleton and body once).
+GLB_LAYOUTS = ("per_motion", "one_file")
+
+
+def write_motions(
+    motions: Motions,
+    out: str | Path,
+    render: str = "gif",
+    fmt: str = "npz",
+    glb_layout: str = "per_motion",
+) -> Path:
     """``out``/samples.npz, plus a rendering per motion (``render``: gif, mp4 or none) and
-    with ``fmt="bvh"`` a BVH file, named :func:`sample_stem` (the label names themselves
-    are in samples.npz and the renderings' titles)."""
+    with ``fmt="bvh"`` a BVH file, with ``fmt="glb"`` a .glb file (``glb_layout``
+    ``one_file``: one samples.glb with an animation per motion), named :func:`sample_stem`
+    (the label names themselves are in samples.npz and the renderings' titles)."""
     m = motions
     n, t = m.rotmat.shape[:2]
     joints = forward_kinematics_matrix(m.rotmat, m.trans)
@@ -76,9 +96,9 @@ def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: s
         class_names=m.class_names,
         frame_action=None if m.frame_action is None else m.frame_action.numpy(),
     )
-    for i in range(n):
-        frames = int(m.length[i])
-        stem = sample_stem(i, label_name(m.action[i], m.class_names))
+    clips = [motion_clip(m, i) for i in range(n)]
+    for i, clip in enumerate(clips):
+        frames, stem = int(m.length[i]), clip.name
         if render != "none":
             render_animation(
                 joints[i, :frames].numpy(),
@@ -87,6 +107,10 @@ def write_motions(motions: Motions, out: str | Path, render: str = "gif", fmt: s
                 title=sample_title(m, i),
             )
         if fmt == "bvh":
-            write_bvh(out / f"{stem}.bvh", m.rotmat[i, :frames], m.trans[i, :frames], m.fps)
+            write_bvh(out / f"{stem}.bvh", clip.rotmat, clip.trans, m.fps)
+        if fmt == "glb" and glb_layout == "per_motion":
+            write_glb(out / f"{stem}.glb", [clip], m.fps)
+    if fmt == "glb" and glb_layout == "one_file":
+        write_glb(out / "samples.glb", clips, m.fps)
     log.info("wrote %d motions to %s", n, path)
     return path

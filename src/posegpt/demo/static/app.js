@@ -164,7 +164,7 @@ function show(job, motion) {
   motion.samples.forEach((sample, i) => {
     const span = document.createElement("span");
     span.append(`sample ${i + 1}: `, link(`${base}/${i}.bvh`, "BVH", "bvh"), " ",
-      link(`${base}/${i}.gif`, "GIF", "gif"));
+      link(`${base}/${i}.glb`, "glTF", "glb"), " ", link(`${base}/${i}.gif`, "GIF", "gif"));
     downloads.push(span);
   });
   $("downloads").replaceChildren(...downloads);
