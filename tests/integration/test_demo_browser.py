@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from posegpt.data.bvh import read_bvh
+from tests.clients import require_client
 from tests.demo_server import Server
 
 
@@ -29,10 +30,7 @@ def _chromium() -> str:
         missing = "the playwright package"
     if not found:
         missing = "chromium (apt-get install chromium)"
-    if missing and os.environ.get("POSEGPT_REQUIRE_BROWSER") == "1":
-        pytest.fail(f"POSEGPT_REQUIRE_BROWSER=1 but {missing} is not installed")
-    if missing:
-        pytest.skip(f"{missing} is not installed")
+    require_client(missing, "POSEGPT_REQUIRE_BROWSER")
     return found
 
 

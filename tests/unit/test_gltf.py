@@ -45,7 +45,9 @@ def played_joints(gltf: pygltflib.GLTF2, animation: int) -> dict[str, np.ndarray
     nodes = gltf.nodes
     frames = gltf.accessors[anim.samplers[0].input].count
     rot = {j: np.tile(np.eye(3), (frames, 1, 1)) for j in range(len(nodes))}
-    pos = {j: np.tile(np.asarray(n.translation or [0.0] * 3), (frames, 1)) for j, n in enumerate(nodes)}
+    pos = {
+        j: np.tile(np.asarray(n.translation or [0.0] * 3), (frames, 1)) for j, n in enumerate(nodes)
+    }
     for channel in anim.channels:
         values = read(gltf, anim.samplers[channel.sampler].output).astype(np.float64)
         if channel.target.path == "rotation":
