@@ -1,4 +1,5 @@
-"""Blender as a test client: joint positions of BVH and glTF files as Blender imports them.
+"""Blender as a test client: joint positions of BVH and glTF files as Blender imports them,
+and Workbench renderings of a glTF's animation.
 
 Blender runs in a subprocess (``blender -b``, its own Python, never imported here), one
 process for a batch of files, so that a test module pays its start-up once. Works for any
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 SCRIPT = Path(__file__).with_name("blender_joints.py")
+RENDER_SCRIPT = Path(__file__).with_name("blender_render.py")
 
 
 def blender_executable() -> str | None:
@@ -45,6 +47,22 @@ def blender_environment() -> dict[str, str]:
     return env
 
 
+def run_blender(script: Path, *args: str, timeout: float = 120.0) -> str:
+    """Run ``script`` in a headless Blender with ``args`` after ``--``; its output
+    (RuntimeError with the output's end when the script fails)."""
+    executable = blender_executable()
+    if executable is None:
+        raise FileNotFoundError(missing_blender())
+    command = [executable, "-b", "--factory-startup", "--python-exit-code", "1"]
+    command += ["--python", str(script), "--", *args]
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=timeout, env=blender_environment()
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"blender failed ({done.returncode}):\n{done.stdout[-3000:]}")
+    return done.stdout
+
+
 @dataclass(frozen=True)
 class Import:
     """One file to import: a BVH, or a glTF/GLB played at ``fps`` (its keyframes are in
@@ -61,9 +79,6 @@ def blender_joint_positions(
 ) -> list[dict[str, np.ndarray]]:
     """Per file, {joint: (T, 3) world positions at each keyframe}, in the file's own axes
     and units (Blender's y-up to z-up turn undone), from one Blender process."""
-    executable = blender_executable()
-    if executable is None:
-        raise FileNotFoundError("no Blender: set POSEGPT_BLENDER or apt-get install blender")
     request = []
     for item in imports:
         gltf = Path(item.path).suffix.lower() in (".glb", ".gltf")
@@ -75,13 +90,7 @@ def blender_joint_positions(
     with tempfile.TemporaryDirectory() as tmp:
         asked, answer = Path(tmp) / "request.json", Path(tmp) / "answer.json"
         asked.write_text(json.dumps(request))
-        command = [executable, "-b", "--factory-startup", "--python-exit-code", "1"]
-        command += ["--python", str(SCRIPT), "--", str(asked), str(answer)]
-        done = subprocess.run(
-            command, capture_output=True, text=True, timeout=timeout, env=blender_environment()
-        )
-        if done.returncode != 0 or not answer.is_file():
-            raise RuntimeError(f"blender failed ({done.returncode}):\n{done.stdout[-3000:]}")
+        run_blender(SCRIPT, str(asked), str(answer), timeout=timeout)
         result = json.loads(answer.read_text())
     return [
         {name: np.asarray(p, dtype=np.float64) for name, p in item["joints"].items()}
@@ -99,3 +108,37 @@ def blender_glb_joint_positions(
 ) -> dict[str, np.ndarray]:
     """{joint: (T, 3)} metres of a glTF/GLB's skeleton as Blender imports and plays it."""
     return blender_joint_positions([Import(path, fps, animation)])[0]
+
+
+def blender_render_glb(
+    path: str | Path,
+    fps: float,
+    frames: Sequence[int],
+    out: str | Path,
+    centre: Sequence[float],
+    scale: float,
+    elevation: float = 15.0,
+    azimuth: float = -20.0,
+    size: int = 320,
+) -> list[Path]:
+    """Render keyframes ``frames`` of a glTF/GLB's animation as Blender plays it (Workbench,
+    an orthographic camera ``scale`` metres across aimed at ``centre``, y-up, from
+    ``elevation`` and ``azimuth`` as the GIF renderings' view) to ``out``/glb_frame_<i>.png."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    request = {
+        "path": str(Path(path).resolve()),
+        "fps": fps,
+        "frames": [int(f) for f in frames],
+        "out": str(out.resolve()),
+        "centre": [float(x) for x in centre],
+        "scale": scale,
+        "elevation": elevation,
+        "azimuth": azimuth,
+        "size": size,
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        asked = Path(tmp) / "request.json"
+        asked.write_text(json.dumps(request))
+        run_blender(RENDER_SCRIPT, str(asked), timeout=300)
+    return [out / f"glb_frame_{f:03d}.png" for f in request["frames"]]

@@ -11,30 +11,19 @@ answer.json: a list, per file, of {"frames": [...], "joints": {bone name: [[x, y
 keyframe]}}.
 """
 
-import builtins
 import json
+import os
 import sys
 
 import bpy
-import io_anim_bvh.import_bvh
-import numpy
 from bpy_extras.io_utils import axis_conversion
 
+sys.path.insert(0, os.path.dirname(__file__))
+import blender_compat
+
+blender_compat.patch_importers()
 # The importers' default turn from a y-up file (forward -Z) to Blender's z-up space.
 TO_FILE = axis_conversion(from_forward="-Z", from_up="Y").inverted()
-
-
-def open_without_u(file, mode="r", *args, **kwargs):
-    """open() for Blender 3.4's BVH importer, which opens files in mode 'rU', a mode that
-    Python 3.11 (Debian's Blender 3.4.1 runs on it) no longer accepts: 'r' is the same."""
-    return builtins.open(file, mode.replace("U", ""), *args, **kwargs)
-
-
-io_anim_bvh.import_bvh.open = open_without_u
-# Blender 3.4's glTF importer sets smooth shading with dtype=np.bool, an alias NumPy 1.24
-# (Debian's, beside its Blender) removed; it meant the builtin bool.
-if "bool" not in numpy.__dict__:
-    numpy.bool = bool
 
 
 def import_file(item: dict) -> None:

@@ -2,12 +2,17 @@
 them back to our joints within 1 mm, and the Khronos glTF validator finds no error.
 
 Skipped where Blender or the validator is absent, unless POSEGPT_REQUIRE_BLENDER=1 or
-POSEGPT_REQUIRE_GLTF_VALIDATOR=1 (set by .ci/run, which installs both), where that fails."""
+POSEGPT_REQUIRE_GLTF_VALIDATOR=1 (set by .ci/run, which installs both), where that fails.
+The slow test renders three frames of a sample's .glb in Blender beside its GIF's
+(``pytest -m slow -k renders``; POSEGPT_RENDER_DIR=<folder> keeps the PNGs)."""
 
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
@@ -16,8 +21,14 @@ from posegpt.body import axis_angle_to_matrix, forward_kinematics_matrix, smpl_s
 from posegpt.export.bvh import write_bvh
 from posegpt.export.gltf import Clip, write_glb
 from tests.clients import require_client
-from tests.clients.blender import Import, blender_joint_positions, missing_blender
+from tests.clients.blender import (
+    Import,
+    blender_joint_positions,
+    blender_render_glb,
+    missing_blender,
+)
 from tests.clients.gltf_validator import missing_validator, validate_gltf
+from tests.conftest import TINY_DATA
 
 FPS = 20.0
 MM = 1e-3
@@ -87,3 +98,40 @@ def test_the_khronos_validator_finds_no_issue(files, name):
     assert issues["numWarnings"] == issues["numInfos"] == issues["numHints"] == 0, issues
     assert report["info"]["animationCount"] == (2 if name == "both" else 1)
     assert report["info"]["hasSkins"] and report["info"]["drawCallCount"] == 3
+
+
+def side_pixels(image: np.ndarray) -> tuple[int, int]:
+    """Pixels of the left (blue) and right (red) colours of the body in an RGB image."""
+    r, g, b = (image[..., k].astype(int) for k in range(3))
+    return int(((b > r + 60) & (b > g + 10)).sum()), int(((r > b + 60) & (r > g + 60)).sum())
+
+
+@pytest.mark.slow
+def test_blender_renders_the_body_as_the_gif_shows_it(compose_cfg, tmp_path):
+    """sample.py format=glb render=gif; three frames of its .glb rendered by Blender
+    (Workbench) from the GIF's view, beside the GIF's own frames."""
+    require_client(missing_blender(), "POSEGPT_REQUIRE_BLENDER")
+    from posegpt.cli.sample import sample
+
+    out = Path(os.environ.get("POSEGPT_RENDER_DIR") or tmp_path / "render")
+    overrides = [*TINY_DATA, "num_samples=1", "action=walk", "format=glb", "render=gif"]
+    with np.load(sample(compose_cfg("sample", [*overrides, f"out={out}"]))) as data:
+        joints, fps = data["joints"][0, : int(data["length"][0])], float(data["fps"])
+    frames = [0, len(joints) // 2, len(joints) - 1]
+    # The GIF's framing (posegpt.viz.skeleton.SkeletonRenderer): the ground the motion
+    # covers, at least 2 m across, and its height.
+    ground = joints[..., [0, 2]].reshape(-1, 2)
+    middle = (ground.max(0) + ground.min(0)) / 2
+    half = max(1.0, float(np.abs(ground - middle).max()) + 0.2)
+    height = max(2.0, float(joints[..., 1].max()) + 0.1)
+    centre = [middle[0], height / 2, middle[1]]
+    pngs = blender_render_glb(
+        out / "sample_000_walk.glb", fps, frames, out, centre, max(2 * half, height)
+    )
+    gif = iio.imread(out / "sample_000_walk.gif", index=None)
+    rendered = [iio.imread(png)[..., :3] for png in pngs]
+    for index, image in zip(frames, rendered, strict=True):
+        iio.imwrite(out / f"gif_frame_{index:03d}.png", gif[index][..., :3])
+        left, right = side_pixels(image)
+        assert left > 100 and right > 100, (index, left, right)
+    assert not np.array_equal(rendered[0], rendered[-1]), "the body did not move"
