@@ -1,9 +1,9 @@
 """Runs inside Blender (``blender -b --factory-startup --python blender_joints.py --
-request.json answer.json``; Blender's own Python, standard library and bpy only): imports
-each requested BVH or glTF file with Blender's bundled importers into an empty scene and
-writes, for every keyframe of the imported armature's animation, the world position of
-every bone's head (the joints), in the file's own frame: the importers turn y-up files
-z-up, and the inverse of that turn is applied back, and in the file's units.
+request.json answer.json``; Blender's own Python and bpy, with blender_compat's fixes):
+imports each requested BVH or glTF file with Blender's bundled importers into an empty
+scene and writes, for every keyframe of the imported armature's animation, the world
+position of every bone's head (the joints) in the file's own frame and units: the
+importers turn y-up files z-up, and the inverse of that turn is applied back.
 
 request.json: a list of {"path": ..., "fps": <scene frame rate for a glTF file, whose
 keyframes are in seconds>, "animation": <a glTF animation's name, or null: the first>}.

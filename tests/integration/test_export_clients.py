@@ -18,6 +18,7 @@ import pytest
 import torch
 
 from posegpt.body import axis_angle_to_matrix, forward_kinematics_matrix, smpl_skeleton
+from posegpt.data.bvh import read_bvh
 from posegpt.export.bvh import write_bvh
 from posegpt.export.gltf import Clip, write_glb
 from tests.clients import require_client
@@ -29,6 +30,7 @@ from tests.clients.blender import (
 )
 from tests.clients.gltf_validator import missing_validator, validate_gltf
 from tests.conftest import TINY_DATA
+from tests.fixtures.cmu import UNIT_M, write_cmu_bvh
 
 FPS = 20.0
 MM = 1e-3
@@ -45,12 +47,14 @@ def motion(frames: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """Two motions, as a BVH, a .glb each and one .glb holding both."""
+    """Two motions, as a BVH, a .glb each and one .glb holding both; and a BVH of another
+    rig (CMU's layout: other names, Euler order and unit, bones of no length)."""
     folder = tmp_path_factory.mktemp("clients")
     first, second = motion(12, 0), motion(7, 1)
     return {
         "motions": (first, second),
         "bvh": write_bvh(folder / "first.bvh", *first, FPS),
+        "cmu": write_cmu_bvh(folder / "cmu.bvh", frames=10),
         "glb": write_glb(folder / "first.glb", [Clip("first", *first)], FPS),
         "both": write_glb(
             folder / "both.glb", [Clip("first", *first), Clip("second", *second)], FPS
@@ -60,13 +64,14 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 @pytest.fixture(scope="module")
 def blender(files: dict) -> list[dict[str, np.ndarray]]:
-    """Blender's joints of the BVH, the glb, and the second animation of the two-motion
-    glb: one Blender process for the module."""
+    """Blender's joints of the BVH, the glb, the second animation of the two-motion glb
+    and the CMU BVH: one Blender process for the module."""
     require_client(missing_blender(), "POSEGPT_REQUIRE_BLENDER")
     imports = [
         Import(files["bvh"]),
         Import(files["glb"], FPS),
         Import(files["both"], FPS, "second"),
+        Import(files["cmu"]),
     ]
     return blender_joint_positions(imports)
 
@@ -82,6 +87,19 @@ def max_error(played: dict[str, np.ndarray], rotmat: torch.Tensor, trans: torch.
 
 def test_blender_plays_our_bvh_to_our_joints(blender, files):
     assert max_error(blender[0], *files["motions"][0]) < MM
+
+
+def test_blender_plays_another_rigs_bvh_to_its_joints(blender, files):
+    """The harness reads any BVH: a CMU-style rig's joints as our BVH reader places them."""
+    motion = read_bvh(files["cmu"])
+    _, positions = motion.world_transforms()
+    played = blender[3]
+    assert set(played) == set(motion.joint_names)
+    worst = max(
+        np.linalg.norm(played[name] - positions[:, j], axis=-1).max()
+        for j, name in enumerate(motion.joint_names)
+    )
+    assert worst * UNIT_M < MM
 
 
 def test_blender_plays_our_glb_to_our_joints(blender, files):
