@@ -94,11 +94,6 @@ def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
     assert proc.returncode == 2 and "error: data.batch_size must be positive, got 0" in proc.stderr
     proc = cli("sample.py", *TINY_DATA, "action=fly", env=env)
     assert proc.returncode == 2 and "action='fly': unknown; actions: walk, run" in proc.stderr
-    proc = cli("sample.py", *TINY_DATA, "format=glb", "length=0", env=env)
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1] == (
-        "error: length must be a number of frames, at least 1 (or null); got 0"
-    )
 
 
 @pytest.mark.slow
@@ -302,6 +297,10 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
             "switch_context=24 must be from 1 to the context (16 frames)",
         ),
         ([f"ckpt={prior}", "actions=[walk:40,run:20]", "switch_context=0"], "switch_context=0"),
+        (
+            [f"ckpt={prior}", "format=glb", "length=0"],
+            "error: length must be a number of frames, at least 1 (or null); got 0\n",
+        ),
         ([f"ckpt={prior}", "format=glb", "length=-3"], "length must be a number of frames"),
         ([f"ckpt={prior}", "format=glb", "glb_layout=zip"], "glb_layout must be per_motion or"),
         ([f"ckpt={prior}", "format=fbx"], "format must be npz, bvh or glb; got 'fbx'"),
