@@ -54,15 +54,21 @@ foot_lock: false
 device: auto
 # Where samples.npz and the renderings go.
 out: ${paths.output_dir}
-# npz | bvh (also one BVH file per motion, of the SMPL skeleton)
+# npz | bvh (also one BVH file per motion, of the SMPL skeleton) | glb (also glTF 2.0
+# binary: skeleton, a simple skinned body and the animation, for game engines and web
+# viewers)
 format: npz
+# format=glb: per_motion (a sample_<i>_<action>.glb per motion) | one_file (one
+# samples.glb with an animation per motion, named sample_<i>_<action>)
+glb_layout: per_motion
 # With format=bvh, also each motion on a rig of your own, <stem>.<rig>.bvh: its hierarchy,
 # joint names, offsets, channels, Euler orders, units and axes (posegpt.export.rig_bvh).
 # rig=<name> picks conf/data/rig/<name>.yaml, the rig files data/rig=<name> picks (drop
 # yours there), or give a rig file's path: rig=path/to/my_rig.yaml. null: SMPL only.
 # The rig's calibration: for the rig the prior was trained on, the one its library was
-# prepared with (calibration-<rig>.json in the checkpoint's data.cache_dir); another rig
-# is calibrated from its reference clip.
+# prepared with (kept in the checkpoint; for a checkpoint from before,
+# calibration-<rig>.json in its data.cache_dir); another rig is calibrated from its
+# reference clip.
 rig: null
 # A BVH file of the rig (its skeleton; any clip of it). null: the rig file's `reference`
 # key, else the first BVH file of the library the prior was trained on (with this rig).

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from posegpt.data.bvh import read_bvh
+from tests.clients import require_client
 from tests.demo_server import Server
 
 
@@ -29,10 +30,7 @@ def _chromium() -> str:
         missing = "the playwright package"
     if not found:
         missing = "chromium (apt-get install chromium)"
-    if missing and os.environ.get("POSEGPT_REQUIRE_BROWSER") == "1":
-        pytest.fail(f"POSEGPT_REQUIRE_BROWSER=1 but {missing} is not installed")
-    if missing:
-        pytest.skip(f"{missing} is not installed")
+    require_client(missing, "POSEGPT_REQUIRE_BROWSER")
     return found
 
 
@@ -119,6 +117,9 @@ def test_generate_plays_in_3d_and_downloads_a_bvh(page, tmp_path: Path):
     download.value.save_as(path)
     motion = read_bvh(path)
     assert motion.num_frames == 40 and motion.fps == pytest.approx(20)
+    with page.expect_download() as download:
+        page.locator("#downloads a.glb").first.click()
+    assert download.value.suggested_filename == "sample_000_jump.glb"
 
 
 def frame_after(page, seconds: float) -> int:

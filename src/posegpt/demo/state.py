@@ -35,10 +35,18 @@ from posegpt.demo.validation import (
     check_positive_whole,
     parse_request,
 )
+from posegpt.export.gltf import glb_bytes
 from posegpt.export.rig_bvh import RigTarget
 from posegpt.stages.generation import generate_motions, observed_clip
 from posegpt.stages.prior import PriorStage
-from posegpt.viz.samples import Motions, label_name, sample_stem, sample_title, write_motions
+from posegpt.viz.samples import (
+    Motions,
+    label_name,
+    motion_clip,
+    sample_stem,
+    sample_title,
+    write_motions,
+)
 from posegpt.viz.skeleton import render_animation
 
 # Uploads parsed at once (each may be an 8 MB BVH to retarget); more are refused as busy.
@@ -238,22 +246,26 @@ class Demo:
 
     def download(self, job_id: str, name: str) -> tuple[bytes, str]:
         """The bytes and file name of a finished job's ``samples.npz``, or of sample
-        ``<i>.bvh`` (written with it; with a rig also ``<i>.<rig>.bvh``) or ``<i>.gif``
-        (rendered on the first request, one rendering at a time: Busy while another runs)."""
+        ``<i>.bvh`` (written with it; with a rig also ``<i>.<rig>.bvh``), ``<i>.glb``
+        (glTF binary, made on each request: a few milliseconds) or ``<i>.gif`` (rendered
+        on the first request, one rendering at a time: Busy while another runs)."""
         job = self.finished(job_id)
         if name == "samples.npz":
             return self._read(job, job.folder / name), name
         index, _, suffix = name.partition(".")
         motions: Motions = job.result["motions"]
         count = motions.rotmat.shape[0]
-        suffixes = (
-            ("bvh", "gif") if self.rig is None else ("bvh", "gif", f"{self.rig.rig.name}.bvh")
-        )
+        suffixes = ("bvh", "glb", "gif")
+        if self.rig is not None:
+            suffixes = (*suffixes, f"{self.rig.rig.name}.bvh")
         if suffix not in suffixes or not index.isdigit():
             shown = ", ".join(f"<i>.{s}" for s in suffixes)
             raise NotFound(f"no download {name[:40]!r} (samples.npz, {shown})")
         if int(index) >= count:
             raise NotFound(f"sample {index}: this job has {count}")
+        if suffix == "glb":
+            clip = motion_clip(motions, int(index))
+            return glb_bytes([clip], motions.fps), f"{clip.name}.glb"
         stem = sample_stem(int(index), label_name(motions.action[int(index)], motions.class_names))
         path = job.folder / f"{stem}.{suffix}"
         if suffix == "gif" and not path.is_file():

@@ -168,7 +168,7 @@ function show(job, motion) {
       const rig = info.rig_download;
       span.append(link(`${base}/${i}.${rig}.bvh`, `BVH (${rig} rig)`, "bvh-rig"), " ");
     }
-    span.append(link(`${base}/${i}.gif`, "GIF", "gif"));
+    span.append(link(`${base}/${i}.glb`, "glTF", "glb"), " ", link(`${base}/${i}.gif`, "GIF", "gif"));
     downloads.push(span);
   });
   $("downloads").replaceChildren(...downloads);
