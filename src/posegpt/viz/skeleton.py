@@ -29,8 +29,17 @@ def _bones(skeleton: Skeleton) -> tuple[list[tuple[int, int]], list[str]]:
     return pairs, colours
 
 
+def to_plot(points: np.ndarray) -> np.ndarray:
+    """Our y-up points (..., 3) in matplotlib's z-up 3D axes: (x, -z, y), a rotation (a
+    quarter turn about x), so a left turn stays a left turn on screen (plotting (x, z, y)
+    would mirror the body)."""
+    return np.stack([points[..., 0], -points[..., 2], points[..., 1]], axis=-1)
+
+
 class SkeletonRenderer:
-    """Draws joints (T, J, 3) y-up frames from a fixed camera (elevation and azimuth in degrees)."""
+    """Draws joints (T, J, 3) y-up frames from a fixed camera (elevation and azimuth in
+    degrees, matplotlib's, about its z-up axes: the default looks from the body's +x side,
+    a little behind it, the view tests/clients/blender_render.py gives Blender)."""
 
     def __init__(
         self,
@@ -39,7 +48,7 @@ class SkeletonRenderer:
         size: int = 320,
         skeleton: Skeleton | None = None,
         elev: float = 15.0,
-        azim: float = -20.0,
+        azim: float = 20.0,
         extent: np.ndarray | None = None,
     ) -> None:
         """``title``: one for every frame, or a title per frame (the action in force in a
@@ -59,7 +68,7 @@ class SkeletonRenderer:
         self.ax = self.fig.add_subplot(projection="3d")
         self.pairs, self.colours = _bones(self.skeleton)
         bounds = (joints if extent is None else np.asarray(extent, dtype=np.float32)).reshape(-1, 3)
-        ground = bounds[:, [0, 2]]
+        ground = to_plot(bounds)[:, :2]
         centre = (ground.max(0) + ground.min(0)) / 2
         half = max(1.0, float(np.abs(ground - centre).max()) + 0.2)
         self.limits = (centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half)
@@ -68,19 +77,18 @@ class SkeletonRenderer:
     def _draw(self, t: int) -> None:
         ax = self.ax
         ax.cla()
-        x0, x1, z0, z1 = self.limits
-        # Matplotlib's 3D axes are z-up: plot (x, z, y) so our y-up is up on screen.
+        x0, x1, y0, y1 = self.limits
         grid = np.linspace(0, 1, 9)
         for g in grid:
-            ax.plot([x0, x1], [z0 + g * (z1 - z0)] * 2, [0, 0], color="#cccccc", lw=0.5)
-            ax.plot([x0 + g * (x1 - x0)] * 2, [z0, z1], [0, 0], color="#cccccc", lw=0.5)
-        pose = self.joints[t]
-        segs = [[pose[a][[0, 2, 1]], pose[b][[0, 2, 1]]] for a, b in self.pairs]
+            ax.plot([x0, x1], [y0 + g * (y1 - y0)] * 2, [0, 0], color="#cccccc", lw=0.5)
+            ax.plot([x0 + g * (x1 - x0)] * 2, [y0, y1], [0, 0], color="#cccccc", lw=0.5)
+        pose = to_plot(self.joints[t])
+        segs = [[pose[a], pose[b]] for a, b in self.pairs]
         ax.add_collection3d(Line3DCollection(segs, colors=self.colours, linewidths=2.5))
-        traj = self.joints[: t + 1, 0]
-        ax.plot(traj[:, 0], traj[:, 2], np.zeros(len(traj)), color="#999999", lw=1)
+        traj = to_plot(self.joints[: t + 1, 0])
+        ax.plot(traj[:, 0], traj[:, 1], np.zeros(len(traj)), color="#999999", lw=1)
         ax.set_xlim(x0, x1)
-        ax.set_ylim(z0, z1)
+        ax.set_ylim(y0, y1)
         ax.set_zlim(0, self.height)
         ax.set_box_aspect((1, 1, self.height / (x1 - x0)), zoom=1.35)
         ax.view_init(*self.view)
