@@ -16,7 +16,9 @@ first clip of its library as the reference), one motion per action in turn; ever
 BVH is re-read with our reader and its forward kinematics, and compared with the SMPL
 motion: knee and elbow flexion (the angle between the upper and the lower bone; degrees:
 max and mean absolute difference over all frames) and the lowest toe height (cm: the
-rig's toe joints, and SMPL's foot joints for comparison). Prints and writes JSON
+rig's toe joints, and SMPL's foot joints for comparison); and where Blender is installed
+(tests/clients/blender.py), the same flexion figures from the joints Blender plays the
+files to, and the lowest toe per frame over the floor. Prints and writes JSON
 (benchmarks/results/retarget_out.json).
 """
 
@@ -35,6 +37,7 @@ from common import machine, write_result
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # tests.fixtures: the CMU-style rig
 
+from tests.clients.blender import Import, blender_joint_positions, missing_blender  # noqa: E402
 from tests.fixtures.cmu import write_cmu_bvh  # noqa: E402
 
 from posegpt.body import axis_angle_to_matrix, smpl_skeleton  # noqa: E402
@@ -139,6 +142,46 @@ def sampled_on_rig(ckpt: Path, num_samples: int, folder: Path) -> dict:
             "rig_min": float(min(toes) * 100),
             "rig_mean_of_samples": float(np.mean(toes) * 100),
             "smpl_foot_min": float(min(feet) * 100),
+        },
+        "blender": played_by_blender(sorted(folder.glob("*.bandai_namco.bvh")), samples, rig),
+    }
+
+
+def played_by_blender(paths: list[Path], samples: dict, rig: Rig) -> dict | str:
+    """The rig's BVH files as Blender imports them (one headless process): their knee and
+    elbow flexion against the SMPL motion's, and how high the lowest toe is per frame over
+    the floor the rig's files stand on (its lowest toe in the sampled files, which the
+    writer sets to the reference clip's)."""
+    missing = missing_blender()
+    if missing is not None:
+        return f"skipped: no Blender ({missing})"
+    played = blender_joint_positions([Import(p) for p in paths], timeout=600)
+    index = {n: j for j, n in enumerate(smpl_skeleton().joint_names)}
+    differences = {name: [] for name in HINGES}
+    lowest = []
+    for path, joints in zip(paths, played, strict=True):
+        k = int(path.name.split("_")[1])
+        world = {s: joints[b] @ rig.frame.T * rig.unit_m for s, b in rig.joints.items()}
+        smpl = samples["joints"][k, : len(world["pelvis"])].astype(np.float64)
+        for hinge, names in HINGES.items():
+            ours = flexion(*(smpl[:, index[j]] for j in names))
+            theirs = flexion(*(world[j] for j in names))
+            differences[hinge].append(np.abs(ours - theirs))
+        lowest.append(np.minimum(world["left_foot"][:, 1], world["right_foot"][:, 1]))
+    lowest = np.concatenate(lowest)
+    above = (lowest - lowest.min()) * 100
+    return {
+        "files": len(paths),
+        "frames": int(lowest.size),
+        "flexion_difference_degrees_max": {
+            hinge: float(np.concatenate(d).max()) for hinge, d in differences.items()
+        },
+        "lowest_toe_cm": float(lowest.min() * 100),
+        "lowest_toe_above_floor_cm": {
+            "p50": float(np.percentile(above, 50)),
+            "p90": float(np.percentile(above, 90)),
+            "max": float(above.max()),
+            "frames_within_2_cm": float((above <= 2.0).mean()),
         },
     }
 

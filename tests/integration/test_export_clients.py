@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -19,8 +20,11 @@ import torch
 
 from posegpt.body import axis_angle_to_matrix, forward_kinematics_matrix, smpl_skeleton
 from posegpt.data.bvh import read_bvh
+from posegpt.data.retarget import Rig, calibrate
 from posegpt.export.bvh import write_bvh
 from posegpt.export.gltf import Clip, write_glb
+from posegpt.export.rig_bvh import RigTarget
+from posegpt.export.rig_choice import rig_keys
 from tests.clients import require_client
 from tests.clients.blender import (
     Import,
@@ -55,6 +59,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict:
         "motions": (first, second),
         "bvh": write_bvh(folder / "first.bvh", *first, FPS),
         "cmu": write_cmu_bvh(folder / "cmu.bvh", frames=10),
+        "rig": rig_target().write(folder / "first.cmu.bvh", *first, FPS),
         "glb": write_glb(folder / "first.glb", [Clip("first", *first)], FPS),
         "both": write_glb(
             folder / "both.glb", [Clip("first", *first), Clip("second", *second)], FPS
@@ -72,8 +77,24 @@ def blender(files: dict) -> list[dict[str, np.ndarray]]:
         Import(files["glb"], FPS),
         Import(files["both"], FPS, "second"),
         Import(files["cmu"]),
+        Import(files["rig"]),
     ]
     return blender_joint_positions(imports)
+
+
+def rig_target() -> RigTarget:
+    """The CMU-style rig (conf/data/rig/cmu.yaml) with a fixture clip as its reference."""
+    with tempfile.TemporaryDirectory() as tmp:
+        reference = read_bvh(write_cmu_bvh(Path(tmp) / "reference.bvh", frames=40, seed=3))
+    rig = Rig.from_config(rig_keys("cmu"))
+    return RigTarget(rig, reference, calibrate(reference, rig))
+
+
+def flexion(upper: np.ndarray, hinge: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """Degrees between the bones upper -> hinge and hinge -> lower (0: straight)."""
+    a, b = hinge - upper, lower - hinge
+    cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def max_error(played: dict[str, np.ndarray], rotmat: torch.Tensor, trans: torch.Tensor) -> float:
@@ -100,6 +121,29 @@ def test_blender_plays_another_rigs_bvh_to_its_joints(blender, files):
         for j, name in enumerate(motion.joint_names)
     )
     assert worst * UNIT_M < MM
+
+
+def test_blender_plays_motion_written_onto_a_rig_with_its_knees_and_elbows(blender, files):
+    """SMPL motion written onto the CMU-style rig (export.rig_bvh): Blender plays it to the
+    joints our reader gives it within 1 mm, and its knee and elbow flexion is the SMPL
+    motion's within 1 degree."""
+    written = read_bvh(files["rig"])
+    _, positions = written.world_transforms()
+    played = blender[4]
+    assert set(played) == set(written.joint_names)
+    for j, name in enumerate(written.joint_names):
+        assert np.linalg.norm(played[name] - positions[:, j], axis=-1).max() * UNIT_M < MM
+    rig = Rig.from_config(rig_keys("cmu"))
+    world = {s: played[b] @ rig.frame.T * rig.unit_m for s, b in rig.joints.items()}
+    rotmat, trans = files["motions"][0]
+    smpl = forward_kinematics_matrix(rotmat.double(), trans.double()).numpy()
+    index = {n: j for j, n in enumerate(smpl_skeleton().joint_names)}
+    for side in ("left", "right"):
+        for upper, hinge, lower in (("hip", "knee", "ankle"), ("shoulder", "elbow", "wrist")):
+            names = [f"{side}_{n}" for n in (upper, hinge, lower)]
+            ours = flexion(*(smpl[:, index[n]] for n in names))
+            theirs = flexion(*(world[n] for n in names))
+            assert np.abs(ours - theirs).max() < 1.0, names[1]
 
 
 def test_blender_plays_our_glb_to_our_joints(blender, files):
