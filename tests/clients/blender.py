@@ -123,7 +123,8 @@ def blender_render_glb(
 ) -> list[Path]:
     """Render keyframes ``frames`` of a glTF/GLB's animation as Blender plays it (Workbench,
     an orthographic camera ``scale`` metres across aimed at ``centre``, y-up, from
-    ``elevation`` and ``azimuth`` as the GIF renderings' view) to ``out``/glb_frame_<i>.png."""
+    ``elevation`` and ``azimuth`` in our y-up frame: the defaults are the GIF renderings'
+    view, whose matplotlib azimuth is this one negated) to ``out``/glb_frame_<i>.png."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     request = {

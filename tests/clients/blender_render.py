@@ -5,8 +5,9 @@ orthographic camera, over a light floor at y = 0.
 
 request.json: {"path": ..., "fps": <integral scene rate>, "frames": [keyframe indices],
 "out": <folder>, "centre": [x, y, z] (the file's y-up frame), "scale": <metres across the
-view>, "elevation": <degrees>, "azimuth": <degrees about the up axis, from +x towards +z:
-matplotlib's view_init angles as the GIF renderings use them>, "size": <pixels>}. Writes
+view>, "elevation": <degrees>, "azimuth": <degrees about the up axis, from +x towards +z
+in our y-up frame (the GIF renderer's matplotlib azimuth, about its (x, -z, y) axes, is
+this one negated: its default +20 is this -20)>, "size": <pixels>}. Writes
 <out>/glb_frame_<index>.png.
 """
 

@@ -19,7 +19,7 @@ from posegpt.data.retarget import CalibrationSums, Rig, calibrate, retarget
 from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
 from posegpt.export.rig_bvh import RigTarget, mapped_agreement
-from posegpt.export.rig_choice import rig_keys, rig_target
+from posegpt.export.rig_choice import RIG_DIR, rig_keys, rig_target
 from tests.fixtures.cmu import write_cmu_bvh
 from tests.unit.test_bvh_reader import bvhio_world_positions, random_smpl_motion
 
@@ -231,9 +231,24 @@ def test_sample_refuses_bad_rig_requests_in_one_line(compose_cfg, tmp_path, caps
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], lines
     cfg = compose_cfg("sample", ["rig=cmu", "render=none"])
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_info:
         sample(cfg)
-    assert "rig=cmu writes BVH files of the rig: set format=bvh" in capsys.readouterr().err
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "rig=cmu writes BVH files of the rig: set format=bvh" in lines[0]
+
+
+def test_a_rig_name_that_is_no_file_name_is_refused(cmu_rig):
+    keys = {**dataclasses.asdict(cmu_rig), "name": "../up"}
+    with pytest.raises(ConfigError, match="rig '../up': name must be letters"):
+        Rig.from_config(keys)
+
+
+def test_a_relative_reference_is_the_rig_files_neighbour(tmp_path):
+    rig_file = tmp_path / "rigs" / "mine.yaml"
+    rig_file.parent.mkdir()
+    rig_file.write_text((RIG_DIR / "cmu.yaml").read_text() + "reference: clips/one.bvh\n")
+    assert rig_keys(str(rig_file))["reference"] == str(tmp_path / "rigs" / "clips" / "one.bvh")
 
 
 def test_a_broken_reference_names_its_file_and_line(tmp_path):

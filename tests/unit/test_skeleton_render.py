@@ -20,7 +20,7 @@ def _screen_x(renderer: SkeletonRenderer, t: int, point: np.ndarray) -> float:
     return float(x)
 
 
-def test_a_walk_towards_plus_z_crosses_the_default_view_right_to_left_left_side_near():
+def test_the_default_camera_sees_the_left_side_and_a_walk_to_plus_z_right_to_left():
     # the default camera is on the body's +x (left) side, a little behind, as the Blender
     # render of the same motion's glb (tests/clients/blender_render.py): walking towards
     # +z (the body's front) goes right to left on screen, as it does in Blender
@@ -32,12 +32,14 @@ def test_a_walk_towards_plus_z_crosses_the_default_view_right_to_left_left_side_
         start = _screen_x(renderer, 0, joints[0, 0])
         end = _screen_x(renderer, 4, joints[4, 0])
         assert end < start
-        names = smpl_skeleton().joint_names
-        hands = [joints[0, names.index(n)] for n in ("left_hand", "right_hand")]
-        # seen from the left: the left hand on the camera's side, as a point at +x is
+        # the camera on the body's left (+x) and a little behind it (-z): a point on the
+        # left is nearer than one on the right, and one behind nearer than one in front
         view = renderer.ax.get_proj()
-        near, far = (np.array([s, 1.0, 0.0]) for s in (3.0, -3.0))
-        depth = [proj3d.proj_transform(*to_plot(p), view)[2] for p in (*hands, near, far)]
-        assert (depth[0] < depth[1]) == (depth[2] < depth[3])
+
+        def depth(point: list[float]) -> float:
+            return float(proj3d.proj_transform(*to_plot(np.array(point)), view)[2])
+
+        assert depth([1.0, 1.0, 0.0]) < depth([-1.0, 1.0, 0.0])
+        assert depth([0.0, 1.0, -1.0]) < depth([0.0, 1.0, 1.0])
     finally:
         renderer.close()

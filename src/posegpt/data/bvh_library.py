@@ -44,7 +44,7 @@ import logging
 import os
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +117,19 @@ def _problem(err: BadInputError, path: Path, reason: str) -> SourceProblem:
         line, rest = match.groups()
         text = rest if line == "0" else f"line {line}: {rest}"
     return SourceProblem(reason, text)
+
+
+def bvh_files(root: str | Path, record: Callable[[Path], None] | None = None) -> list[Path]:
+    """The ``.bvh`` files (any case of the suffix) under ``root`` and its folders that do
+    not start with a dot, sorted: the files a BVH library reads; ``record`` is called
+    with every folder searched."""
+    files = []
+    for folder, dirs, names in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        if record is not None:
+            record(Path(folder))
+        files.extend(Path(folder) / n for n in names if n.lower().endswith(".bvh"))
+    return sorted(f for f in files if f.is_file())
 
 
 class BvhDataModule(PreparedDataModule):
@@ -305,14 +318,9 @@ class BvhDataModule(PreparedDataModule):
         return library
 
     def bvh_files(self, prep: Preparation) -> list[Path]:
-        """The ``.bvh`` files under ``root``, sorted; every folder searched is recorded,
-        so a file added later rebuilds the cache."""
-        files = []
-        for folder, dirs, names in os.walk(self.root):
-            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-            prep.record(Path(folder))
-            files.extend(Path(folder) / n for n in names if n.lower().endswith(".bvh"))
-        return sorted(f for f in files if f.is_file())
+        """The library's files (:func:`bvh_files`); every folder searched is recorded, so
+        a file added later rebuilds the cache."""
+        return bvh_files(self.root, prep.record)
 
     def build(self, prep: Preparation) -> dict[str, list[Clip]]:
         self.require_root("BVH files (in it or in its subfolders)")

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +77,8 @@ AXES = {
 }
 
 SMPL_INDEX = {name: j for j, name in enumerate(smpl_skeleton().joint_names)}
+# A rig's name goes into file names and download links: no separators, no leading dot.
+RIG_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 # ``reference`` (a BVH file of the rig) is read by the export onto the rig
 # (:mod:`posegpt.export.rig_bvh`), not by retargeting from it.
 RIG_KEYS = ("joints", "unit_m", "up", "forward", "calibrate", "reference")
@@ -210,6 +213,11 @@ class Rig:
 
     def __post_init__(self) -> None:
         where = f"rig {self.name!r}"
+        if not RIG_NAME.fullmatch(str(self.name)):
+            raise ConfigError(
+                f"{where}: name must be letters, digits, '_', '-' or '.' (not starting with "
+                "'.'): it names the rig's files (<stem>.<rig>.bvh, its calibration)"
+            )
         skeleton = smpl_skeleton()
         unknown = sorted(set(self.joints) - set(skeleton.joint_names))
         if unknown:
@@ -305,7 +313,8 @@ class Rig:
 
 
 def rig_file_keys(path: str | Path) -> dict[str, Any]:
-    """The keys of a YAML rig file, ``name`` its stem unless it names itself."""
+    """The keys of a YAML rig file, ``name`` its stem unless it names itself, and a
+    relative ``reference`` (a BVH file of the rig) taken from the rig file's folder."""
     path = Path(path)
     try:
         cfg = yaml.safe_load(path.read_text())
@@ -313,7 +322,11 @@ def rig_file_keys(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: unreadable rig file ({err})") from None
     if not isinstance(cfg, Mapping):
         raise ConfigError(f"{path}: a rig file is a mapping of keys")
-    return {"name": path.stem, **cfg}
+    keys = {"name": path.stem, **cfg}
+    reference = keys.get("reference")
+    if isinstance(reference, str) and not Path(reference).expanduser().is_absolute():
+        keys["reference"] = str(path.parent / reference)
+    return keys
 
 
 def joint_constants(rig: Rig, calibration: RigCalibration | None) -> dict[str, np.ndarray]:

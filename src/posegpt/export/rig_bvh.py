@@ -198,6 +198,7 @@ class RigTarget:
 
 
 def _t(m: np.ndarray) -> np.ndarray:
+    """The transposes of stacked matrices (..., 3, 3): a rotation's inverse."""
     return np.swapaxes(m, -1, -2)
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from posegpt.data.bvh import read_bvh
-from posegpt.data.bvh_library import BvhDataModule
+from posegpt.data.bvh_library import BvhDataModule, bvh_files
 from posegpt.data.calibration import RigCalibration
 from posegpt.data.datamodule import build_datamodule
 from posegpt.data.retarget import Rig, calibrate, rig_file_keys
@@ -76,7 +76,7 @@ def library_calibration(
         calibration = RigCalibration.read(path)
         calibration.check(rig.name, rig.key, str(path))
         return calibration
-    if next(_bvh_files(datamodule.root), None) is None:
+    if not bvh_files(datamodule.root):
         raise ConfigError(
             f"{where}: the calibration of rig {rig.name!r} the prior was trained with is "
             f"unavailable: no {path}, and no BVH files under data.root={datamodule.root} to "
@@ -84,10 +84,6 @@ def library_calibration(
         )
     log.info("rig %r: %s is gone; pooling the calibration again from the library", rig.name, path)
     return datamodule.library_calibration()
-
-
-def _bvh_files(root: Path):
-    return (p for p in sorted(Path(root).rglob("*.bvh")) if p.is_file())
 
 
 def rig_target(
@@ -108,7 +104,7 @@ def rig_target(
     same = trained is not None and trained.key == target.key
     reference = reference or keys.get("reference")
     if reference is None and same:
-        reference = next(_bvh_files(data["root"]), None)
+        reference = next(iter(bvh_files(data["root"])), None)
     if reference is None:
         raise ConfigError(
             f"{key}={target.name}: no reference BVH of the rig (its skeleton): give "

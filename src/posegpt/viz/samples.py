@@ -84,6 +84,8 @@ def write_motions(
     ``<stem>.<rig name>.bvh``), with ``fmt="glb"`` a .glb file (``glb_layout``
     ``one_file``: one samples.glb with an animation per motion), named :func:`sample_stem`
     (the label names themselves are in samples.npz and the renderings' titles)."""
+    if glb_layout not in GLB_LAYOUTS:
+        raise ValueError(f"glb_layout must be one of {', '.join(GLB_LAYOUTS)}, got {glb_layout!r}")
     m = motions
     n, t = m.rotmat.shape[:2]
     joints = forward_kinematics_matrix(m.rotmat, m.trans)

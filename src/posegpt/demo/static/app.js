@@ -166,7 +166,7 @@ function show(job, motion) {
     span.append(`sample ${i + 1}: `, link(`${base}/${i}.bvh`, "BVH", "bvh"), " ");
     if (info.rig_download) {
       const rig = info.rig_download;
-      span.append(link(`${base}/${i}.${rig}.bvh`, `BVH (${rig} rig)`, "bvh-rig"), " ");
+      span.append(link(`${base}/${i}.${encodeURIComponent(rig)}.bvh`, `BVH (${rig} rig)`, "bvh-rig"), " ");
     }
     span.append(link(`${base}/${i}.glb`, "glTF", "glb"), " ", link(`${base}/${i}.gif`, "GIF", "gif"));
     downloads.push(span);
