@@ -99,12 +99,12 @@ def run_generation(
     most ``num_available`` motions (a motions= file's), with ``extra`` generated rows."""
     data_cfg = to_primitive(cfg.data) if cfg.get("data") else fallback_data
     frame = cfg.get("motions_frame", "posegpt")
+    settings = ProtocolSettings.from_config(cfg.eval, min(cfg.eval.num_samples, num_available))
     reference = cfg.get("reference")
     datamodule = (
         None if reference else prepared_datamodule(data_cfg or evaluator.data_config, "eval.py")
     )
     real, real_desc = real_motions(evaluator, datamodule, cfg.split, reference, frame)
-    settings = ProtocolSettings.from_config(cfg.eval, min(cfg.eval.num_samples, num_available))
     novelty = None
     if cfg.eval.get("novelty", True) and isinstance(real, RealClips) and cfg.split != "train":
         train = datamodule.dataset("train")
