@@ -30,5 +30,10 @@ augment:
   # (Dataset-2: walk-turn-left/right, wave-left/right-hand, raise-up-left/right-hand;
   # Dataset-1: walk-left/right), or give a map of your own
   mirror_labels: null
+  # that fraction of training crops joined to a crop of another action, blended over
+  # transition_frames (a prior trained on them: stage.module.per_step_labels=true
+  # data.tokens=online; other stages refuse them)
+  transition_prob: 0.0
+  transition_frames: 8
 on_bad: error
 seed: ${seed}

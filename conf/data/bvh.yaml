@@ -37,5 +37,10 @@ augment:
   # with mirror_prob > 0: class -> its mirror image's class, e.g. {turn-left: turn-right}
   # (either direction is enough); required for every class whose name says left or right
   mirror_labels: {}
+  # that fraction of training crops joined to a crop of another action, blended over
+  # transition_frames (a prior trained on them: stage.module.per_step_labels=true
+  # data.tokens=online; other stages refuse them)
+  transition_prob: 0.0
+  transition_frames: 8
 on_bad: error
 seed: ${seed}

@@ -18,5 +18,10 @@ canonicalize: true
 augment:
   random_yaw: false
   mirror_prob: 0.0
+  # that fraction of training crops joined to a crop of another action, blended over
+  # transition_frames (a prior trained on them: stage.module.per_step_labels=true
+  # data.tokens=online; other stages refuse them)
+  transition_prob: 0.0
+  transition_frames: 8
 on_bad: error
 seed: ${seed}

@@ -15,7 +15,7 @@ from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.sampling.long import window_plan
 from posegpt.stages.loading import load_stage
-from tests.conftest import prior_overrides
+from tests.conftest import TINY_DATA, prior_overrides
 
 
 def test_a_prior_trains_on_per_step_labels_of_transition_clips(compose_cfg, tiny_vq_ckpt):
@@ -32,6 +32,26 @@ def test_a_prior_trains_on_per_step_labels_of_transition_clips(compose_cfg, tiny
     cached = [o for o in overrides if o != "data.tokens=online"]
     with pytest.raises(ConfigError, match="per_step_labels=true needs data.tokens=online"):
         train(compose_cfg("train", cached, run="cached"))
+
+
+def test_a_prior_trains_on_transition_crops_of_single_action_clips(compose_cfg, tiny_vq_ckpt):
+    transitions = ["data.augment.transition_prob=0.5", "data.augment.transition_frames=4"]
+    overrides = [
+        *prior_overrides(tiny_vq_ckpt),
+        "logger=none",
+        "trainer.max_epochs=1",
+        *transitions,
+        "data.tokens=online",
+        "stage.module.per_step_labels=true",
+    ]
+    assert train(compose_cfg("train", overrides))["val/loss"] > 0
+    # a stage that learns one label per crop refuses crops of two actions
+    one_label = [o for o in overrides if o != "stage.module.per_step_labels=true"]
+    with pytest.raises(ConfigError, match="PriorStage trains on one label per crop"):
+        train(compose_cfg("train", one_label, run="one_label"))
+    classifier = [*TINY_DATA, "stage=classifier", "trainer=cpu", "logger=none", *transitions]
+    with pytest.raises(ConfigError, match="ClassifierStage trains on one label per crop"):
+        train(compose_cfg("train", classifier, run="classifier"))
 
 
 def test_eval_py_scores_sequences_and_long_motion_has_no_seam(

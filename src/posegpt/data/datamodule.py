@@ -43,6 +43,7 @@ from posegpt.body.transforms import (
 from posegpt.data.batch import MotionBatch, collate_motion
 from posegpt.data.clips import Clip, SkipReport, validate_clips
 from posegpt.data.sampler import SeededSampler
+from posegpt.data.transitions import join, switch_frame
 from posegpt.errors import BadInputError, ConfigError
 
 log = logging.getLogger(__name__)
@@ -110,6 +111,13 @@ class MotionDataset(Dataset):
     ``mirror_labels`` (from :func:`mirror_label_map`) gives a mirrored crop's label,
     and its frames' labels (``frame_action``: the clip's per-frame labels, or its label
     repeated).
+
+    With ``transition_prob``, that fraction of training samples is a transition: the crop
+    of the clip joined to a crop of a clip of another action
+    (:func:`posegpt.data.transitions.join`, blended over ``transition_frames`` frames),
+    ``seq_len`` frames in all with at least twice the blend of each clip, the frames'
+    labels switching at the blend's middle, the sample's label the first clip's. Clips
+    shorter than twice the blend are never joined (their samples stay plain crops).
     """
 
     def __init__(
@@ -120,6 +128,8 @@ class MotionDataset(Dataset):
         random_yaw: bool = False,
         mirror_prob: float = 0.0,
         mirror_labels: Sequence[int] | None = None,
+        transition_prob: float = 0.0,
+        transition_frames: int = 8,
     ) -> None:
         self.clips = list(clips)
         self.seq_len = seq_len
@@ -127,6 +137,9 @@ class MotionDataset(Dataset):
         self.random_yaw = random_yaw
         self.mirror_prob = mirror_prob
         self.mirror_labels = None if mirror_labels is None else [int(i) for i in mirror_labels]
+        self.transition_prob = float(transition_prob)
+        self.transition_frames = int(transition_frames)
+        self.partners = self._transition_partners() if self.transition_prob > 0 else {}
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -138,40 +151,119 @@ class MotionDataset(Dataset):
         index, seed = key if isinstance(key, tuple) else (key, None)
         clip = self.clips[index]
         rng = np.random.default_rng(seed) if seed is not None else None
+        if (
+            rng is not None
+            and self.transition_prob > 0
+            and self._joinable(clip)
+            and int(clip.label) in self.partners
+            and rng.random() < self.transition_prob
+        ):
+            return self._transition_item(index, rng)
         n = clip.num_frames
         length = min(n, self.seq_len)
         start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
         mirrored = rng is not None and rng.random() < self.mirror_prob
-        frames = clip.frame_labels
-        if frames is None:
+        meta = self._meta(index, self._frame_labels(clip, start, length), mirrored)
+        if clip.joints_only:
+            joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
+            return {"joints": joints, **meta}
+        aa, trans = self._piece(clip, start, length, mirrored)
+        return {**self._posed(axis_angle_to_matrix(aa), trans, rng), **meta}
+
+    def _transition_partners(self) -> dict[int, np.ndarray]:
+        """For each label, the clips a transition from it may go to: those of other
+        labels that can be joined (:meth:`_joinable`). Single labels only."""
+        if any(np.ndim(clip.label) for clip in self.clips):
+            raise ValueError("MotionDataset: transitions need one label per clip, not multi-hot")
+        labels = np.array([int(clip.label) for clip in self.clips], dtype=np.int64)
+        joinable = np.array([self._joinable(clip) for clip in self.clips], dtype=bool)
+        partners = {}
+        for label in np.unique(labels).tolist():
+            pool = np.flatnonzero((labels != label) & joinable)
+            if len(pool):
+                partners[label] = pool
+        return partners
+
+    def _joinable(self, clip: Clip) -> bool:
+        """Whether a clip can take part in a transition: rotations, and at least twice
+        the blend's frames."""
+        return not clip.joints_only and clip.num_frames >= 2 * self.transition_frames
+
+    def _transition_item(self, index: int, rng: np.random.Generator) -> dict:
+        """A training sample that goes from this (joinable) clip's action to another's
+        (see the class docstring)."""
+        clip, blend_frames = self.clips[index], self.transition_frames
+        other = self.clips[int(rng.choice(self.partners[int(clip.label)]))]
+        first = int(rng.integers(2 * blend_frames, self.seq_len - blend_frames + 1))
+        second = self.seq_len - first + blend_frames
+        first, second = min(first, clip.num_frames), min(second, other.num_frames)
+        start_a = int(rng.integers(0, clip.num_frames - first + 1))
+        start_b = int(rng.integers(0, other.num_frames - second + 1))
+        mirrored = rng.random() < self.mirror_prob
+        aa_a, trans_a = self._piece(clip, start_a, first, mirrored)
+        aa_b, trans_b = self._piece(other, start_b, second, mirrored)
+        rotmat, trans = join(
+            axis_angle_to_matrix(aa_a.double()),
+            trans_a.double(),
+            axis_angle_to_matrix(aa_b.double()),
+            trans_b.double(),
+            blend_frames,
+        )
+        switch = switch_frame(first, blend_frames)
+        frames = np.concatenate(
+            [
+                self._frame_labels(clip, start_a, first)[:switch],
+                self._frame_labels(other, start_b, second)[blend_frames // 2 :],
+            ]
+        )
+        meta = self._meta(index, frames, mirrored)
+        return {**self._posed(rotmat.float(), trans.float(), rng), **meta}
+
+    def _frame_labels(self, clip: Clip, start: int, length: int) -> np.ndarray:
+        """The labels of ``length`` frames of a clip from ``start``: its per-frame labels,
+        or its label repeated."""
+        if clip.frame_labels is None:
             label = np.asarray(clip.label)
-            frames = np.broadcast_to(label, (length, *label.shape))
-        else:
-            frames = frames[start : start + length]
-        meta = {
+            return np.broadcast_to(label, (length, *label.shape))
+        return clip.frame_labels[start : start + length]
+
+    def _meta(self, index: int, frames: np.ndarray, mirrored: bool) -> dict:
+        """A sample's labels (the clip's, its frames'), clip index and frame rate."""
+        clip = self.clips[index]
+        multi = np.ndim(clip.label) > 0
+        return {
             "action": self._label(clip.label, mirrored),
             "frame_action": torch.as_tensor(
-                np.ascontiguousarray(self._label(frames, mirrored, multi=np.ndim(clip.label) > 0))
+                np.ascontiguousarray(self._label(frames, mirrored, multi=multi))
             ),
             "index": index,
             "fps": clip.fps,
         }
-        if clip.joints_only:
-            joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
-            return {"joints": joints, **meta}
+
+    @staticmethod
+    def _piece(
+        clip: Clip, start: int, length: int, mirrored: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Axis-angle poses (length, 24, 3) and translation (length, 3) of a clip's
+        frames, mirrored if asked."""
         aa = torch.from_numpy(np.ascontiguousarray(clip.poses[start : start + length])).view(
             length, NUM_JOINTS, 3
         )
         trans = torch.from_numpy(np.ascontiguousarray(clip.trans[start : start + length]))
         if mirrored:
             aa, trans = mirror(aa, trans)
-        rotmat = axis_angle_to_matrix(aa)
+        return aa, trans
+
+    def _posed(
+        self, rotmat: torch.Tensor, trans: torch.Tensor, rng: np.random.Generator | None
+    ) -> dict:
+        """A crop's model inputs: canonicalised, turned at random in training if asked."""
         if self.canonical:
             rotmat, trans = canonicalize(rotmat, trans)
         if rng is not None and self.random_yaw:
             angle = torch.tensor(rng.uniform(-np.pi, np.pi), dtype=trans.dtype)
             rotmat, trans = rotate_global(rotmat, trans, yaw_matrix(angle))
-        return {"rot6d": matrix_to_rot6d(rotmat), "trans": trans, **meta}
+        return {"rot6d": matrix_to_rot6d(rotmat), "trans": trans}
 
     def _label(
         self, label: int | np.ndarray, mirrored: bool, multi: bool | None = None
@@ -215,7 +307,9 @@ class MotionDataModule(L.LightningDataModule):
         batch_size, eval_batch_size, num_workers: loader settings.
         canonicalize: turn each crop so its first frame faces +z above the origin.
         augment: ``{"random_yaw": bool, "mirror_prob": float, "mirror_labels": {class:
-            class}}`` for training crops (see :func:`mirror_label_map`).
+            class}, "transition_prob": float, "transition_frames": int}`` for training
+            crops (see :func:`mirror_label_map`; transitions: :class:`MotionDataset`, for
+            a prior trained on per-step labels).
         multi_label: labels are multi-hot vectors (BABEL).
         on_bad: 'error' (stop with a message naming the clip) or 'skip' (count and go on).
         seed: the seed of shuffling, crops and augmentation.
@@ -258,12 +352,21 @@ class MotionDataModule(L.LightningDataModule):
             if value <= 0:
                 raise ConfigError(f"data.{key} must be positive, got {value}")
         augment = dict(augment or {})
-        unknown = set(augment) - {"random_yaw", "mirror_prob", "mirror_labels"}
+        known = (
+            "random_yaw",
+            "mirror_prob",
+            "mirror_labels",
+            "transition_prob",
+            "transition_frames",
+        )
+        unknown = set(augment) - set(known)
         if unknown:
             raise ConfigError(
-                f"data.augment: unknown keys {sorted(unknown)} "
-                "(known: random_yaw, mirror_prob, mirror_labels)"
+                f"data.augment: unknown keys {sorted(unknown)} (known: {', '.join(known)})"
             )
+        self.transition_prob, self.transition_frames = _transition_settings(
+            augment, int(seq_len), multi_label
+        )
         self.num_classes = num_classes
         self.class_names = list(class_names)
         self.fps = float(fps)
@@ -357,6 +460,8 @@ class MotionDataModule(L.LightningDataModule):
         if split not in SPLITS:
             raise ConfigError(f"unknown split {split!r}; splits: {', '.join(SPLITS)}")
         if split not in self.datasets:
+            if self.transition_prob > 0:
+                self.require_rotations("data.augment.transition_prob")
             raw = self.load_split(split)
             finite, report = validate_clips(
                 raw,
@@ -386,6 +491,8 @@ class MotionDataModule(L.LightningDataModule):
                 random_yaw=self.random_yaw,
                 mirror_prob=self.mirror_prob,
                 mirror_labels=self.mirror_labels,
+                transition_prob=self.transition_prob if split == "train" else 0.0,
+                transition_frames=self.transition_frames,
             )
         return self.datasets[split]
 
@@ -403,6 +510,14 @@ class MotionDataModule(L.LightningDataModule):
         module = self.trainer.lightning_module if self.trainer is not None else None
         if getattr(module, "needs_rotations", module is not None):
             self.require_rotations(type(module).__name__)
+        if self.transition_prob > 0 and getattr(module, "needs_clip_labels", False):
+            raise ConfigError(
+                f"data.augment.transition_prob={self.transition_prob:g} joins crops of two "
+                f"actions, and {type(module).__name__} trains on one label per crop: set it "
+                "to 0 for this stage (in a pipeline, give it as "
+                "pipeline.prior.data.augment.transition_prob), and train the prior on it with "
+                "stage.module.per_step_labels=true data.tokens=online"
+            )
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(
             stage, SPLITS
         )
@@ -450,6 +565,30 @@ class MotionDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return self.eval_dataloader("test")
+
+
+def _transition_settings(augment: Mapping, seq_len: int, multi_label: bool) -> tuple[float, int]:
+    """``data.augment.transition_prob`` and ``transition_frames``, checked: a probability,
+    and a blend of at least 1 frame of which three fit a crop (each clip of a transition
+    gives at least twice the blend)."""
+    prob = augment.get("transition_prob", 0.0)
+    frames = augment.get("transition_frames", 8)
+    if isinstance(prob, bool) or not isinstance(prob, int | float) or not 0 <= prob <= 1:
+        raise ConfigError(f"data.augment.transition_prob must be in [0, 1], got {prob!r}")
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+        raise ConfigError(f"data.augment.transition_frames must be an int >= 1, got {frames!r}")
+    if prob > 0 and 3 * frames > seq_len:
+        raise ConfigError(
+            f"data.augment.transition_frames={frames} is too long for data.seq_len={seq_len}: "
+            "each of a transition's two clips gives at least twice the blend, so at most "
+            f"{seq_len // 3} frames"
+        )
+    if prob > 0 and multi_label:
+        raise ConfigError(
+            "data.augment.transition_prob needs one label per clip; multi-label data "
+            "(BABEL) has its own transitions: data.frame_labels=true"
+        )
+    return float(prob), frames
 
 
 def build_datamodule(data_cfg: dict[str, Any]) -> MotionDataModule:

@@ -172,6 +172,7 @@ class SyntheticDataModule(MotionDataModule):
             self.settings["transitions"] = {
                 "frames": int(transition_frames),
                 "code": _generator_digest("synthetic_transitions"),
+                "join": _generator_digest("transitions"),
             }
         self.cache_path = Path(cache_dir) / f"synthetic-{fingerprint(self.settings)}.npz"
 

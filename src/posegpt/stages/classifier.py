@@ -39,6 +39,8 @@ class ClassifierStage(Stage):
 
     # It reads joint positions only, so joints-only datasets (data.format=a2m_joints) serve it.
     needs_rotations = False
+    # It learns one label per crop, so the datamodule refuses transition crops for it.
+    needs_clip_labels = True
 
     def __init__(
         self,

@@ -70,8 +70,9 @@ class PriorStage(Stage):
             embeddings past it are untrained); checkpoints from before it was kept have
             None and accept up to ``model.prior.max_frames``, with a warning.
         per_step_labels: train on the label of every latent step (the clips' per-frame
-            labels, e.g. ``data.transitions=true`` or BABEL's ``data.frame_labels=true``:
-            the prior sees transitions), not one label per clip; needs
+            labels, e.g. ``data.transitions=true``, BABEL's ``data.frame_labels=true``, or
+            any dataset's ``data.augment.transition_prob``: the prior sees transitions),
+            not one label per clip; needs
             ``data.tokens=online`` (cached tokens keep no per-frame labels).
         sampling: the ``sampling:`` block (:class:`~posegpt.sampling.settings.SamplingSettings`)
             the scoring and the sample videos draw with; None: the defaults (as for a
@@ -191,6 +192,12 @@ class PriorStage(Stage):
             canonical=bool(hp.vq_data.get("canonicalize", True)),
             per_step=bool(hp.get("per_step_labels")),
         )
+
+    @property
+    def needs_clip_labels(self) -> bool:
+        """Whether it learns one label per crop (the datamodule then refuses transition
+        crops): unless it is trained on the label of every latent step."""
+        return not self.hparams.get("per_step_labels")
 
     def _check_data(self, datamodule: MotionDataModule) -> None:
         factor = self.vq.net.downsample
