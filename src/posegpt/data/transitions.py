@@ -25,7 +25,7 @@ from posegpt.body.transforms import heading_angle, rotate_global
 
 def _lowest(rotmat: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
     """Height of the lowest joint of every frame."""
-    return forward_kinematics_matrix(rotmat, trans)[..., 1].min(-1).values
+    return forward_kinematics_matrix(rotmat, trans)[..., 1].amin(-1)
 
 
 def align(
@@ -63,7 +63,8 @@ def blend(
     )
     ground = torch.cat([trans_a[:1], trans_a[:1] + torch.cumsum(steps, 0)])
     trans[:, [0, 2]] = ground[:, [0, 2]]
-    floor = _lowest(rot_a, trans_a) * (1 - w) + _lowest(rot_b, trans_b) * w
+    floor_a, floor_b = _lowest(torch.cat([rot_a, rot_b]), torch.cat([trans_a, trans_b])).split(n)
+    floor = floor_a * (1 - w) + floor_b * w
     trans[:, 1] += floor - _lowest(rot, trans)
     return rot, trans
 
