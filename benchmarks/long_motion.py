@@ -2,7 +2,8 @@
 
     python benchmarks/long_motion.py [--threads 2] [--repeats 3]
     python benchmarks/long_motion.py --ckpt <prior ckpt> --evaluator <classifier ckpt> \
-        [data=bandai_namco] [--samples 8] [--out FILE]
+        [data=bandai_namco] [--samples 8] [--actions walk,run] [--context 32] \
+        [--switch-context 16] [--out FILE]
 
 Timing (no ``--ckpt``):
 
@@ -158,8 +159,11 @@ def real_quality(module, stored: dict, overrides: list[str]) -> tuple[Any, dict]
     }
 
 
-def generated(module, stored: dict, request: dict) -> tuple[torch.Tensor, torch.Tensor, Any]:
-    """Joints (N, T, 24, 3), lengths and the motions of one sample.py request."""
+def generated(
+    module, stored: dict, request: dict, windows: dict | None = None
+) -> tuple[torch.Tensor, torch.Tensor, Any]:
+    """Joints (N, T, 24, 3), lengths and the motions of one sample.py request
+    (``windows``: its context and switch_context, if not the defaults)."""
     base = {
         "num_samples": 8,
         "seed": 0,
@@ -173,6 +177,7 @@ def generated(module, stored: dict, request: dict) -> tuple[torch.Tensor, torch.
         "length": None,
         "actions": None,
         "foot_lock": False,
+        **(windows or {}),
     }
     motions = generate_motions(module, stored, {**base, **request}, SamplingSettings())
     joints = forward_kinematics_matrix(motions.rotmat, motions.trans)
@@ -185,14 +190,22 @@ def quality_report(args: argparse.Namespace) -> dict[str, Any]:
     datamodule, real = real_quality(module, stored, args.overrides)
     fps, names, p999 = datamodule.fps, datamodule.class_names, real["step_p999_m"]
     crop = int(stored["data"]["seq_len"])
+    windows = {"context": args.context, "switch_context": args.switch_context}
+    chosen = args.actions.split(",") if args.actions else names
+    unknown = sorted(set(chosen) - set(names))
+    if unknown:
+        raise SystemExit(f"--actions: unknown {unknown} (the prior's: {', '.join(names)})")
     plain, minute = {}, {}
-    for name in names:
+    for name in chosen:
         joints, length, _ = generated(
             module, stored, {"action": name, "length": crop, "num_samples": args.samples}
         )
         plain[name] = quality(joints, length, fps, p999)
         joints, length, _ = generated(
-            module, stored, {"action": name, "length": MINUTE, "num_samples": args.samples}
+            module,
+            stored,
+            {"action": name, "length": MINUTE, "num_samples": args.samples},
+            windows,
         )
         figures = quality(joints, length, fps, p999)
         blocks = block_speeds(joints, fps)
@@ -205,7 +218,7 @@ def quality_report(args: argparse.Namespace) -> dict[str, Any]:
         minute[name] = figures
     actions = [f"{part}" for part in args.sequence.split(",")]
     joints, length, motions = generated(
-        module, stored, {"actions": actions, "num_samples": args.samples}
+        module, stored, {"actions": actions, "num_samples": args.samples}, windows
     )
     sequence = quality(joints, length, fps, p999)
     segments = [
@@ -233,6 +246,8 @@ def quality_report(args: argparse.Namespace) -> dict[str, Any]:
         "benchmark": "long_motion_real",
         "ckpt": str(args.ckpt),
         "samples_per_request": args.samples,
+        "context": args.context,
+        "switch_context": args.switch_context,
         "fps": fps,
         "real_test_clips": real,
         "plain": plain,
@@ -253,6 +268,9 @@ def main() -> None:
     parser.add_argument("--evaluator", type=Path, help="a classifier checkpoint (sequences)")
     parser.add_argument("--samples", type=int, default=8)
     parser.add_argument("--sequence", default=SEQUENCE)
+    parser.add_argument("--actions", help="only these actions' minutes (a,b,...; default all)")
+    parser.add_argument("--context", type=int, help="context frames (default: half a window)")
+    parser.add_argument("--switch-context", type=int, help="context frames at a switch")
     parser.add_argument("overrides", nargs="*", help="data=<name> and its keys")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
