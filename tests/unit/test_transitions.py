@@ -108,6 +108,20 @@ def test_transition_crops_switch_label_once_at_the_blend(clips):
     assert torch.equal(again["rot6d"], ds[(3, 7)]["rot6d"])  # one seed, one sample
 
 
+def test_transition_crops_of_short_clips_are_as_long_as_the_clips_allow():
+    a, b = clip_of("walk", 30, 0, 0), clip_of("jump", 26, 1, 1)
+    ds = MotionDataset([a, b], seq_len=48, transition_prob=1.0, transition_frames=6)
+    for seed in range(8):
+        # 30 + 26 frames less the 6 blended: 50, so every sample has the 48 asked for
+        assert ds[(0, seed)]["rot6d"].shape[0] == 48
+    tiny = clip_of("jump", 14, 1, 1)
+    ds = MotionDataset([a, tiny], seq_len=48, transition_prob=1.0, transition_frames=6)
+    for seed in range(4):
+        item = ds[(0, seed)]  # all of both: 30 + 14 - 6 frames, the switch 3 frames into the blend
+        assert item["rot6d"].shape[0] == 38
+        assert item["frame_action"].tolist() == [0] * 27 + [1] * 11
+
+
 def test_transitions_touch_neither_evaluation_crops_nor_short_clips(clips):
     plain = MotionDataset(clips, seq_len=48)
     joined = MotionDataset(clips, seq_len=48, transition_prob=1.0, transition_frames=6)
@@ -118,6 +132,12 @@ def test_transitions_touch_neither_evaluation_crops_nor_short_clips(clips):
         [short, clips[1], clips[4]], seq_len=48, transition_prob=1.0, transition_frames=6
     )
     assert ds[(0, 3)]["rot6d"].shape[0] == 10
+    # samples that are not transitions are the plain dataset's, draw for draw
+    plain = MotionDataset([short, clips[1], clips[4]], seq_len=48)
+    for key in ((0, 3), (1, 5), (2, 8)):
+        assert torch.equal(ds[key]["rot6d"], plain[key]["rot6d"])
+    off = MotionDataset(clips, seq_len=48, transition_prob=0.0, transition_frames=6)
+    assert torch.equal(off[(4, 11)]["trans"], MotionDataset(clips, seq_len=48)[(4, 11)]["trans"])
     # clips 1 and 4 are both of action 1, the only other action's clip is the short one
     for seed in range(10):
         assert set(ds[(1, seed)]["frame_action"].tolist()) == {1}
@@ -136,6 +156,21 @@ def test_mirrored_transition_crops_take_the_twin_labels(clips):
         item = ds[(seed % 9, seed)]
         assert item["action"] == [1, 0, 2][clips[seed % 9].label]
         assert item["frame_action"][0] == item["action"]
+        # the second clip's label is mirrored too: the pair of labels is a pair of twins
+        # of two different clips' labels, never the unmirrored second label
+        labels = item["frame_action"].unique().tolist()
+        assert len(labels) == 2 and item["frame_action"][-1] != item["action"]
+    # a mirrored transition between the two sided classes: 0 -> 1 becomes 1 -> 0
+    pair = MotionDataset(
+        [clips[0], clips[1]],
+        seq_len=48,
+        mirror_prob=1.0,
+        mirror_labels=[1, 0, 2],
+        transition_prob=1.0,
+        transition_frames=6,
+    )
+    frames = pair[(0, 2)]["frame_action"]
+    assert frames[0] == 1 and frames[-1] == 0
 
 
 @pytest.mark.parametrize(

@@ -112,12 +112,14 @@ class MotionDataset(Dataset):
     and its frames' labels (``frame_action``: the clip's per-frame labels, or its label
     repeated).
 
-    With ``transition_prob``, that fraction of training samples is a transition: the crop
-    of the clip joined to a crop of a clip of another action
+    With ``transition_prob``, that fraction of training samples is a transition: a crop
+    of the clip joined to a crop of a clip of another label
     (:func:`posegpt.data.transitions.join`, blended over ``transition_frames`` frames),
-    ``seq_len`` frames in all with at least twice the blend of each clip, the frames'
-    labels switching at the blend's middle, the sample's label the first clip's. Clips
-    shorter than twice the blend are never joined (their samples stay plain crops).
+    ``seq_len`` frames in all where the two clips have them, at least twice the blend
+    from each, the frames' labels switching at the blend's middle (to the label in force
+    in the second crop: for clips with per-frame labels, the partner is chosen by clip
+    label), the sample's label the first clip's. Clips shorter than twice the blend are
+    never joined (their samples stay plain crops).
     """
 
     def __init__(
@@ -139,6 +141,11 @@ class MotionDataset(Dataset):
         self.mirror_labels = None if mirror_labels is None else [int(i) for i in mirror_labels]
         self.transition_prob = float(transition_prob)
         self.transition_frames = int(transition_frames)
+        if self.transition_prob > 0 and 3 * self.transition_frames > seq_len:
+            raise ValueError(
+                f"MotionDataset: transition_frames={transition_frames} needs seq_len >= "
+                f"{3 * self.transition_frames} (each clip gives at least twice the blend)"
+            )
         self.partners = self._transition_partners() if self.transition_prob > 0 else {}
 
     def __len__(self) -> int:
@@ -194,9 +201,12 @@ class MotionDataset(Dataset):
         (see the class docstring)."""
         clip, blend_frames = self.clips[index], self.transition_frames
         other = self.clips[int(rng.choice(self.partners[int(clip.label)]))]
-        first = int(rng.integers(2 * blend_frames, self.seq_len - blend_frames + 1))
-        second = self.seq_len - first + blend_frames
-        first, second = min(first, clip.num_frames), min(second, other.num_frames)
+        # the first clip's frames: at least twice the blend from each clip, and seq_len in
+        # all where the two clips have them (else as many as they have)
+        top = min(clip.num_frames, self.seq_len - blend_frames)
+        low = max(2 * blend_frames, self.seq_len + blend_frames - other.num_frames)
+        first = int(rng.integers(low, top + 1)) if low <= top else top
+        second = min(self.seq_len - first + blend_frames, other.num_frames)
         start_a = int(rng.integers(0, clip.num_frames - first + 1))
         start_b = int(rng.integers(0, other.num_frames - second + 1))
         mirrored = rng.random() < self.mirror_prob
@@ -217,7 +227,7 @@ class MotionDataset(Dataset):
             ]
         )
         meta = self._meta(index, frames, mirrored)
-        return {**self._posed(rotmat.float(), trans.float(), rng), **meta}
+        return {**self._posed(rotmat.to(trans_a.dtype), trans.to(trans_a.dtype), rng), **meta}
 
     def _frame_labels(self, clip: Clip, start: int, length: int) -> np.ndarray:
         """The labels of ``length`` frames of a clip from ``start``: its per-frame labels,
@@ -515,7 +525,7 @@ class MotionDataModule(L.LightningDataModule):
                 f"data.augment.transition_prob={self.transition_prob:g} joins crops of two "
                 f"actions, and {type(module).__name__} trains on one label per crop: set it "
                 "to 0 for this stage (in a pipeline, give it as "
-                "pipeline.prior.data.augment.transition_prob), and train the prior on it with "
+                "+pipeline.prior.data.augment.transition_prob), and train the prior on it with "
                 "stage.module.per_step_labels=true data.tokens=online"
             )
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)}.get(

@@ -170,9 +170,16 @@ def clips_digest(dataset: MotionDataset) -> str:
 
 
 def cache_key(vq: torch.nn.Module, dataset: MotionDataset, copies: int, seed: int) -> str:
-    """The fingerprint naming the token cache of ``dataset`` encoded by ``vq``."""
+    """The fingerprint naming the token cache of ``dataset`` encoded by ``vq`` (transition
+    crops' settings only where they are on, so caches without them keep their names)."""
+    transitions = (
+        {"transitions": [dataset.transition_prob, dataset.transition_frames]}
+        if dataset.transition_prob > 0
+        else {}
+    )
     return fingerprint(
         {
+            **transitions,
             "version": CACHE_VERSION,
             "vq": state_digest(vq),
             "clips": clips_digest(dataset),

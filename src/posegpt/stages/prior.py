@@ -42,6 +42,11 @@ from posegpt.stages.loading import load_stage
 from posegpt.stages.token_cache import serve_cached_tokens
 from posegpt.stages.vq import VQStage
 
+PER_STEP_NEEDS_ONLINE = (
+    "stage.module.per_step_labels=true needs data.tokens=online (cached tokens keep one "
+    "label per clip)"
+)
+
 
 class PriorStage(Stage):
     """Lightning wrapper of :class:`posegpt.models.gpt.MotionGPT` over a frozen VQ.
@@ -201,6 +206,8 @@ class PriorStage(Stage):
 
     def _check_data(self, datamodule: MotionDataModule) -> None:
         factor = self.vq.net.downsample
+        if self.hparams.get("per_step_labels") and datamodule.tokens == "cache":
+            raise ConfigError(PER_STEP_NEEDS_ONLINE)
         datamodule.require_fps(self.fps, "the VQ (vq_ckpt)")
         if datamodule.seq_len > self.gpt.max_frames:
             raise ConfigError(
@@ -257,10 +264,7 @@ class PriorStage(Stage):
         """Index grids of a batch: cached ones as they are, motion encoded by the VQ."""
         if isinstance(batch, TokenBatch):
             if self.hparams.get("per_step_labels"):
-                raise ConfigError(
-                    "stage.module.per_step_labels=true needs data.tokens=online (cached "
-                    "tokens keep one label per clip)"
-                )
+                raise ConfigError(PER_STEP_NEEDS_ONLINE)
             return batch
         indices, mask = self.vq.encode(batch)
         action = batch.action
