@@ -59,7 +59,7 @@ from posegpt.metrics.sequence import SequenceScore
 from posegpt.models.evaluator import load_classifier_evaluator
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
-from posegpt.sampling.long import generate_long, window_plan
+from posegpt.sampling.long import DEFAULT_TAIL, generate_long, window_plan
 from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.generation import generate_motions
 from posegpt.stages.loading import load_stage
@@ -172,6 +172,7 @@ def generated(
         "context": None,
         "switch_context": None,
         "blend": 8,
+        "tail": DEFAULT_TAIL,
         "device": "cpu",
         "action": None,
         "length": None,
@@ -190,7 +191,11 @@ def quality_report(args: argparse.Namespace) -> dict[str, Any]:
     datamodule, real = real_quality(module, stored, args.overrides)
     fps, names, p999 = datamodule.fps, datamodule.class_names, real["step_p999_m"]
     crop = int(stored["data"]["seq_len"])
-    windows = {"context": args.context, "switch_context": args.switch_context}
+    windows = {
+        "context": args.context,
+        "switch_context": args.switch_context,
+        "tail": DEFAULT_TAIL if args.tail is None else args.tail,
+    }
     chosen = args.actions.split(",") if args.actions else names
     unknown = sorted(set(chosen) - set(names))
     if unknown:
@@ -248,6 +253,7 @@ def quality_report(args: argparse.Namespace) -> dict[str, Any]:
         "samples_per_request": args.samples,
         "context": args.context,
         "switch_context": args.switch_context,
+        "tail": windows["tail"],
         "fps": fps,
         "real_test_clips": real,
         "plain": plain,
@@ -271,6 +277,7 @@ def main() -> None:
     parser.add_argument("--actions", help="only these actions' minutes (a,b,...; default all)")
     parser.add_argument("--context", type=int, help="context frames (default: half a window)")
     parser.add_argument("--switch-context", type=int, help="context frames at a switch")
+    parser.add_argument("--tail", type=int, help="frames each window makes and drops (default 4)")
     parser.add_argument("overrides", nargs="*", help="data=<name> and its keys")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -306,11 +313,12 @@ def main() -> None:
         "dtype": "float32",
         "window_frames": window,
         "context_frames": context,
+        "tail_frames": DEFAULT_TAIL,
         "minute": {
             "frames": 1200,
             "fps": FPS,
             "batch": 1,
-            "windows": len(window_plan(1200, window, context, [])),
+            "windows": len(window_plan(1200, window, context, [], tail=DEFAULT_TAIL)),
             "seconds": round(minute_s, 3),
             "realtime_factor": round(60.0 / minute_s, 2),
             "target_s": 10.0,
@@ -319,7 +327,7 @@ def main() -> None:
             "batch": 32,
             "frames": 200,
             "actions_per_sequence": 3,
-            "windows": len(window_plan(200, window, context, [67, 134])),
+            "windows": len(window_plan(200, window, context, [67, 134], tail=DEFAULT_TAIL)),
             "seconds": round(sequences_s, 3),
             "motion_seconds_per_s": round(32 * 10.0 / sequences_s, 1),
         },

@@ -39,6 +39,10 @@ max_length: 12000
 window: null
 context: null
 blend: 8
+# Frames each window makes past the ones it keeps, unless it reaches the end (the next
+# window makes them again from context): the prior's last steps of a crop learned how clips
+# end, and without it a minute of running slows to 0.6x (benchmarks/RESULTS.md); 0: off.
+tail: 4
 # Context frames of a window that begins at a switch of action, 1 to context (null:
 # context): fewer let the new action take over sooner.
 switch_context: null

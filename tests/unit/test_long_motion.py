@@ -82,7 +82,14 @@ def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
     monkeypatch.setattr(long_motion, "generate", spying)
     labels = torch.tensor([0] * 30 + [2] * 50 + [1] * 20).expand(2, -1)
     motion = generate_long(
-        gpt, vq, labels, 100, window=32, context=8, generator=torch.Generator().manual_seed(0)
+        gpt,
+        vq,
+        labels,
+        100,
+        window=32,
+        context=8,
+        tail=0,
+        generator=torch.Generator().manual_seed(0),
     )
     assert motion.rotmat.shape == (2, 100, 24, 3, 3) and motion.trans.shape == (2, 100, 3)
     assert motion.length.tolist() == [100, 100]
@@ -98,7 +105,14 @@ def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
     assert torch.allclose(motion.trans[:, 30:46], outputs[1].trans[:, 8:24])
     assert torch.isfinite(motion.rotmat).all() and torch.isfinite(motion.trans).all()
     again = generate_long(
-        gpt, vq, labels, 100, window=32, context=8, generator=torch.Generator().manual_seed(0)
+        gpt,
+        vq,
+        labels,
+        100,
+        window=32,
+        context=8,
+        tail=0,
+        generator=torch.Generator().manual_seed(0),
     )
     assert torch.equal(again.rotmat, motion.rotmat)  # seeded
     with pytest.raises(ConfigError, match="covers 100 frames, not 90"):
@@ -148,7 +162,39 @@ def test_per_step_windows_get_a_label_per_latent_step_of_their_context_too(monke
 
     monkeypatch.setattr(long_motion, "generate", spying)
     labels = torch.tensor([[0] * 30 + [2] * 34])
-    generate_long(gpt, vq, labels, 64, window=32, context=8, per_step=True)
+    generate_long(gpt, vq, labels, 64, window=32, context=8, per_step=True, tail=0)
     (first, n0), (second, n1) = seen[:2]
     assert n0 == 30 and first.tolist() == [[0] * 8]  # frames 0, 4, ..., 28
     assert n1 == 32 and second.tolist() == [[0, 0] + [2] * 6]  # context 22-29, then the switch
+
+
+def test_windows_make_and_drop_a_tail_unless_they_reach_the_end(monkeypatch):
+    torch.manual_seed(0)
+    vq = instantiate(NET).eval()  # downsample 4
+    gpt = MotionGPT(2, 16, 3, width=32, num_layers=1, heads=2, head_dim=8, ff_dim=64).eval()
+    calls, outputs = [], []
+    generate = long_motion.generate
+
+    def spying(gpt, vq, action, length, observed=None, **kwargs):
+        calls.append((action.clone(), int(length[0])))
+        outputs.append(generate(gpt, vq, action, length, observed=observed, **kwargs))
+        return outputs[-1]
+
+    monkeypatch.setattr(long_motion, "generate", spying)
+    assert window_plan(100, 32, 8, [], tail=4) == [(0, 28), (28, 48), (48, 68), (68, 88), (88, 100)]
+    labels = torch.tensor([[0] * 60 + [2] * 40])
+    motion = generate_long(gpt, vq, labels, 100, window=32, context=8, tail=4, per_step=True)
+    assert motion.rotmat.shape == (1, 100, 24, 3, 3)
+    # windows 0-28, 28-48, 48-60 (to the switch), 60-80, 80-100: each makes 4 frames more
+    # than it keeps, but the last
+    assert [n for _, n in calls] == [28 + 4, 8 + 20 + 4, 8 + 12 + 4, 8 + 20 + 4, 8 + 20]
+    # the labels cover the dropped frames too: the third window's are 40-63, then the switch
+    assert calls[2][0].tolist() == [[0, 0, 0, 0, 0, 2]]
+    # the motion keeps a window's frames up to its tail (the last 8 faded into the next
+    # window's context), and the next window remakes the dropped ones
+    assert torch.allclose(motion.trans[0, 28:40], outputs[1].trans[0, 8:20])
+    assert not torch.allclose(motion.trans[0, 48:52], outputs[1].trans[0, 28:32])
+    with pytest.raises(ConfigError, match="tail=24 must be from 0"):
+        generate_long(gpt, vq, labels, 100, window=32, context=8, tail=24)
+    with pytest.raises(ConfigError, match="tail=-1"):
+        window_plan(100, 32, 8, [], tail=-1)

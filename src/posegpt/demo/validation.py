@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from posegpt.errors import BadInputError, ConfigError
+from posegpt.sampling.long import DEFAULT_TAIL
 from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
 
@@ -171,6 +172,7 @@ def parse_request(
         "sampling": sampling,
         "max_length": limits.max_frames,
         "blend": 8,
+        "tail": DEFAULT_TAIL,
         "observed_frames": start or None,
         "foot_lock": _flag(body, "foot_lock"),
     }

@@ -44,15 +44,27 @@ from posegpt.sampling.motion import Generated, generate
 from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
 DEFAULT_BLEND = 8  # frames over which a window fades into the next
+# frames a window makes past the ones it keeps, unless it reaches the end: the prior's last
+# steps of a crop learned how clips end (a minute of running slowed to 0.6x its speed,
+# benchmarks/RESULTS.md, "long motion on real data")
+DEFAULT_TAIL = 4
 
 
-def check_windows(window: int, context: int, switch_context: int | None = None) -> None:
-    """Refuse a context outside the window, and a switch context a window cannot hold: a
-    window that begins at a switch adds up to ``window - context`` frames after its
-    ``switch_context``, so more than ``context`` would take it past the ``window`` frames
-    the prior covers, and none would start the new action at the origin, facing +z."""
+def check_windows(
+    window: int, context: int, switch_context: int | None = None, tail: int = 0
+) -> None:
+    """Refuse a context outside the window, a tail that leaves a window nothing to add,
+    and a switch context a window cannot hold: a window that begins at a switch adds up
+    to ``window - context`` frames after its ``switch_context``, so more than ``context``
+    would take it past the ``window`` frames the prior covers, and none would start the
+    new action at the origin, facing +z."""
     if not 0 < context < window:
         raise ConfigError(f"the context ({context} frames) must be within the window ({window})")
+    if isinstance(tail, bool) or not isinstance(tail, int) or not 0 <= tail < window - context:
+        raise ConfigError(
+            f"tail={tail} must be from 0 to less than the {window - context} frames a window "
+            f"adds after its {context} context frames"
+        )
     if switch_context is not None and not 0 < switch_context <= context:
         raise ConfigError(
             f"switch_context={switch_context} must be from 1 to the context ({context} "
@@ -62,18 +74,25 @@ def check_windows(window: int, context: int, switch_context: int | None = None) 
 
 
 def window_plan(
-    total: int, window: int, context: int, switches: list[int], start: int = 0
+    total: int,
+    window: int,
+    context: int,
+    switches: list[int],
+    start: int = 0,
+    tail: int = 0,
 ) -> list[tuple[int, int]]:
     """The frames [begin, end) each window adds to a motion of ``total`` frames that has
     ``start`` frames already: the first window (``start = 0``) adds up to ``window``
-    frames, each later one up to ``window - context`` after its context, and a window
+    frames, each later one up to ``window - context`` after its context, less the
+    ``tail`` frames a window makes and drops unless it reaches the end, and a window
     begins at every switch."""
-    check_windows(window, context)
+    check_windows(window, context, tail=tail)
     cuts = sorted({s for s in switches if start < s < total})
     plan = []
     begin = start
     while begin < total:
-        end = min(begin + (window if begin == 0 else window - context), total)
+        full = begin + (window if begin == 0 else window - context)
+        end = total if full >= total else full - tail
         later = [c for c in cuts if c > begin]
         if later:
             end = min(end, later[0])
@@ -118,6 +137,7 @@ def generate_long(
     observed: tuple[torch.Tensor, torch.Tensor] | None = None,
     per_step: bool = False,
     switch_context: int | None = None,
+    tail: int = DEFAULT_TAIL,
     progress: Callable[[int, int], None] | None = None,
     canonical: bool = True,
     sampling: SamplingSettings = DEFAULT_SAMPLING,
@@ -133,12 +153,16 @@ def generate_long(
     per-step labels on the label of every latent step of a window (its context's
     included), else each window on the action at its first new frame. switch_context: the
     context frames of a window that begins at a switch of action, 1 to ``context`` (None:
-    ``context``): fewer let the new action take over sooner. progress: called with
+    ``context``): fewer let the new action take over sooner. tail: frames each window
+    that does not reach the end makes past the ones it keeps, and drops (the next window
+    makes them again from context): the prior's last steps of a crop learned how clips
+    end, which a motion that goes on should not take up. progress: called with
     (frames made, ``total``) after each window (a server's progress bar). canonical,
     sampling, generator: as :func:`posegpt.sampling.generate`. The returned indices are
-    the windows' grids, each in its own window's frame, one after the other.
+    the windows' grids, each in its own window's frame (its context's and dropped steps
+    included), one after the other.
     """
-    check_windows(window, context, switch_context)
+    check_windows(window, context, switch_context, tail)
     if frame_action is not None and frame_action.shape[1] != total:
         raise ConfigError(f"frame_action covers {frame_action.shape[1]} frames, not {total}")
     b = frame_action.shape[0] if frame_action is not None else batch
@@ -153,13 +177,14 @@ def generate_long(
         trans = observed[1].to(device).float().clone()
     grids = []
     given = rotmat.shape[1]
-    for begin, end in window_plan(total, window, context, switches, start=given):
+    for begin, end in window_plan(total, window, context, switches, start=given, tail=tail):
         c = min(
             context if begin not in switches or switch_context is None else switch_context, begin
         )
+        dropped = min(tail, total - end)  # made and dropped: the next window remakes them
         action = None
         if frame_action is not None and per_step:  # a label per step, the context's too
-            action = frame_action[:, begin - c : end : vq.downsample].to(device)
+            action = frame_action[:, begin - c : end + dropped : vq.downsample].to(device)
         elif frame_action is not None:
             action = frame_action[:, begin].to(device)
         start = None
@@ -168,7 +193,7 @@ def generate_long(
                 matrix_to_rot6d(rotmat[:, begin - c : begin]),
                 trans[:, begin - c : begin].clone(),
             )
-        length = torch.full((b,), c + end - begin, device=device)
+        length = torch.full((b,), c + end - begin + dropped, device=device)
         out = generate(
             gpt,
             vq,
@@ -190,8 +215,9 @@ def generate_long(
                 out.trans[:, c - k : c],
             )
             rotmat[:, begin - k : begin], trans[:, begin - k : begin] = faded
-        rotmat = torch.cat([rotmat, out.rotmat[:, c:]], 1)
-        trans = torch.cat([trans, out.trans[:, c:]], 1)
+        keep = c + end - begin
+        rotmat = torch.cat([rotmat, out.rotmat[:, c:keep]], 1)
+        trans = torch.cat([trans, out.trans[:, c:keep]], 1)
         if progress is not None:
             progress(end, total)
     length = torch.full((b,), total, device=device)

@@ -19,6 +19,7 @@ from posegpt.body.transforms import resample
 from posegpt.errors import ConfigError
 from posegpt.sampling.actions import frame_actions, parse_action_sequence, resolve_actions
 from posegpt.sampling.foot_lock import foot_lock
+from posegpt.sampling.long import DEFAULT_TAIL
 from posegpt.sampling.settings import SamplingSettings
 from posegpt.stages.inference import PriorSampler
 from posegpt.stages.prior import PriorStage
@@ -118,6 +119,7 @@ def generate_motions(
             context=context,
             switch_context=request.get("switch_context"),
             blend=request["blend"],
+            tail=request.get("tail", DEFAULT_TAIL),
             observed=observed,
             sampling=sampling,
             generator=generator,

@@ -27,7 +27,7 @@ from posegpt.evaluation.sequence import SequenceGenerator
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
 from posegpt.sampling.foot_lock import foot_lock
-from posegpt.sampling.long import DEFAULT_BLEND, check_windows, generate_long
+from posegpt.sampling.long import DEFAULT_BLEND, DEFAULT_TAIL, check_windows, generate_long
 from posegpt.sampling.motion import Generated, generate
 from posegpt.sampling.settings import DEFAULT_SAMPLING, SamplingSettings
 
@@ -152,6 +152,7 @@ class PriorSampler:
         context: int | None = None,
         switch_context: int | None = None,
         blend: int = DEFAULT_BLEND,
+        tail: int = DEFAULT_TAIL,
         batch: int | None = None,
         observed: tuple[torch.Tensor, torch.Tensor] | None = None,
         sampling: SamplingSettings = DEFAULT_SAMPLING,
@@ -161,7 +162,8 @@ class PriorSampler:
         """Motions of ``total`` frames whatever the trained length, with the label of every
         frame ``frame_action`` (B, total) or (B, total, C), in sliding windows
         (:func:`posegpt.sampling.long.generate_long`; ``window`` and ``context`` default
-        as :meth:`windows`)."""
+        as :meth:`windows`; ``tail`` frames made and dropped by each window that does not
+        reach the end)."""
         window, context = self.windows(window, context, switch_context)
         self.check_length(window)
         return generate_long(
@@ -173,6 +175,7 @@ class PriorSampler:
             context=context,
             batch=batch,
             blend=blend,
+            tail=tail,
             observed=observed,
             per_step=self.per_step,
             switch_context=switch_context,
