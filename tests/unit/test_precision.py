@@ -51,7 +51,8 @@ def test_bf16_training_falls_back_to_float32_where_emulated(emulated, accelerato
 
 
 def test_training_precision_is_kept_otherwise(monkeypatch, recwarn):
-    assert precision.training_precision("bf16-mixed", "cpu") == "bf16-mixed"  # native here
+    monkeypatch.setattr(precision, "cpu_bf16_native", lambda: True)  # a CPU with native bf16
+    assert precision.training_precision("bf16-mixed", "cpu") == "bf16-mixed"
     monkeypatch.setattr(precision, "cpu_bf16_native", lambda: False)
     assert precision.training_precision("bf16-mixed", "gpu") == "bf16-mixed"
     assert precision.training_precision("32-true", "cpu") == "32-true"
@@ -96,6 +97,10 @@ def test_benchmarks_skip_bf16_where_emulated(emulated, tmp_path, monkeypatch):
     assert set(runs) == {"batch32", "batch1"}
 
 
+@pytest.mark.skipif(
+    not precision.cpu_bf16_native(),
+    reason="this CPU emulates bfloat16 (test_benchmarks_skip_bf16_where_emulated covers it)",
+)
 def test_benchmarks_time_bf16_where_native():
     assert common.bf16_skipped() is None
     runs = sampling_benchmark.official_runs(tiny_gpt())
