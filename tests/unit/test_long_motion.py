@@ -12,6 +12,7 @@ from posegpt.errors import ConfigError
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling import long as long_motion
 from posegpt.sampling.long import _fade, check_windows, generate_long, switch_frames, window_plan
+from posegpt.sampling.motion import Generated
 from posegpt.sampling.settings import SamplingSettings
 from tests.unit.test_generate import NET
 
@@ -81,16 +82,20 @@ def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
 
     monkeypatch.setattr(long_motion, "generate", spying)
     labels = torch.tensor([0] * 30 + [2] * 50 + [1] * 20).expand(2, -1)
-    motion = generate_long(
-        gpt,
-        vq,
-        labels,
-        100,
-        window=32,
-        context=8,
-        tail=0,
-        generator=torch.Generator().manual_seed(0),
-    )
+
+    def seeded_run() -> Generated:
+        return generate_long(
+            gpt,
+            vq,
+            labels,
+            100,
+            window=32,
+            context=8,
+            tail=0,
+            generator=torch.Generator().manual_seed(0),
+        )
+
+    motion = seeded_run()
     assert motion.rotmat.shape == (2, 100, 24, 3, 3) and motion.trans.shape == (2, 100, 3)
     assert motion.length.tolist() == [100, 100]
     # windows: 0-30 (walk to the switch), 30-54, 54-78, 78-80 (to the switch), 80-100
@@ -104,16 +109,7 @@ def test_a_long_sequence_is_generated_window_by_window(monkeypatch):
     # past the faded context, the motion is each window's own decoding
     assert torch.allclose(motion.trans[:, 30:46], outputs[1].trans[:, 8:24])
     assert torch.isfinite(motion.rotmat).all() and torch.isfinite(motion.trans).all()
-    again = generate_long(
-        gpt,
-        vq,
-        labels,
-        100,
-        window=32,
-        context=8,
-        tail=0,
-        generator=torch.Generator().manual_seed(0),
-    )
+    again = seeded_run()
     assert torch.equal(again.rotmat, motion.rotmat)  # seeded
     with pytest.raises(ConfigError, match="covers 100 frames, not 90"):
         generate_long(gpt, vq, labels, 90, window=32, context=8)
