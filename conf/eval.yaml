@@ -42,6 +42,14 @@ hidden_init: null
 device: auto
 # Where metrics.json, metrics.md and the loggers' files go.
 out: ${paths.output_dir}
+# A style classifier (python train.py stage=classifier data.target=style data.style_from=style):
+# with real clips that have styles (data.style_from), every row also gets its style accuracy
+# and FID, the FID per style and a table of (action, style) cells. ckpt null: off.
+#   python eval.py ckpt=<prior ckpt> evaluator=classifier evaluator.ckpt=<...> style_evaluator.ckpt=<...>
+style_evaluator:
+  _target_: posegpt.models.evaluator.load_classifier_evaluator
+  ckpt: null
+  hidden_init: randn
 eval:
   # generation | forecast | sequence (both need ckpt= of a prior)
   task: generation

@@ -34,6 +34,12 @@ length: null
 # motion whose conditioning switches at each boundary (after the observed frames, if any):
 #   actions=[walk:60,turn:30,wave:2s]
 actions: null
+# The style, for a prior conditioned on one (trained with data.style_from, e.g.
+# experiment=real_motion_style): a name or id, e.g. action=walk style=elderly; null: any
+# style. With actions=[...], each segment may name its own, actions=[walk/elderly:60,
+# wave/active:2s], or styles=[elderly,active] gives one per segment (null for any).
+style: null
+styles: null
 # The most frames a request may ask for in all (a minute at 20 fps: 1200).
 max_length: 12000
 window: null

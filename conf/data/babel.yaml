@@ -30,5 +30,12 @@ canonicalize: true
 augment:
   random_yaw: false
   mirror_prob: 0.0
+# a second label from a clip tag, beside the action (the prior's style condition, a style
+# classifier's target): data.style_from=<tag> data.style_names=[...]; null: none
+style_from: null
+style_names: []
+# the label batches carry as their action: action, or style (a style classifier:
+# stage=classifier data.target=style)
+target: action
 on_bad: error
 seed: ${seed}

@@ -35,5 +35,12 @@ augment:
   # data.tokens=online; other stages refuse them)
   transition_prob: 0.0
   transition_frames: 8
+# the style as a second label beside the content (the prior's style condition, a style
+# classifier's target): data.style_from=style (experiment=real_motion_style); null: none
+style_from: null
+style_names: ${style_names:bandai_namco,${data.subset}}
+# the label batches carry as their action: action, or style (a style classifier:
+# stage=classifier data.target=style)
+target: action
 on_bad: error
 seed: ${seed}

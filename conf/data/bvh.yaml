@@ -42,5 +42,12 @@ augment:
   # data.tokens=online; other stages refuse them)
   transition_prob: 0.0
   transition_frames: 8
+# a second label from a clip tag, beside the action (the prior's style condition, a style
+# classifier's target): data.style_from=<tag> data.style_names=[...]; null: none
+style_from: null
+style_names: []
+# the label batches carry as their action: action, or style (a style classifier:
+# stage=classifier data.target=style)
+target: action
 on_bad: error
 seed: ${seed}

@@ -66,6 +66,11 @@ prior:
   action_cond: true
   length_cond: true
   cond_dropout: 0.0
+  # with a style (data.style_from): condition on it (false: the ablation without), and
+  # replace it by the null style with this probability in training (guidance_style, "any
+  # style" at sampling)
+  style_cond: true
+  style_dropout: 0.1
 prior_optim:
   seq_len: 64
   lr: 5.0e-5

@@ -11,6 +11,9 @@ top_k: null
 top_p: null
 # Classifier-free guidance (1 = off; needs a prior trained with model.prior.cond_dropout > 0).
 guidance: 1.0
+# Classifier-free guidance on the style, on its own (1 = off; a prior trained with a style,
+# data.style_from, and model.prior.style_dropout > 0).
+guidance_style: 1.0
 # Precision of the KV-cached decoding steps: "32" (the model's own) | bf16 (faster on CPUs
 # with AVX512-BF16; the logits move slightly, so a seed's draws differ).
 precision: "32"

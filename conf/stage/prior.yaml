@@ -17,6 +17,9 @@ stage:
     num_classes: ${data.num_classes}
     class_names: ${data.class_names}
     multi_label: ${data.multi_label}
+    # the styles it is conditioned on beside the action: the data's, when it takes a style
+    # from its clips' tags (data.style_from=style on Bandai-Namco); none otherwise
+    style_names: ${used_styles:${oc.select:data.style_from,null},${oc.select:data.style_names,null}}
     # the GPT's optimizer and schedule (as conf/stage/classifier.yaml's), from the model
     # size's budget (model.prior_optim); e.g. stage.module.optim.lr=3e-4
     optim:

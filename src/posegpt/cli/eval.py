@@ -11,6 +11,11 @@
   clips of ``data`` (or a ``reference=<npz>``), with the ``evaluator``;
 - only an ``evaluator``: the real row (two independent draws of real clips).
 
+With ``style_evaluator.ckpt`` (a style classifier: ``train.py stage=classifier
+data.target=style``) and real clips with styles (``data.style_from``), every row also gets
+its style accuracy and FID, the FID per style and the (action, style) cells
+(:mod:`posegpt.evaluation.styles`); a prior with styles is asked for the real draw's.
+
 Results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers."""
 
 from __future__ import annotations
@@ -80,9 +85,9 @@ def score_stage(cfg: DictConfig, module: Stage, stored: dict[str, Any]) -> dict:
         resolve_device(cfg.get("device", "auto")),
         datamodule.eval_dataloader(cfg.split),
     )
-    results = run_test_step(module, batches, datamodule.class_names, device)
+    results = run_test_step(module, batches, datamodule.label_names, device)
     results.update({"ckpt": str(cfg.ckpt), "split": cfg.split})
-    markdown, scalars = module.report(results, datamodule.class_names, cfg.split)
+    markdown, scalars = module.report(results, datamodule.label_names, cfg.split)
     return _finish(cfg, results, markdown, scalars)
 
 
@@ -112,12 +117,34 @@ def run_generation(
             novelty = novelty_reference(train, real.fps, evaluator, settings)
         else:
             log.warning("eval.novelty: the data has no train split to compare with; skipped")
-    result = run_generation_protocol(evaluator, real, settings, generated, novelty, extra)
+    style_evaluator = _style_evaluator(cfg, evaluator)
+    result = run_generation_protocol(
+        evaluator, real, settings, generated, novelty, extra, style_evaluator
+    )
     results, markdown = generation_report(
         name, result, settings, real_desc, evaluator, generated is not None
     )
     scalars = flat_scalars({"metrics": result.metrics, "real": result.real, **result.extra})
     return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
+
+
+def _style_evaluator(cfg: DictConfig, evaluator: MotionEvaluator) -> MotionEvaluator | None:
+    """The style evaluator of ``style_evaluator.ckpt`` (a style classifier), on the action
+    evaluator's device; None when no checkpoint is given."""
+    node = cfg.get("style_evaluator")
+    if not node or node.get("ckpt") in (None, ""):
+        return None
+    style = build_evaluator(node, evaluator.rotation.device)
+    if (
+        style.fps is not None
+        and evaluator.fps is not None
+        and abs(style.fps - evaluator.fps) > 1e-6
+    ):
+        raise ConfigError(
+            f"style_evaluator ({style.description}) expects {style.fps:g} fps motions, the "
+            f"action evaluator {evaluator.fps:g}"
+        )
+    return style
 
 
 def _split(cfg: DictConfig, stored: dict[str, Any]) -> MotionDataset:

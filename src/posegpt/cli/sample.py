@@ -68,6 +68,8 @@ def check_config(cfg: DictConfig) -> None:
         )
     if not isinstance(cfg.get("foot_lock", False), bool):
         raise ConfigError(f"foot_lock must be true or false, got {cfg.foot_lock!r}")
+    if (cfg.get("style") is not None or cfg.get("styles") is not None) and not cfg.get("ckpt"):
+        raise ConfigError("style= and styles= pick a prior's style: give ckpt=<prior ckpt>")
     if cfg.get("foot_lock") and not cfg.get("ckpt"):
         raise ConfigError("foot_lock=true cleans up generated motion: give ckpt=<prior ckpt>")
     if cfg.get("rig") is not None and cfg.format != "bvh":

@@ -103,6 +103,12 @@ def _check_subset(subset: Any) -> int:
     return int(subset)
 
 
+def styles_for(subset: int) -> list[str]:
+    """The styles of Dataset-``subset`` (the ``${style_names:bandai_namco,<subset>}``
+    resolver of ``conf/data/bandai_namco.yaml``)."""
+    return list(STYLES[_check_subset(subset)])
+
+
 def classes_for(subset: int) -> list[str]:
     """The contents of Dataset-``subset`` (the ``${class_names:bandai_namco,<subset>}``
     resolver of ``conf/data/bandai_namco.yaml``)."""
@@ -133,10 +139,18 @@ class BandaiNamcoDataModule(BvhDataModule):
         rig: dict[str, Any],
         subset: int = 2,
         class_names: Sequence[str] | None = None,
+        style_names: Sequence[str] | None = None,
         augment: dict | None = None,
         **kwargs: Any,
     ) -> None:
         subset = _check_subset(subset)
+        styles = list(STYLES[subset])
+        if style_names is not None and list(style_names) != styles:
+            raise ConfigError(
+                f"data.style_names must be Dataset-{subset}'s {len(styles)} styles "
+                f"({', '.join(styles[:3])}, ...): leave it to its default, "
+                "${style_names:bandai_namco,${data.subset}}"
+            )
         names = list(CONTENTS[subset])
         if class_names is not None and list(class_names) != names:
             raise ConfigError(
@@ -155,10 +169,11 @@ class BandaiNamcoDataModule(BvhDataModule):
             label_from="sidecar",
             label_key="content",
             augment=augment,
+            style_names=styles,
             **kwargs,
         )
         self.subset = subset
-        self.style_names: list[str] = []
+        self.style_labels: list[str] = []
 
     def settings(self) -> dict[str, Any]:
         return {**super().settings(), "subset": self.subset}
@@ -177,7 +192,7 @@ class BandaiNamcoDataModule(BvhDataModule):
     def build(self, prep: Preparation) -> dict[str, list[Clip]]:
         self.require_root(f"Bandai-Namco-Research-Motiondataset-{self.subset}'s data/ and cfg/")
         self.label_file(prep, "content_label.txt", CONTENTS[self.subset], "contents")
-        self.style_names = self.label_file(prep, "style_label.txt", STYLES[self.subset], "styles")
+        self.style_labels = self.label_file(prep, "style_label.txt", STYLES[self.subset], "styles")
         return super().build(prep)
 
     def label_file(
@@ -209,10 +224,10 @@ class BandaiNamcoDataModule(BvhDataModule):
         style = record.get("style")
         if isinstance(style, bool) or not isinstance(style, int):
             raise SourceProblem("unknown style", f"{where}: no style index (key 'style')")
-        if not 0 <= style < len(self.style_names):
+        if not 0 <= style < len(self.style_labels):
             raise SourceProblem(
                 "unknown style",
-                f"{where}: unknown style {style} (0..{len(self.style_names) - 1} of "
+                f"{where}: unknown style {style} (0..{len(self.style_labels) - 1} of "
                 f"{Path('cfg') / 'style_label.txt'})",
             )
-        return {"style": self.style_names[style]}
+        return {"style": self.style_labels[style]}

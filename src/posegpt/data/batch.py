@@ -20,7 +20,9 @@ class MotionBatch:
     which frames count. A batch of joints-only data has ``rot6d = trans = None`` and its
     joint ``positions`` (B, T, 24, 3). ``frame_action`` (B, T) long or (B, T, C) float is
     the label of every frame (padding repeats the last valid frame's); left None, it is
-    ``action`` repeated over time, so every batch has one.
+    ``action`` repeated over time, so every batch has one. ``style`` (B,) and
+    ``frame_style`` (B, T) are the second label's (``data.style_from``) ids, or None when
+    the data has no style.
     """
 
     rot6d: torch.Tensor | None
@@ -32,11 +34,15 @@ class MotionBatch:
     fps: float
     positions: torch.Tensor | None = None
     frame_action: torch.Tensor | None = None
+    style: torch.Tensor | None = None
+    frame_style: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.frame_action is None:
             action = self.action.unsqueeze(1)
             self.frame_action = action.expand(-1, self.num_frames, *action.shape[2:]).contiguous()
+        if self.style is not None and self.frame_style is None:
+            self.frame_style = self.style[:, None].expand(-1, self.num_frames).contiguous()
 
     @property
     def batch_size(self) -> int:
@@ -65,7 +71,8 @@ class MotionBatch:
 def collate_motion(items: list[dict]) -> MotionBatch:
     """Pad items (dicts with rot6d (T, 24, 6), trans (T, 3), action, index, fps; or joints
     (T, 24, 3) in place of rot6d and trans; optionally frame_action, (T,) or (T, C), else
-    the action of every frame) to a batch."""
+    the action of every frame; style and frame_style (T,), on every item or none) to a
+    batch."""
     if not items:
         raise ValueError("collate_motion: empty batch")
     fps = {float(item["fps"]) for item in items}
@@ -96,6 +103,20 @@ def collate_motion(items: list[dict]) -> MotionBatch:
                 f"collate_motion: frame_action has {frames.shape[0]} frames for {int(n)}"
             )
     frame_action = torch.stack([pad(f) for f in frame_actions])
+    styled = ["style" in item for item in items]
+    if any(styled) and not all(styled):
+        raise ValueError("collate_motion: some items have a style and some do not")
+    style = frame_style = None
+    if all(styled):
+        style = torch.tensor([int(item["style"]) for item in items])
+        frame_style = torch.stack(
+            [
+                pad(torch.as_tensor(item["frame_style"]).long())
+                if "frame_style" in item
+                else torch.full((max_len,), int(item["style"]))
+                for item in items
+            ]
+        )
     return MotionBatch(
         rot6d=padded.get("rot6d"),
         trans=padded.get("trans"),
@@ -106,4 +127,6 @@ def collate_motion(items: list[dict]) -> MotionBatch:
         index=torch.tensor([int(item["index"]) for item in items]),
         fps=fps.pop(),
         frame_action=frame_action.float() if multi else frame_action.long(),
+        style=style,
+        frame_style=frame_style,
     )

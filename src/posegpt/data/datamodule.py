@@ -132,8 +132,14 @@ class MotionDataset(Dataset):
         mirror_labels: Sequence[int] | None = None,
         transition_prob: float = 0.0,
         transition_frames: int = 8,
+        styles: Sequence[int] | None = None,
     ) -> None:
         self.clips = list(clips)
+        if styles is not None and len(styles) != len(self.clips):
+            raise ValueError(
+                f"MotionDataset: {len(styles)} styles for {len(self.clips)} clips (one per clip)"
+            )
+        self.styles = None if styles is None else [int(s) for s in styles]
         self.seq_len = seq_len
         self.canonical = canonical
         self.random_yaw = random_yaw
@@ -171,6 +177,8 @@ class MotionDataset(Dataset):
         start = int(rng.integers(0, n - length + 1)) if rng is not None else (n - length) // 2
         mirrored = rng is not None and rng.random() < self.mirror_prob
         meta = self._meta(index, self._frame_labels(clip, start, length), mirrored)
+        if self.styles is not None:
+            meta.update(self._style_meta([(index, length)]))
         if clip.joints_only:
             joints = self._joints_item(clip.joints[start : start + length], rng, mirrored)
             return {"joints": joints, **meta}
@@ -200,7 +208,8 @@ class MotionDataset(Dataset):
         """A training sample that goes from this (joinable) clip's action to another's
         (see the class docstring)."""
         clip, blend_frames = self.clips[index], self.transition_frames
-        other = self.clips[int(rng.choice(self.partners[int(clip.label)]))]
+        other_index = int(rng.choice(self.partners[int(clip.label)]))
+        other = self.clips[other_index]
         # the first clip's frames: at least twice the blend from each clip, and seq_len in
         # all where the two clips have them (else as many as they have)
         top = min(clip.num_frames, self.seq_len - blend_frames)
@@ -227,7 +236,15 @@ class MotionDataset(Dataset):
             ]
         )
         meta = self._meta(index, frames, mirrored)
+        if self.styles is not None:
+            meta.update(self._style_meta([(index, switch), (other_index, len(frames) - switch)]))
         return {**self._posed(rotmat.to(trans_a.dtype), trans.to(trans_a.dtype), rng), **meta}
+
+    def _style_meta(self, pieces: list[tuple[int, int]]) -> dict:
+        """A sample's ``style`` (its first piece's clip's) and ``frame_style``: each piece
+        (clip index, frames) in turn."""
+        frames = np.concatenate([np.full(n, self.styles[i], dtype=np.int64) for i, n in pieces])
+        return {"style": self.styles[pieces[0][0]], "frame_style": torch.from_numpy(frames)}
 
     def _frame_labels(self, clip: Clip, start: int, length: int) -> np.ndarray:
         """The labels of ``length`` frames of a clip from ``start``: its per-frame labels,
@@ -328,6 +345,14 @@ class MotionDataModule(L.LightningDataModule):
             augmented crops of every clip once, and the training loader serves those, see
             :meth:`serve_train_items`).
         token_copies: augmented copies per clip in the token cache.
+        style_from: the clip tag that is each clip's style, a second label beside the
+            action (``MotionBatch.style``; Bandai-Namco's ``style``); None: no style.
+        style_names: the styles, in id order (a clip whose tag is not one of them is bad
+            input); needed with ``style_from``.
+        target: the label a batch's ``action`` holds: ``action`` (the clips' labels) or
+            ``style`` (their style ids: a style classifier trains on it).
+            ``class_names`` and ``num_classes`` stay the actions'; :attr:`label_names` are
+            the target's.
     """
 
     def __init__(
@@ -348,6 +373,9 @@ class MotionDataModule(L.LightningDataModule):
         seed: int = 0,
         tokens: str = "online",
         token_copies: int = 1,
+        style_from: str | None = None,
+        style_names: Sequence[str] | None = None,
+        target: str = "action",
     ) -> None:
         super().__init__()
         if tokens not in ("online", "cache"):
@@ -377,6 +405,10 @@ class MotionDataModule(L.LightningDataModule):
         self.transition_prob, self.transition_frames = _transition_settings(
             augment, int(seq_len), multi_label
         )
+        self.style_from, self.style_names = _style_settings(
+            style_from, style_names, target, multi_label
+        )
+        self.target = target
         self.num_classes = num_classes
         self.class_names = list(class_names)
         self.fps = float(fps)
@@ -391,6 +423,8 @@ class MotionDataModule(L.LightningDataModule):
         self.mirror_labels = mirror_label_map(
             augment.get("mirror_labels"), self.class_names, self.mirror_prob
         )
+        if target == "style":  # styles are not sided
+            self.mirror_labels = list(range(self.num_styles))
         self.multi_label = multi_label
         self.on_bad = on_bad
         self.seed = seed
@@ -491,6 +525,7 @@ class MotionDataModule(L.LightningDataModule):
                 source=f"{type(self).__name__} {split} at {self.fps:g} fps",
             )
             report.merge(short)
+            clips, styles = self._styled(clips, report, split)
             if report.total:
                 log.warning("%s %s: %s", type(self).__name__, split, report.summary())
             self.skipped[split] = report
@@ -503,8 +538,53 @@ class MotionDataModule(L.LightningDataModule):
                 mirror_labels=self.mirror_labels,
                 transition_prob=self.transition_prob if split == "train" else 0.0,
                 transition_frames=self.transition_frames,
+                styles=styles,
             )
         return self.datasets[split]
+
+    @property
+    def num_styles(self) -> int:
+        """The number of styles (0: the data has no style label)."""
+        return len(self.style_names)
+
+    @property
+    def label_names(self) -> list[str]:
+        """The names of the labels a batch's ``action`` holds (``data.target``): the
+        styles, or the actions (``class_names``)."""
+        return self.style_names if self.target == "style" else self.class_names
+
+    def _styled(
+        self, clips: list[Clip], report: SkipReport, split: str
+    ) -> tuple[list[Clip], list[int] | None]:
+        """The clips that have a known style (``data.style_from``) and their style ids;
+        a clip without one is bad input (refused naming it, or counted with
+        ``data.on_bad=skip``). With ``data.target=style`` each clip's label becomes its
+        style. Without ``style_from``: the clips as they are, and no styles."""
+        if not self.style_from:
+            return clips, None
+        index = {name: i for i, name in enumerate(self.style_names)}
+        kept, styles = [], []
+        for clip in clips:
+            value = clip.tags.get(self.style_from)
+            if value not in index:
+                problem = (
+                    f"no tag {self.style_from!r} (data.style_from)"
+                    if value is None
+                    else f"unknown style {value!r} (data.style_names: {', '.join(self.style_names)})"
+                )
+                if self.on_bad == "error":
+                    raise BadInputError(
+                        f"{type(self).__name__} {split}: clip {clip.name}: {problem} (set "
+                        "data.on_bad=skip to skip and count such clips)"
+                    )
+                report.add("unknown style" if value is not None else "no style tag", clip.name)
+                continue
+            style = index[value]
+            if self.target == "style":
+                clip = replace(clip, label=style, frame_labels=None)
+            kept.append(clip)
+            styles.append(style)
+        return kept, styles
 
     def setup(self, stage: str | None = None) -> None:
         connector = getattr(self.trainer, "_accelerator_connector", None)
@@ -599,6 +679,38 @@ def _transition_settings(augment: Mapping, seq_len: int, multi_label: bool) -> t
             "(BABEL) has its own transitions: data.frame_labels=true"
         )
     return float(prob), frames
+
+
+TARGETS = ("action", "style")
+
+
+def _style_settings(
+    style_from: str | None, style_names: Sequence[str] | None, target: str, multi_label: bool
+) -> tuple[str | None, list[str]]:
+    """``data.style_from``, ``data.style_names`` and ``data.target``, checked: a style
+    needs its names (distinct strings), the style target needs a style, and multi-hot
+    actions take no style."""
+    if target not in TARGETS:
+        raise ConfigError(f"data.target must be one of {', '.join(TARGETS)}, got {target!r}")
+    if style_from is not None and (not isinstance(style_from, str) or not style_from):
+        raise ConfigError(f"data.style_from must name a clip tag (or be null), got {style_from!r}")
+    if not style_from:
+        if target == "style":
+            raise ConfigError(
+                "data.target=style needs data.style_from (the clip tag that holds the style, "
+                "e.g. data.style_from=style on Bandai-Namco)"
+            )
+        return None, []
+    names = list(style_names or [])
+    if not names:
+        raise ConfigError(
+            f"data.style_from={style_from} needs data.style_names, the styles in id order"
+        )
+    if any(not isinstance(n, str) or not n for n in names) or len(set(names)) != len(names):
+        raise ConfigError(f"data.style_names must be distinct names, got {names}")
+    if multi_label:
+        raise ConfigError("data.style_from needs one action per clip (data.multi_label=false)")
+    return style_from, names
 
 
 def build_datamodule(data_cfg: dict[str, Any]) -> MotionDataModule:

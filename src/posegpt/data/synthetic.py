@@ -28,7 +28,7 @@ from posegpt.data.clips import (
 )
 from posegpt.data.datamodule import MotionDataModule
 from posegpt.data.segments import Segment, segments_to_frames
-from posegpt.data.synthetic_motions import ACTIONS, make_motion
+from posegpt.data.synthetic_motions import ACTIONS, draw_style, make_motion, tempo_of
 from posegpt.data.synthetic_transitions import make_sequence
 from posegpt.errors import ConfigError
 
@@ -117,8 +117,10 @@ def generate_clips(
             rng = np.random.default_rng(clip_seqs[i])
             frames = int(rng.integers(min_frames, max_frames + 1))
             if transition_frames is None:
-                poses, trans = make_motion(action, frames, fps, rng)
-                clips.append(Clip(f"{action}_{i:04d}", poses, trans, label, fps))
+                style = draw_style(rng)
+                poses, trans = make_motion(action, frames, fps, rng, style)
+                tags = {"tempo": tempo_of(style)}
+                clips.append(Clip(f"{action}_{i:04d}", poses, trans, label, fps, tags=tags))
             else:
                 clips.append(_transition_clip(label, frames, fps, transition_frames, rng, i))
             rank = order[i]
@@ -133,7 +135,9 @@ class SyntheticDataModule(MotionDataModule):
 
     ``transitions``: clips of 2 or 3 actions blended over ``transition_frames`` frames,
     with per-frame labels (the clip label is the first action's); false (the default)
-    gives one action per clip, exactly as without these options.
+    gives one action per clip, exactly as without these options. Single-action clips
+    carry the tag ``tempo`` (slow or fast, :data:`~posegpt.data.synthetic_motions.TEMPOS`):
+    ``data.style_from=tempo`` makes it their style.
     """
 
     def __init__(

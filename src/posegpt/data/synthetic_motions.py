@@ -344,18 +344,38 @@ def _place_on_floor(rotmat: torch.Tensor, track: PoseTrack) -> torch.Tensor:
     return trans
 
 
-def make_motion(
-    action: str, num_frames: int, fps: float, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """One clip of ``action``: SMPL axis-angle poses (T, 72) and translation (T, 3), float32."""
-    if action not in PROGRAMS:
-        raise KeyError(f"unknown synthetic action {action!r}; known: {', '.join(ACTIONS)}")
-    style = Style(
+# The synthetic clips' style tag ``tempo`` (``data.style_from=tempo``): a clip's tempo
+# (Style.speed, drawn in [0.8, 1.25]) below 1 is slow, from 1 on fast.
+TEMPOS = ("slow", "fast")
+
+
+def draw_style(rng: np.random.Generator) -> Style:
+    """A clip's tempo, amplitude, phase and heading, drawn from ``rng``."""
+    return Style(
         speed=float(rng.uniform(0.8, 1.25)),
         amplitude=float(rng.uniform(0.8, 1.15)),
         phase=float(rng.uniform(0.0, 2 * np.pi)),
         heading=float(rng.uniform(-np.pi, np.pi)),
     )
+
+
+def tempo_of(style: Style) -> str:
+    """The ``tempo`` tag of a clip of this style (:data:`TEMPOS`)."""
+    return TEMPOS[int(style.speed >= 1.0)]
+
+
+def make_motion(
+    action: str,
+    num_frames: int,
+    fps: float,
+    rng: np.random.Generator,
+    style: Style | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One clip of ``action``: SMPL axis-angle poses (T, 72) and translation (T, 3), float32.
+    ``style``: the one :func:`draw_style` drew from ``rng`` just before (None: drawn here)."""
+    if action not in PROGRAMS:
+        raise KeyError(f"unknown synthetic action {action!r}; known: {', '.join(ACTIONS)}")
+    style = style or draw_style(rng)
     track = PoseTrack(num_frames, fps)
     PROGRAMS[action](track, style)
     track.angles += _smooth_noise(rng, track, degrees=1.5)

@@ -39,25 +39,29 @@ Encoder = Callable[[MotionBatch], tuple[torch.Tensor, torch.Tensor]]
 @dataclass
 class TokenBatch:
     """A padded batch of index grids: indices (B, S, K), mask (B, S) True on valid steps,
-    action (B,) ids or (B, C) multi-hot, length (B,) frames of the encoded crops,
-    index (B,) clip positions in their dataset."""
+    action (B,) ids or (B, C) multi-hot (or per step), length (B,) frames of the encoded
+    crops, index (B,) clip positions in their dataset, style (B,) (or per step) style ids
+    or None."""
 
     indices: torch.Tensor
     mask: torch.Tensor
     action: torch.Tensor
     length: torch.Tensor
     index: torch.Tensor
+    style: torch.Tensor | None = None
 
     @property
     def batch_size(self) -> int:
         return self.indices.shape[0]
 
     def to(self, device: torch.device | str) -> TokenBatch:
-        return TokenBatch(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        return TokenBatch(**{k: v if v is None else v.to(device) for k, v in values.items()})
 
 
 def collate_tokens(items: list[dict]) -> TokenBatch:
-    """Pad items (dicts with indices (S, K), action, length, index) to a batch."""
+    """Pad items (dicts with indices (S, K), action, length, index, and style on every
+    item or none) to a batch."""
     steps = torch.tensor([item["indices"].shape[0] for item in items])
     longest = int(steps.max())
     indices = torch.zeros(len(items), longest, items[0]["indices"].shape[1], dtype=torch.long)
@@ -70,6 +74,7 @@ def collate_tokens(items: list[dict]) -> TokenBatch:
         action=torch.stack(actions).float() if actions[0].ndim else torch.stack(actions).long(),
         length=torch.tensor([int(item["length"]) for item in items]),
         index=torch.tensor([int(item["index"]) for item in items]),
+        style=torch.tensor([int(item["style"]) for item in items]) if "style" in items[0] else None,
     )
 
 
@@ -78,7 +83,7 @@ class TokenDataset(Dataset):
 
     Arrays are entry-major, entry = clip * copies + copy: indices (E, S, K) padded,
     steps (E,) valid steps, lengths (E,) frames, and labels (E,) or (E, C), each the
-    label of its entry's crop.
+    label of its entry's crop; styles (E,) their style ids, or None.
     """
 
     def __init__(
@@ -88,11 +93,14 @@ class TokenDataset(Dataset):
         lengths: np.ndarray,
         labels: np.ndarray,
         copies: int,
+        styles: np.ndarray | None = None,
     ) -> None:
         if len(indices) != len(labels) or len(indices) % copies:
             raise ValueError("TokenDataset: expected copies x clips index grids and labels")
+        if styles is not None and len(styles) != len(labels):
+            raise ValueError("TokenDataset: expected a style per index grid")
         self.indices, self.steps, self.lengths = indices, steps, lengths
-        self.labels, self.copies = labels, copies
+        self.labels, self.copies, self.styles = labels, copies, styles
 
     def __len__(self) -> int:
         return len(self.labels) // self.copies
@@ -101,12 +109,15 @@ class TokenDataset(Dataset):
         index, seed = key if isinstance(key, tuple) else (key, None)
         entry = index * self.copies + (seed % self.copies if seed is not None else 0)
         label = self.labels[entry]
-        return {
+        item = {
             "indices": torch.from_numpy(self.indices[entry, : self.steps[entry]].astype(np.int64)),
             "action": int(label) if np.ndim(label) == 0 else label.astype(np.float32),
             "length": int(self.lengths[entry]),
             "index": index,
         }
+        if self.styles is not None:
+            item["style"] = int(self.styles[entry])
+        return item
 
     def save(self, path: Path, key: str) -> None:
         """Write atomically (an interrupted write leaves nothing) with the cache key."""
@@ -123,6 +134,7 @@ class TokenDataset(Dataset):
                     labels=self.labels,
                     copies=np.int64(self.copies),
                     key=np.array(key),
+                    **({} if self.styles is None else {"styles": self.styles}),
                 )
             os.replace(tmp, path)
         finally:
@@ -145,6 +157,7 @@ class TokenDataset(Dataset):
                 arrays["lengths"],
                 arrays["labels"],
                 int(arrays["copies"]),
+                arrays.get("styles"),
             )
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
             log.warning("token cache %s is unusable (%s); rebuilding it", path, err)
@@ -171,12 +184,17 @@ def clips_digest(dataset: MotionDataset) -> str:
 
 def cache_key(vq: torch.nn.Module, dataset: MotionDataset, copies: int, seed: int) -> str:
     """The fingerprint naming the token cache of ``dataset`` encoded by ``vq`` (transition
-    crops' settings only where they are on, so caches without them keep their names)."""
+    crops' settings and the clips' styles only where they are on, so caches without them
+    keep their names)."""
     transitions = (
         {"transitions": [dataset.transition_prob, dataset.transition_frames]}
         if dataset.transition_prob > 0
         else {}
     )
+    if dataset.styles is not None:
+        transitions["styles"] = hashlib.sha256(np.asarray(dataset.styles).tobytes()).hexdigest()[
+            :16
+        ]
     return fingerprint(
         {
             **transitions,
@@ -212,7 +230,7 @@ def encode_dataset(
     if len(dataset) == 0 or copies < 1:
         raise ValueError("encode_dataset: needs clips and at least one copy")
     keys = [(i, copy_seed(seed, c, i)) for i in range(len(dataset)) for c in range(copies)]
-    grids, steps, lengths, labels = [], [], [], []
+    grids, steps, lengths, labels, styles = [], [], [], [], []
     for start in range(0, len(keys), batch_size):
         batch = collate_motion([dataset[k] for k in keys[start : start + batch_size]])
         indices, mask = encode(batch.to(device))
@@ -220,6 +238,8 @@ def encode_dataset(
         steps.append(mask.sum(1).cpu().numpy())
         lengths.append(batch.length.numpy())
         labels.append(batch.action.numpy())
+        if batch.style is not None:
+            styles.append(batch.style.numpy())
     longest = max(len(g) for g in grids)
     top = max(int(g.max()) for g in grids)
     dtype = np.int16 if top < 2**15 else np.int32
@@ -227,5 +247,10 @@ def encode_dataset(
     for row, grid in enumerate(grids):
         padded[row, : len(grid)] = grid
     return TokenDataset(
-        padded, np.concatenate(steps), np.concatenate(lengths), np.concatenate(labels), copies
+        padded,
+        np.concatenate(steps),
+        np.concatenate(lengths),
+        np.concatenate(labels),
+        copies,
+        np.concatenate(styles) if styles else None,
     )

@@ -41,19 +41,23 @@ def _draw_indices(rng: np.random.Generator, pool: int, num: int) -> np.ndarray:
 class MotionSet:
     """joints (N, T, 24, 3) metres in our frame (y up, facing +z), action (N,) class ids or
     (N, C) multi-hot, length (N,) valid frames (frames past it repeat the last valid
-    one), fps when known."""
+    one), fps when known, style (N,) style ids when the motions have styles."""
 
     joints: torch.Tensor
     action: torch.Tensor
     length: torch.Tensor
     fps: float | None = None
+    style: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.joints.shape[0]
 
     def subset(self, index: torch.Tensor | np.ndarray) -> MotionSet:
         index = torch.as_tensor(index, dtype=torch.long)
-        return MotionSet(self.joints[index], self.action[index], self.length[index], self.fps)
+        style = None if self.style is None else self.style[index]
+        return MotionSet(
+            self.joints[index], self.action[index], self.length[index], self.fps, style
+        )
 
     def draw(self, num: int, seed: Seed) -> MotionSet:
         """``num`` motions drawn with ``seed`` (a shuffle of the whole set when ``num`` is its size)."""
@@ -68,8 +72,8 @@ def read_motion_set(
     num_classes: int | None = None,
 ) -> MotionSet:
     """Motions from an npz (no pickle): ``joints`` (N, T, 24, 3) or (N, T, 72) metres,
-    ``action`` (N,) class ids or (N, C) multi-hot, optional ``length`` (N,) (default T) and
-    ``fps``. ``frame``: the frame the joints are in (see :data:`evaluator.FRAMES`); they are
+    ``action`` (N,) class ids or (N, C) multi-hot, optional ``length`` (N,) (default T),
+    ``fps`` and ``style`` (N,) style ids (sample.py's, -1: any style). ``frame``: the frame the joints are in (see :data:`evaluator.FRAMES`); they are
     turned into ours. Bad files raise BadInputError naming ``key`` and the file."""
     path = Path(path)
     where = f"{key}={path}"
@@ -122,10 +126,16 @@ def read_motion_set(
     fps = float(arrays["fps"]) if "fps" in arrays else None
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise BadInputError(f"{where}: 'fps' must be positive, got {fps}")
+    style = None
+    if "style" in arrays:
+        style = np.asarray(arrays["style"])
+        if style.shape != (n,) or not np.issubdtype(style.dtype, np.integer) or (style < -1).any():
+            raise BadInputError(f"{where}: 'style' must be ({n},) integer style ids (-1: any)")
     length_t = torch.from_numpy(length.astype(np.int64))
     joints_t = to_frame(torch.from_numpy(joints.astype(np.float32)), frame, "posegpt")
     action_t = torch.from_numpy(action.astype(np.float32 if action.ndim == 2 else np.int64))
-    return MotionSet(pad_after_length(joints_t, length_t), action_t, length_t, fps)
+    style_t = None if style is None else torch.from_numpy(style.astype(np.int64))
+    return MotionSet(pad_after_length(joints_t, length_t), action_t, length_t, fps, style_t)
 
 
 class RealClips:
@@ -140,7 +150,9 @@ class RealClips:
     def __init__(self, dataset: MotionDataset, fps: float) -> None:
         if len(dataset) == 0:
             raise BadInputError("the split to draw real clips from has no clips")
-        self.crops = MotionDataset(dataset.clips, dataset.seq_len, canonical=dataset.canonical)
+        self.crops = MotionDataset(
+            dataset.clips, dataset.seq_len, canonical=dataset.canonical, styles=dataset.styles
+        )
         self.fps = fps
 
     def __len__(self) -> int:
@@ -157,4 +169,4 @@ class RealClips:
         )
         with torch.no_grad():
             joints = batch.joints().float()
-        return MotionSet(joints, batch.action, batch.length, self.fps)
+        return MotionSet(joints, batch.action, batch.length, self.fps, batch.style)

@@ -48,6 +48,7 @@ from posegpt.evaluation.motion_set import (
     pad_after_length,
     read_motion_set,
 )
+from posegpt.evaluation.styles import cell_table, style_scores
 from posegpt.metrics.classification import MeanAveragePrecision, label_accuracy
 from posegpt.metrics.diversity import Diversity, Multimodality, expand_multi_label
 from posegpt.metrics.fid import FrechetDistance
@@ -71,10 +72,14 @@ class MotionGenerator(Protocol):
     ``action`` (N,) class ids or (N, C) multi-hot, ``length`` (N,) frames, ``seed`` an int
     that fixes every random draw -> joints (N, T, 24, 3), T >= max(length), metres, in our
     frame (y up, facing +z); frames past a motion's length are ignored. Inputs come on the
-    CPU; the output may be on any device.
+    CPU; the output may be on any device. Where the real clips have styles, the keyword
+    ``style`` (N,) gives the styles asked for (a generator without a style condition
+    ignores it; the protocol scores its motions against them all the same).
     """
 
-    def __call__(self, action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor: ...
+    def __call__(
+        self, action: torch.Tensor, length: torch.Tensor, seed: int, **style: torch.Tensor
+    ) -> torch.Tensor: ...
 
 
 class Forecaster(Protocol):
@@ -347,7 +352,8 @@ def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSour
         parts = []
         for c, part in enumerate(_chunks(len(condition), batch_size)):
             length = condition.length[part]
-            joints = generator(condition.action[part], length, chunk_seed(seed, c))
+            style = {} if condition.style is None else {"style": condition.style[part]}
+            joints = generator(condition.action[part], length, chunk_seed(seed, c), **style)
             if (
                 joints.ndim != 4
                 or joints.shape[0] != length.shape[0]
@@ -367,7 +373,9 @@ def from_generator(generator: MotionGenerator, batch_size: int) -> GeneratedSour
                     [joints, joints[:, -1:].expand(-1, frames - joints.shape[1], -1, -1)], 1
                 )
             parts.append(pad_after_length(joints, length))
-        return MotionSet(torch.cat(parts), condition.action, condition.length, condition.fps)
+        return MotionSet(
+            torch.cat(parts), condition.action, condition.length, condition.fps, condition.style
+        )
 
     return generate
 
@@ -386,13 +394,17 @@ def from_motion_set(motions: MotionSet) -> GeneratedSource:
 class ProtocolResult:
     """Per-metric ``{"mean", "ci95"}`` of the generated set (``metrics``), the real row
     (``real``) and of every extra generated row (``extra``, by name: e.g. the same motions
-    with foot locking), and every repetition's values."""
+    with foot locking), and every repetition's values. With a style evaluator, ``styles``
+    holds per row name (``generated``, ``real``, the extra rows) the FID per style
+    (``per_style_fid``: style name -> ``{"mean", "ci95"}``) and the (action, style) cells
+    (``cells``: :func:`posegpt.evaluation.styles.cell_table`, counts over all repetitions)."""
 
     metrics: dict[str, dict[str, float]]
     real: dict[str, dict[str, float]]
     repetitions: list[dict[str, dict[str, float]]] = field(default_factory=list)
     num_samples: int = 0
     extra: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    styles: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 SUMMARIZED = (
@@ -401,6 +413,8 @@ SUMMARIZED = (
     "map",
     "diversity",
     "multimodality",
+    "style_accuracy",
+    "style_fid",
     *QUALITY_KEYS,
     *NOVELTY_KEYS,
 )
@@ -422,15 +436,20 @@ def run_generation_protocol(
     generated: GeneratedSource | None = None,
     novelty: NoveltyReference | None = None,
     extra: Mapping[str, GeneratedSource] | None = None,
+    style_evaluator: MotionEvaluator | None = None,
 ) -> ProtocolResult:
     """The protocol (see the module docstring); ``generated=None`` computes the real row
     only; ``novelty``: the training clips to measure both rows' novelty against (on the
     first repetition's sets); ``extra``: more generated rows, by name, scored as the
-    generated one (a clean-up beside the model's own figures). The evaluator's random
-    start states are drawn from torch's global generator, seeded with r at each
-    repetition."""
+    generated one (a clean-up beside the model's own figures); ``style_evaluator``: a style
+    classifier that scores every row's style against the styles of the real draw
+    (:mod:`posegpt.evaluation.styles`; real clips with styles needed). The evaluator's
+    random start states are drawn from torch's global generator, seeded with r at each
+    repetition (the style evaluator's from a generator of its own, so the action figures
+    are the same with it or without)."""
     extra = dict(extra or {})
     rows = []
+    styles = _StyleTally(evaluator, style_evaluator) if style_evaluator is not None else None
     for r in range(settings.repetitions):
         condition = real.draw(settings.num_samples, [r, 0])
         second = real.draw(settings.num_samples, [r, 1])
@@ -450,6 +469,7 @@ def run_generation_protocol(
         row = {}
         sets = [("real", second), ("generated", gen)]
         sets += [(name, source(condition, r)) for name, source in extra.items()]
+        scored = []
         for name, motions in sets:
             if motions is None:
                 continue
@@ -460,6 +480,9 @@ def run_generation_protocol(
             row[name] |= set_quality(motions, condition.fps)
             if novelty is not None and r == 0 and name in ("real", "generated"):  # once
                 row[name] |= set_novelty(motions, features, novelty)
+            scored.append((name, motions, logits))
+        if styles is not None:
+            styles.add(row, condition, scored, settings, r)
         rows.append(row)
         shown = row.get("generated", row["real"])
         log.info(
@@ -474,7 +497,79 @@ def run_generation_protocol(
         repetitions=rows,
         num_samples=settings.num_samples,
         extra={name: _summaries([row[name] for row in rows]) for name in extra},
+        styles=styles.result() if styles is not None else {},
     )
+
+
+class _StyleTally:
+    """The style figures of every repetition's rows, gathered for the result."""
+
+    def __init__(self, evaluator: MotionEvaluator, style_evaluator: MotionEvaluator) -> None:
+        self.evaluator, self.style_evaluator = evaluator, style_evaluator
+        self.per_style: dict[str, dict[int, list[float]]] = {}
+        self.cells: dict[str, np.ndarray] = {}
+
+    def add(
+        self,
+        row: dict[str, dict[str, float]],
+        condition: MotionSet,
+        scored: list[tuple[str, MotionSet, torch.Tensor]],
+        settings: ProtocolSettings,
+        repetition: int,
+    ) -> None:
+        """Score the style of each set of one repetition (``scored``: name, motions and
+        the action evaluator's logits) against the first real draw's."""
+        if condition.style is None:
+            raise ConfigError(
+                "a style evaluator (style_evaluator.ckpt) needs real clips with styles: "
+                "data.style_from (e.g. data.style_from=style on Bandai-Namco)"
+            )
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(10_000 + repetition)
+            reference, _ = evaluate_features(
+                self.style_evaluator, condition, settings.batch_size, settings.pad_short
+            )
+            for name, motions, action_logits in scored:
+                if motions.style is None:  # a motions= file without styles
+                    continue
+                features, logits = evaluate_features(
+                    self.style_evaluator, motions, settings.batch_size, settings.pad_short
+                )
+                scores, per_style, cells = style_scores(
+                    features,
+                    logits,
+                    motions.style,
+                    reference,
+                    condition.style,
+                    motions.action,
+                    action_logits,
+                    self.evaluator.num_classes,
+                )
+                row[name] |= scores
+                for s, value in per_style.items():
+                    self.per_style.setdefault(name, {}).setdefault(s, []).append(value)
+                self.cells[name] = self.cells.get(name, 0) + cells
+
+    def result(self) -> dict[str, dict[str, Any]]:
+        """Per row name: the FID per style (mean and interval over the repetitions) and
+        the (action, style) cells."""
+        actions = _names(self.evaluator)
+        style_names = _names(self.style_evaluator)
+        return {
+            name: {
+                "per_style_fid": {
+                    style_names[s]: summarize(values)
+                    for s, values in sorted(self.per_style.get(name, {}).items())
+                },
+                "cells": cell_table(cells, actions, style_names),
+            }
+            for name, cells in self.cells.items()
+        }
+
+
+def _names(evaluator: MotionEvaluator) -> list[str]:
+    """An evaluator's class names (their ids where it has none)."""
+    return list(evaluator.class_names or [str(i) for i in range(evaluator.num_classes)])
 
 
 @dataclass

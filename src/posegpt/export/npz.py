@@ -27,6 +27,9 @@ def write_samples(
     fps: float,
     class_names: list[str],
     frame_action: np.ndarray | None = None,
+    style: np.ndarray | None = None,
+    frame_style: np.ndarray | None = None,
+    style_names: list[str] | None = None,
 ) -> Path:
     """Write N motions padded to T frames.
 
@@ -36,7 +39,8 @@ def write_samples(
     ``frame_action``, the label of every frame ((N, T) class ids or (N, T, C) multi-hot),
     the file also holds the segments it makes within each length (see
     :func:`posegpt.data.segments.segment_table`: ``segment_sample``, ``segment_start``,
-    ``segment_end``, ``segment_action``).
+    ``segment_end``, ``segment_action``). With styles: ``style`` (N,) and ``frame_style``
+    (N, T) style ids (-1: any style) and ``style_names``.
     """
     n = joints.shape[0]
     for name, arr, tail in (
@@ -57,6 +61,22 @@ def write_samples(
                 f"({n}, {joints.shape[1]}) class ids or ({n}, {joints.shape[1]}, C) multi-hot"
             )
         extra = {"frame_action": frame_action, **segment_table(frame_action, length)}
+    if frame_style is not None and style is None:
+        style = np.asarray(frame_style)[:, 0]
+    if style is not None:
+        style = np.asarray(style, dtype=np.int64)
+        if style.shape != (n,):
+            raise ValueError(f"write_samples: style has shape {style.shape}, expected ({n},)")
+        extra["style"] = style
+        extra["style_names"] = np.array(list(style_names or []))
+    if frame_style is not None:
+        frame_style = np.asarray(frame_style, dtype=np.int64)
+        if frame_style.shape != joints.shape[:2]:
+            raise ValueError(
+                f"write_samples: frame_style has shape {frame_style.shape}, expected "
+                f"({n}, {joints.shape[1]})"
+            )
+        extra["frame_style"] = frame_style
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(

@@ -13,6 +13,15 @@ the transformer by one of the supplement's three strategies:
 The action table has one extra row, the *null action*: condition dropout in training
 replaces the action by it, which classifier-free guidance needs at sampling.
 
+A prior may also be told a *style* (``num_styles > 0``: "walk, elderly"), a second
+label with its own embedding, which enters as one more condition. Its id travels inside
+the action tensor as a *condition id* (:func:`condition_ids`), so every path that
+carries actions (per-step labels, sliding windows, guidance rows) carries the style
+with them: ``id = action + (num_actions + 1) * (style + 1)``, where a plain action id
+(below ``num_actions + 1``) means "any style" (the style table's null row 0). Style
+dropout in training puts the null style in, so that either condition can be left out
+or guided on its own at sampling.
+
 Per-step actions (a label for every latent step, ``(B, S)`` ids or ``(B, S, C)``
 multi-hot; sequences of actions and priors trained on transitions) give conditions
 ``(B, S, num_conditions, width)``: with ``sum`` and ``concat`` position p gets the
@@ -32,8 +41,25 @@ from posegpt.errors import ConfigError
 STRATEGIES = ("token", "sum", "concat")
 
 
+def condition_ids(
+    action: torch.Tensor, style: torch.Tensor | None, num_actions: int
+) -> torch.Tensor:
+    """The condition ids of actions and styles of the same shape (long; style -1: any
+    style; None: any style for all): ``action + (num_actions + 1) * (style + 1)``."""
+    if style is None:
+        return action
+    if action.is_floating_point():
+        raise ValueError("a style needs single-label actions, not multi-hot ones")
+    return action + (num_actions + 1) * (style.to(action.device).long() + 1)
+
+
+def split_condition_ids(ids: torch.Tensor, num_actions: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Condition ids -> (actions, style slots): slot 0 is "any style", s + 1 style s."""
+    return ids % (num_actions + 1), ids // (num_actions + 1)
+
+
 class Conditioning(nn.Module):
-    """Action and length embeddings and their combination with the inputs.
+    """Action, style and length embeddings and their combination with the inputs.
 
     Args:
         width: embedding width (the GPT's).
@@ -41,6 +67,8 @@ class Conditioning(nn.Module):
         max_frames: longest length embedded (lengths 0..max_frames).
         strategy: 'token', 'sum' or 'concat'.
         action, length: condition on the action, on the length.
+        num_styles: styles 0..num_styles-1 (row 0 of the style table is the null style,
+            row s + 1 style s); 0: no style condition.
     """
 
     def __init__(
@@ -51,6 +79,7 @@ class Conditioning(nn.Module):
         strategy: str = "concat",
         action: bool = True,
         length: bool = True,
+        num_styles: int = 0,
     ) -> None:
         super().__init__()
         if strategy not in STRATEGIES:
@@ -64,7 +93,11 @@ class Conditioning(nn.Module):
         self.max_frames = max_frames
         self.action_emb = nn.Embedding(num_actions + 1, width) if action else None
         self.length_emb = nn.Embedding(max_frames + 1, width) if length else None
-        self.num_conditions = int(action) + int(length)
+        if num_styles < 0:
+            raise ConfigError(f"model.prior: num_styles must be non-negative, got {num_styles}")
+        self.num_styles = int(num_styles)
+        self.style_emb = nn.Embedding(num_styles + 1, width) if num_styles else None
+        self.num_conditions = int(action) + int(length) + int(num_styles > 0)
         # the (B, 0, width) conditions of an unconditional prior, on the module's device
         self.register_buffer("nothing", torch.zeros(1, 0, width), persistent=False)
         self.proj = (
@@ -77,22 +110,32 @@ class Conditioning(nn.Module):
         length: torch.Tensor | None,
         batch: int,
         drop: torch.Tensor | None = None,
+        drop_style: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The condition embeddings (batch, num_conditions, width), or per step
         (batch, S, num_conditions, width) for per-step actions.
 
-        action: (B,) labels, (B, C) multi-hot, or per step (B, S) labels / (B, S, C)
-        multi-hot; length: (B,) frames; drop: (B,) bool, True where the action is replaced
-        by the null action (or None).
+        action: (B,) labels or condition ids (:func:`condition_ids`), (B, C) multi-hot,
+        or per step (B, S) / (B, S, C); length: (B,) frames; drop: (B,) bool, True where
+        the action is replaced by the null action (or None); drop_style: (B,) bool, True
+        where the style is replaced by the null style.
         """
         parts = []
-        steps = None
+        steps = action.shape[1] if per_step(action) else None
+        slots = None
+        if action is not None and not action.is_floating_point():
+            action, slots = split_condition_ids(action, self.num_actions)
+            if self.style_emb is None and bool((slots > 0).any()):
+                raise ValueError(
+                    "this prior has no style condition (trained without data.style_from); "
+                    "leave the style out"
+                )
+            if self.style_emb is not None and bool((slots > self.num_styles).any()):
+                raise ValueError(f"style ids must be below {self.num_styles}")
         if self.action_emb is not None:
             table = self.action_emb.weight
             if action is None:
                 raise ValueError("this prior is conditioned on an action; none was given")
-            if per_step(action):
-                steps = action.shape[1]
             if not action.is_floating_point():
                 emb = self.action_emb(action)
             else:  # multi-hot: the sum of the embeddings of its labels
@@ -106,6 +149,12 @@ class Conditioning(nn.Module):
                 raise ValueError("this prior is conditioned on the length; none was given")
             emb = self.length_emb(length)
             parts.append(emb if steps is None else emb[:, None].expand(-1, steps, -1))
+        if self.style_emb is not None:
+            if slots is None:
+                raise ValueError("this prior is conditioned on a style: give condition ids")
+            if drop_style is not None:
+                slots = torch.where(drop_style.view(-1, *([1] * (slots.ndim - 1))), 0, slots)
+            parts.append(self.style_emb(slots))
         if not parts:
             return self.nothing.expand(batch, -1, -1)
         return torch.stack(parts, -2)

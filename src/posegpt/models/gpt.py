@@ -48,6 +48,11 @@ class MotionGPT(nn.Module):
         action_cond, length_cond: condition on the action, on the length.
         cond_dropout: probability, in training, of replacing the action by the null
             action (classifier-free guidance needs it to be positive).
+        num_styles: size of the style set (filled in from the data's ``data.style_from``);
+            0: no style condition. style_cond: condition on the style when there is one
+            (false: the ablation without it). style_dropout: probability, in training,
+            of replacing the style by the null style, drawn apart from the action's
+            (guidance on the style, and "any style" at sampling, need it positive).
     """
 
     def __init__(
@@ -68,6 +73,9 @@ class MotionGPT(nn.Module):
         action_cond: bool = True,
         length_cond: bool = True,
         cond_dropout: float = 0.0,
+        num_styles: int = 0,
+        style_cond: bool = True,
+        style_dropout: float = 0.0,
     ) -> None:
         super().__init__()
         if head not in HEADS:
@@ -81,6 +89,10 @@ class MotionGPT(nn.Module):
             raise ConfigError(f"model.prior.cond_dropout must be in [0, 1), got {cond_dropout}")
         if cond_dropout > 0 and not action_cond:
             raise ConfigError("model.prior.cond_dropout needs action_cond=true")
+        if not 0.0 <= style_dropout < 1.0:
+            raise ConfigError(f"model.prior.style_dropout must be in [0, 1), got {style_dropout}")
+        num_styles = num_styles if style_cond else 0
+        self.style_dropout = style_dropout if num_styles else 0.0
         self.num_codebooks, self.codebook_size = num_codebooks, codebook_size
         self.width = width
         self.max_steps = max_steps
@@ -96,7 +108,7 @@ class MotionGPT(nn.Module):
         self.start = nn.Parameter(torch.zeros(width))
         self.pos_emb = nn.Parameter(torch.zeros(self.max_positions, width))
         self.cond = Conditioning(
-            width, num_actions, max_frames, conditioning, action_cond, length_cond
+            width, num_actions, max_frames, conditioning, action_cond, length_cond, num_styles
         )
         self.drop = nn.Dropout(dropout)
         self.blocks = TransformerBlock(
@@ -135,17 +147,25 @@ class MotionGPT(nn.Module):
     def max_frames(self) -> int:
         return self.cond.max_frames
 
+    @property
+    def num_styles(self) -> int:
+        """The styles it is conditioned on (0: none)."""
+        return self.cond.num_styles
+
     def condition(
         self,
         action: torch.Tensor | None,
         length: torch.Tensor | None,
         batch: int,
         drop: torch.Tensor | None = None,
+        drop_style: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Condition embeddings (batch, n, width) of actions (B,) or (B, C) multi-hot and
-        lengths (B,) in frames, or per position (batch, positions, n, width) of per-step
-        actions (B, S) / (B, S, C); ``drop`` (B,) bool puts the null action where True."""
-        cond = self.cond(action, length, batch, drop)
+        """Condition embeddings (batch, n, width) of actions (B,) or (B, C) multi-hot (or
+        condition ids with a style, :func:`~posegpt.models.conditioning.condition_ids`)
+        and lengths (B,) in frames, or per position (batch, positions, n, width) of
+        per-step actions (B, S) / (B, S, C); ``drop`` (B,) bool puts the null action where
+        True, ``drop_style`` the null style."""
+        cond = self.cond(action, length, batch, drop, drop_style)
         if cond.ndim == 4 and self.flattened:  # a position per codebook of every step
             cond = cond.repeat_interleave(self.tokens_per_step, dim=1)
         return cond
@@ -190,13 +210,17 @@ class MotionGPT(nn.Module):
         """Teacher-forced logits (B, T, K, V) of a (B, T, K) index grid.
 
         In training, the action is replaced by the null action with probability
-        ``cond_dropout``. Padded steps need no mask: attention is causal and they come last.
+        ``cond_dropout``, and the style by the null style with probability
+        ``style_dropout`` (drawn apart). Padded steps need no mask: attention is causal
+        and they come last.
         """
         b, t, k = indices.shape
-        drop = None
+        drop = drop_style = None
         if self.training and self.cond_dropout > 0:
             drop = torch.rand(b, device=indices.device) < self.cond_dropout
-        cond = self.condition(action, length, b, drop)
+        if self.training and self.style_dropout > 0:
+            drop_style = torch.rand(b, device=indices.device) < self.style_dropout
+        cond = self.condition(action, length, b, drop, drop_style)
         if self.flattened:
             h = self.hidden(self.flat_tokens(indices)[:, :-1], cond)
             return self.head(h.view(b, t, k, -1))

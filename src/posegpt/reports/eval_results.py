@@ -113,6 +113,7 @@ def generation_report(
             "",
             f"{QUALITY_DEFINITION} In brackets: the ratio to the real row.",
             *novelty_section(rows),
+            *style_section(title, rows, result.styles),
         ]
     )
     results = {
@@ -126,7 +127,66 @@ def generation_report(
     }
     if result.extra:
         results["extra"] = result.extra
+    if result.styles:
+        results["styles"] = result.styles
     return results, markdown
+
+
+STYLE_COLUMNS = {"style_accuracy": "Style accuracy ↑", "style_fid": "Style FID ↓"}
+STYLE_NOTE = (
+    "Scored by the style evaluator (a style classifier) against the styles of the first "
+    "real draw, which the generated motions were asked for: the style accuracy, and the "
+    "Frechet distance of the style evaluator's features, over all motions and per style "
+    "(styles with fewer than 8 motions on a side left out)."
+)
+
+
+def style_section(
+    title: str,
+    rows: Mapping[str, Mapping[str, Mapping[str, float]]],
+    styles: Mapping[str, Mapping[str, Any]],
+) -> list[str]:
+    """metrics.md's style section (empty without a style evaluator): style accuracy and
+    FID per row, the FID per style, and the style accuracy of every (action, style) cell,
+    generated (real)."""
+    if not styles:
+        return []
+    names = {"real": "Real", "generated": title}
+    keyed = {names.get(key, f"{title}, {EXTRA_TITLES.get(key, key)}"): key for key in styles}
+    per_style = sorted({s for v in styles.values() for s in v["per_style_fid"]})
+    lines = ["", "## Style", "", markdown_table(rows, STYLE_COLUMNS), "", STYLE_NOTE, ""]
+    lines += ["| FID per style | " + " | ".join(per_style) + " |"]
+    lines += ["| --- |" + " --- |" * len(per_style)]
+    for shown, key in keyed.items():
+        fids = styles[key]["per_style_fid"]
+        cells = [f"{fids[s]['mean']:.3f}" if s in fids else "" for s in per_style]
+        lines.append(f"| {shown} | " + " | ".join(cells) + " |")
+    main = styles.get("generated", styles.get("real"))
+    real = styles.get("real", {}).get("cells", {})
+    style_names = sorted({s for cells in main["cells"].values() for s in cells})
+    lines += [
+        "",
+        "Style accuracy per (action, style) cell, "
+        + (
+            "generated (real); motions in the cell summed over the repetitions."
+            if "generated" in styles
+            else "real clips."
+        ),
+        "",
+    ]
+    lines += ["| action | " + " | ".join(style_names) + " |"]
+    lines += ["| --- |" + " --- |" * len(style_names)]
+    for action, cells in main["cells"].items():
+        shown = []
+        for style in style_names:
+            cell = cells.get(style)
+            text = "" if cell is None else f"{cell['style_accuracy']:.2f}"
+            theirs = real.get(action, {}).get(style)
+            if cell is not None and theirs is not None and "generated" in styles:
+                text += f" ({theirs['style_accuracy']:.2f})"
+            shown.append(text)
+        lines.append(f"| {action} | " + " | ".join(shown) + " |")
+    return lines
 
 
 # How the protocol's extra generated rows are named in tables.

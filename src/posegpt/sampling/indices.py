@@ -36,7 +36,8 @@ def sample_indices(
     prefix: (B, P, K) known first steps, kept as they are (P <= steps); batch: B when
     nothing else gives it. sampling: temperature, top_k, top_p shape each draw; guidance
     != 1 mixes the conditioned and null-action logits (needs a prior trained with
-    cond_dropout > 0); use_cache=False recomputes every position at every step (the
+    cond_dropout > 0), guidance_style != 1 the null-style logits (a prior with a style
+    and style_dropout > 0); use_cache=False recomputes every position at every step (the
     reference cost the KV cache removes; same results); precision 'bf16' runs the cached
     steps' layers and KV cache in bfloat16 (faster on CPUs with AVX512-BF16 at large
     batches, slower at batch 1; figures: benchmarks/RESULTS.md; float32, with a warning,
@@ -56,6 +57,16 @@ def sample_indices(
             "guidance needs a prior trained with model.prior.cond_dropout > 0 (its null "
             "action is untrained otherwise)"
         )
+    if sampling.style_guided and not gpt.num_styles:
+        raise ConfigError(
+            "sampling.guidance_style needs a prior conditioned on a style (data.style_from); "
+            "this one has none"
+        )
+    if sampling.style_guided and gpt.style_dropout == 0:
+        raise ConfigError(
+            "sampling.guidance_style needs a prior trained with model.prior.style_dropout > 0 "
+            "(its null style is untrained otherwise)"
+        )
     pick = Picker(sampling, generator)
     fast_decoding(gpt)
     dtype = sampling.dtype
@@ -66,9 +77,11 @@ def sample_indices(
     # autocast off (a validation step under bf16-mixed samples too): precision decides
     with evaluating(gpt), torch.autocast(device.type, enabled=False):
         cond = gpt.condition(action, length, b)
+        drop = torch.ones(b, dtype=torch.bool, device=device)
         if sampling.guided:
-            drop = torch.ones(b, dtype=torch.bool, device=device)
             cond = torch.cat([cond, gpt.condition(action, length, b, drop)])
+        if sampling.style_guided:
+            cond = torch.cat([cond, gpt.condition(action, length, b, drop_style=drop)])
         rows = cond.shape[0]
         grid = torch.empty(rows, steps, gpt.num_codebooks, dtype=torch.long, device=device)
         known = 0

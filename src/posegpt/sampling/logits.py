@@ -36,7 +36,11 @@ class Picker:
     With guidance != 1 the batch holds the conditioned rows first and the same rows with
     the null action second; their logits are mixed as
     ``null + guidance * (conditioned - null)`` (classifier-free guidance), one index is
-    drawn per pair and given to both rows.
+    drawn per pair and given to both rows. With guidance_style != 1 the rows with the null
+    style come last, mixed the same way; with both, each condition is guided on its own
+    (compositional guidance, Liu et al. 2022):
+    ``conditioned + (guidance - 1) (conditioned - null action) + (guidance_style - 1)
+    (conditioned - null style)``.
     """
 
     def __init__(
@@ -49,12 +53,21 @@ class Picker:
     def __call__(self, logits: torch.Tensor) -> torch.Tensor:
         """Logits (B, ..., V) -> indices (B, ...)."""
         s = self.sampling
-        if s.guided:
-            cond, null = logits.chunk(2)
-            logits = null + s.guidance * (cond - null)
+        rows = s.guidance_rows
+        if rows > 1:
+            cond, *nulls = logits.chunk(rows)
+            scales = [
+                g for g, on in ((s.guidance, s.guided), (s.guidance_style, s.style_guided)) if on
+            ]
+            if len(nulls) == 1:
+                logits = nulls[0] + scales[0] * (cond - nulls[0])
+            else:
+                logits = cond + sum(
+                    (g - 1) * (cond - null) for g, null in zip(scales, nulls, strict=True)
+                )
         logits = filter_logits(logits, s.temperature, s.top_k, s.top_p)
         idx = draw(logits.softmax(-1), self.generator)
-        return torch.cat([idx, idx]) if s.guided else idx
+        return idx.repeat(rows, *([1] * (idx.ndim - 1))) if rows > 1 else idx
 
 
 def draw(probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:

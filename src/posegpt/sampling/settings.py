@@ -34,8 +34,11 @@ class SamplingSettings:
         top_k: keep the k most likely codes (None: all).
         top_p: keep the smallest set of codes whose probability reaches p, in (0, 1]
             (None: no nucleus cut).
-        guidance: classifier-free guidance, >= 0 (1: off; other values need a prior
-            trained with ``model.prior.cond_dropout > 0``).
+        guidance: classifier-free guidance on the action, >= 0 (1: off; other values
+            need a prior trained with ``model.prior.cond_dropout > 0``).
+        guidance_style: classifier-free guidance on the style, on its own, >= 0 (1: off;
+            other values need a prior trained with a style and
+            ``model.prior.style_dropout > 0``).
         precision: of the KV-cached decoding steps: "32" (the model's own) or "bf16"
             (faster on CPUs with AVX512-BF16; the logits move slightly, so a seed's draws
             differ). Hydra reads ``precision=32`` as an int: it is taken as "32".
@@ -47,6 +50,7 @@ class SamplingSettings:
     top_k: int | None = None
     top_p: float | None = None
     guidance: float = 1.0
+    guidance_style: float = 1.0
     precision: str = "32"
     use_cache: bool = True
 
@@ -61,8 +65,10 @@ class SamplingSettings:
         p = self.top_p
         if p is not None and not (_is_number(p) and 0 < p <= 1):
             raise ConfigError(f"top_p must be in (0, 1] (or null), got {p!r}")
-        if not (_is_number(self.guidance) and self.guidance >= 0):
-            raise ConfigError(f"guidance must be non-negative, got {self.guidance!r}")
+        for key in ("guidance", "guidance_style"):
+            value = getattr(self, key)
+            if not (_is_number(value) and value >= 0):
+                raise ConfigError(f"{key} must be non-negative, got {value!r}")
         if self.precision not in PRECISIONS:
             raise ConfigError(
                 f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
@@ -93,6 +99,18 @@ class SamplingSettings:
     def guided(self) -> bool:
         """Whether classifier-free guidance mixes the null action's logits in."""
         return self.guidance != 1.0
+
+    @property
+    def style_guided(self) -> bool:
+        """Whether classifier-free guidance mixes the null style's logits in."""
+        return self.guidance_style != 1.0
+
+    @property
+    def guidance_rows(self) -> int:
+        """How many copies of the batch a guided draw decodes: the conditioned rows, then
+        the null-action rows (with action guidance), then the null-style rows (with
+        style guidance)."""
+        return 1 + int(self.guided) + int(self.style_guided)
 
     @property
     def dtype(self) -> torch.dtype | None:

@@ -63,8 +63,10 @@ class Stage(FusedClipping, L.LightningModule):
         raise NotImplementedError(f"{type(self).__name__} has no test report")
 
     def data_class_names(self) -> list[str]:
-        """The class names of the trainer's datamodule (a per-class score names them)."""
-        names = getattr(self.trainer.datamodule, "class_names", None)
+        """The class names of the trainer's datamodule (a per-class score names them): the
+        names of its target's labels (``data.target=style``: the styles)."""
+        datamodule = self.trainer.datamodule
+        names = getattr(datamodule, "label_names", getattr(datamodule, "class_names", None))
         if names is None:
             raise ConfigError(
                 f"{type(self).__name__}: scoring needs a datamodule with class_names (a "

@@ -1,7 +1,7 @@
 """Motions from a prior stage as users ask for them: ``sample.py`` and the demo server.
 
 A request is a mapping of the keys of ``conf/sample.yaml`` (``action`` or ``actions``,
-``length``, ``num_samples``, ``seed``, ``max_length``, ``device``, the sliding-window keys
+``style`` or ``styles`` for a prior with styles, ``length``, ``num_samples``, ``seed``, ``max_length``, ``device``, the sliding-window keys
 and ``foot_lock``, a clean-up of the generated motion by :mod:`posegpt.sampling.foot_lock`); with its :class:`~posegpt.sampling.settings.SamplingSettings` (the ``sampling:``
 block), :func:`generate_motions` turns it into :class:`posegpt.viz.samples.Motions`
 through the prior's :class:`~posegpt.stages.inference.PriorSampler`.
@@ -10,6 +10,7 @@ through the prior's :class:`~posegpt.stages.inference.PriorSampler`.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -17,7 +18,14 @@ import torch
 from posegpt.body.rotations import axis_angle_to_rot6d, rot6d_to_axis_angle
 from posegpt.body.transforms import resample
 from posegpt.errors import ConfigError
-from posegpt.sampling.actions import frame_actions, parse_action_sequence, resolve_actions
+from posegpt.sampling.actions import (
+    frame_actions,
+    frame_styles,
+    parse_action_sequence,
+    resolve_actions,
+    resolve_style,
+    segment_styles,
+)
 from posegpt.sampling.foot_lock import foot_lock
 from posegpt.sampling.long import DEFAULT_TAIL
 from posegpt.sampling.settings import SamplingSettings
@@ -49,32 +57,59 @@ def observed_clip(
     return rot6d[:count], trans[:count]
 
 
+@dataclass
+class RequestedFrames:
+    """What a request asks for: the samples' labels (N,) or (N, C), their styles (N,)
+    (None: no style given; -1 any), the label and style of every frame for
+    ``actions=[...]`` (else None), and the frames in all (observed ones included)."""
+
+    action: torch.Tensor
+    style: torch.Tensor | None
+    frame_action: torch.Tensor | None
+    frame_style: torch.Tensor | None
+    frames: int
+
+
 def requested_frames(
     prior: PriorSampler, stored: Mapping, request: Mapping[str, Any], start: int, num: int
-) -> tuple[torch.Tensor, torch.Tensor | None, int]:
-    """The samples' labels (N,) or (N, C), the label of every frame for ``actions=[...]``
-    (else None), and the frames in all (``start`` observed ones included)."""
-    class_names = prior.class_names
+) -> RequestedFrames:
+    """The labels, styles and frames of a request (``start`` observed frames first)."""
+    class_names, style_names = prior.class_names, list(prior.style_names)
+    style = resolve_style(request.get("style"), style_names)
     if not request.get("actions"):
+        if request.get("styles") is not None:
+            raise ConfigError(
+                "styles=[...] gives each segment of actions=[...] a style: use style="
+            )
         frames = request.get("length") or prior.trained_frames or stored["data"]["seq_len"]
         if frames > request["max_length"]:
             raise ConfigError(f"length={frames} exceeds max_length={request['max_length']} frames")
-        return (
-            resolve_actions(request.get("action"), class_names, prior.multi_label, num),
-            None,
-            frames,
-        )
+        action = resolve_actions(request.get("action"), class_names, prior.multi_label, num)
+        styles = None if style is None else torch.full((num,), style, dtype=torch.long)
+        return RequestedFrames(action, styles, None, None, frames)
     if request.get("action") is not None or request.get("length"):
         raise ConfigError("give actions=[...] or action= and length=, not both")
     segments = parse_action_sequence(
-        request["actions"], class_names, prior.fps, request["max_length"] - start
+        request["actions"], class_names, prior.fps, request["max_length"] - start, style_names
     )
+    segments = segment_styles(segments, request.get("styles"), style, style_names)
     per_frame = frame_actions(segments)
     per_frame = torch.cat([per_frame[:1].expand(start), per_frame])  # observed: the first
     if prior.multi_label:
         per_frame = torch.nn.functional.one_hot(per_frame, len(class_names)).float()
     per_frame = per_frame.expand(num, *per_frame.shape).clone()
-    return per_frame[:, 0], per_frame, per_frame.shape[1]
+    frame_style = None
+    if any(s.style is not None for s in segments):
+        per_style = frame_styles(segments)
+        per_style = torch.cat([per_style[:1].expand(start), per_style])
+        frame_style = per_style.expand(num, *per_style.shape).clone()
+    return RequestedFrames(
+        per_frame[:, 0],
+        None if frame_style is None else frame_style[:, 0],
+        per_frame,
+        frame_style,
+        per_frame.shape[1],
+    )
 
 
 def generate_motions(
@@ -97,7 +132,8 @@ def generate_motions(
     window, context = prior.windows(*(request.get(k) for k in keys))
     num = request["num_samples"]
     start = 0 if observed is None else observed[0].shape[0]
-    action, frame_action, frames = requested_frames(prior, stored, request, start, num)
+    asked = requested_frames(prior, stored, request, start, num)
+    action, frame_action, frames = asked.action, asked.frame_action, asked.frames
     if start > frames:
         raise ConfigError(f"length={frames} is shorter than the {start} observed frames")
     if observed is not None:
@@ -106,15 +142,23 @@ def generate_motions(
     if frame_action is None and frames <= prior.windows()[0]:
         lengths = torch.full((num,), frames, device=device)
         motion = prior.sample_motions(
-            action.to(device), lengths, observed=observed, sampling=sampling, generator=generator
+            action.to(device),
+            lengths,
+            style=None if asked.style is None else asked.style.to(device),
+            observed=observed,
+            sampling=sampling,
+            generator=generator,
         )
     else:
-        labels = frame_action
+        labels, styles = frame_action, asked.frame_style
         if labels is None:  # one action, past the trained length
             labels = action[:, None].expand(num, frames, *action.shape[1:])
+            if asked.style is not None:
+                styles = asked.style[:, None].expand(num, frames)
         motion = prior.sample_sequence(
             labels.to(device),
             frames,
+            frame_style=None if styles is None else styles.to(device),
             window=window,
             context=context,
             switch_context=request.get("switch_context"),
@@ -138,4 +182,7 @@ def generate_motions(
         prior.fps,
         prior.class_names,
         frame_action,
+        style=asked.style,
+        frame_style=asked.frame_style,
+        style_names=list(prior.style_names),
     )

@@ -24,6 +24,7 @@ from posegpt.data.batch import MotionBatch
 from posegpt.errors import ConfigError
 from posegpt.evaluation.protocol import Forecaster, MotionGenerator
 from posegpt.evaluation.sequence import SequenceGenerator
+from posegpt.models.conditioning import condition_ids
 from posegpt.models.gpt import MotionGPT
 from posegpt.models.vq import MotionVQ
 from posegpt.sampling.foot_lock import foot_lock
@@ -51,6 +52,7 @@ class PriorSampler:
             up to ``model.prior.max_frames``, with a warning.
         canonical: the VQ's data was canonicalised (``data.canonicalize``).
         per_step: the prior was trained on the label of every latent step.
+        style_names: the styles it is conditioned on beside the action (empty: none).
     """
 
     gpt: MotionGPT
@@ -61,11 +63,34 @@ class PriorSampler:
     trained_frames: int | None = None
     canonical: bool = True
     per_step: bool = False
+    style_names: tuple[str, ...] | list[str] = ()
 
     @property
     def device(self) -> torch.device:
         """Where the networks are (and so where motions are made)."""
         return self.gpt.start.device
+
+    def conditions(
+        self, action: torch.Tensor | None, style: torch.Tensor | None
+    ) -> torch.Tensor | None:
+        """What the GPT is told: the actions, or with styles (ids of :attr:`style_names`,
+        -1 for any style; the same shape as ``action``) their condition ids. A style for a
+        prior without one is refused."""
+        if style is None:
+            return action
+        if not self.style_names:
+            raise ConfigError(
+                "this prior is not conditioned on a style (trained without data.style_from, "
+                "or with model.prior.style_cond=false): leave the style out"
+            )
+        if action is None or style.shape != action.shape:
+            raise ConfigError(
+                f"styles of shape {tuple(style.shape)} for actions of shape "
+                f"{None if action is None else tuple(action.shape)}: give one per action"
+            )
+        if bool(((style < -1) | (style >= len(self.style_names))).any()):
+            raise ConfigError(f"style ids must be in -1..{len(self.style_names) - 1}")
+        return condition_ids(action, style.to(action.device), len(self.class_names))
 
     def scoring_crop(self, seq_len: int) -> int:
         """The crop length to score this prior on for data cropping ``seq_len`` frames: at
@@ -124,18 +149,20 @@ class PriorSampler:
         action: torch.Tensor | None,
         length: torch.Tensor,
         *,
+        style: torch.Tensor | None = None,
         observed: tuple[torch.Tensor, torch.Tensor] | None = None,
         sampling: SamplingSettings = DEFAULT_SAMPLING,
         generator: torch.Generator | None = None,
     ) -> Generated:
-        """Motions of actions (B,) or (B, C) and lengths (B,) frames, continuing
-        ``observed`` frames when given (:func:`posegpt.sampling.generate`). Lengths past
-        :attr:`trained_frames` are refused."""
+        """Motions of actions (B,) or (B, C), styles (B,) (a prior with styles; None or -1:
+        any style) and lengths (B,) frames, continuing ``observed`` frames when given
+        (:func:`posegpt.sampling.generate`). Lengths past :attr:`trained_frames` are
+        refused."""
         self.check_length(int(length.max()))
         return generate(
             self.gpt,
             self.vq,
-            action,
+            self.conditions(action, style),
             length,
             observed=observed,
             canonical=self.canonical,
@@ -148,6 +175,7 @@ class PriorSampler:
         frame_action: torch.Tensor | None,
         total: int,
         *,
+        frame_style: torch.Tensor | None = None,
         window: int | None = None,
         context: int | None = None,
         switch_context: int | None = None,
@@ -160,7 +188,8 @@ class PriorSampler:
         progress: Callable[[int, int], None] | None = None,
     ) -> Generated:
         """Motions of ``total`` frames whatever the trained length, with the label of every
-        frame ``frame_action`` (B, total) or (B, total, C), in sliding windows
+        frame ``frame_action`` (B, total) or (B, total, C) (and its style ``frame_style``
+        (B, total), for a prior with styles), in sliding windows
         (:func:`posegpt.sampling.long.generate_long`; ``window`` and ``context`` default
         as :meth:`windows`; ``tail`` frames made and dropped by each window that does not
         reach the end)."""
@@ -169,7 +198,7 @@ class PriorSampler:
         return generate_long(
             self.gpt,
             self.vq,
-            frame_action,
+            self.conditions(frame_action, frame_style),
             total,
             window=window,
             context=context,
@@ -188,16 +217,27 @@ class PriorSampler:
     def motion_generator(
         self, sampling: SamplingSettings = DEFAULT_SAMPLING, foot_locked: bool = False
     ) -> MotionGenerator:
-        """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed) ->
-        joints (N, max(length), 24, 3) in metres (forward kinematics of
-        :meth:`sample_motions`), on the networks' device. ``foot_locked``: the same motions
-        (the same seeds) with :func:`posegpt.sampling.foot_lock.foot_lock` applied."""
+        """The generation protocol's seam: (action (N,) | (N, C), length (N,), seed,
+        style (N,) or None) -> joints (N, max(length), 24, 3) in metres (forward kinematics
+        of :meth:`sample_motions`), on the networks' device. The style conditions a prior
+        with styles; one without (the style ablation) is not told it, so its motions can
+        be scored against the styles asked for. ``foot_locked``: the same motions (the
+        same seeds) with :func:`posegpt.sampling.foot_lock.foot_lock` applied."""
 
-        def generate_joints(action: torch.Tensor, length: torch.Tensor, seed: int) -> torch.Tensor:
+        def generate_joints(
+            action: torch.Tensor,
+            length: torch.Tensor,
+            seed: int,
+            style: torch.Tensor | None = None,
+        ) -> torch.Tensor:
             device = self.device
             generator = torch.Generator(device=device).manual_seed(int(seed))
             motion = self.sample_motions(
-                action.to(device), length.to(device), sampling=sampling, generator=generator
+                action.to(device),
+                length.to(device),
+                style=style.to(device) if style is not None and self.style_names else None,
+                sampling=sampling,
+                generator=generator,
             )
             rotmat, trans = motion.rotmat, motion.trans
             if foot_locked:
@@ -210,14 +250,20 @@ class PriorSampler:
     def sequence_generator(
         self, sampling: SamplingSettings = DEFAULT_SAMPLING
     ) -> SequenceGenerator:
-        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed) -> joints
-        (N, T, 24, 3) in metres of :meth:`sample_sequence`, on the networks' device."""
+        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed, styles of
+        every frame (N, T) or None) -> joints (N, T, 24, 3) in metres of
+        :meth:`sample_sequence`, on the networks' device (styles as
+        :meth:`motion_generator` takes them)."""
 
-        def generate_joints(frame_action: torch.Tensor, seed: int) -> torch.Tensor:
+        def generate_joints(
+            frame_action: torch.Tensor, seed: int, frame_style: torch.Tensor | None = None
+        ) -> torch.Tensor:
             generator = torch.Generator(device=self.device).manual_seed(int(seed))
+            styled = frame_style is not None and self.style_names
             motion = self.sample_sequence(
                 frame_action.to(self.device),
                 frame_action.shape[1],
+                frame_style=frame_style.to(self.device) if styled else None,
                 sampling=sampling,
                 generator=generator,
             )
@@ -244,6 +290,9 @@ class PriorSampler:
                 x.to(device).repeat_interleave(num_samples, 0)
                 for x in (observed.action, length, observed.rot6d, observed.trans)
             )
+            style = None
+            if observed.style is not None and self.style_names:
+                style = observed.style.to(device).repeat_interleave(num_samples, 0)
             frames = int(length.max())
             generator = torch.Generator(device=device).manual_seed(int(seed))
             parts = []
@@ -252,6 +301,7 @@ class PriorSampler:
                 motion = self.sample_motions(
                     action[rows],
                     total[rows],
+                    style=None if style is None else style[rows],
                     observed=(rot6d[rows], trans[rows]),
                     sampling=sampling,
                     generator=generator,

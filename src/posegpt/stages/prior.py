@@ -32,6 +32,7 @@ from posegpt.data.tokens import TokenBatch
 from posegpt.errors import CheckpointError, ConfigError
 from posegpt.metrics.generated import GeneratedMotionScore
 from posegpt.metrics.tokens import TokenMetrics, masked_nll
+from posegpt.models.conditioning import condition_ids
 from posegpt.models.fast_cpu import cheap_dropout
 from posegpt.models.gpt import MotionGPT
 from posegpt.sampling.motion import latent_steps
@@ -82,6 +83,9 @@ class PriorStage(Stage):
         sampling: the ``sampling:`` block (:class:`~posegpt.sampling.settings.SamplingSettings`)
             the scoring and the sample videos draw with; None: the defaults (as for a
             checkpoint saved before it was kept).
+        style_names: the data's styles (``data.style_from``, ``data.style_names``): the
+            GPT is conditioned on the style too (unless ``model.prior.style_cond=false``);
+            None or empty: on the action alone (checkpoints from before styles).
     """
 
     def __init__(
@@ -101,6 +105,7 @@ class PriorStage(Stage):
         trained_frames: int | None = None,
         per_step_labels: bool = False,
         sampling: dict[str, Any] | None = None,
+        style_names: list[str] | None = None,
     ) -> None:
         super().__init__(optim)
         if evaluator is not None and score_every_n_epochs < 1:
@@ -128,6 +133,7 @@ class PriorStage(Stage):
             num_codebooks=q.num_codebooks,
             codebook_size=q.codebook_size,
             num_actions=num_classes,
+            num_styles=len(style_names or []),
         )
         cheap_dropout(self.gpt)  # opt-in: CPU dropout masks
         # of the validation or test epoch under way
@@ -179,6 +185,11 @@ class PriorStage(Stage):
         return list(hp.class_names or [str(i) for i in range(hp.num_classes)])
 
     @property
+    def style_names(self) -> list[str]:
+        """The styles its GPT is conditioned on (empty: none, or the style ablation)."""
+        return list(self.hparams.get("style_names") or []) if self.gpt.num_styles else []
+
+    @property
     def trained_frames(self) -> int | None:
         """The length of the crops the prior was trained on; None when not recorded."""
         return self.hparams.get("trained_frames")
@@ -196,6 +207,7 @@ class PriorStage(Stage):
             trained_frames=self.trained_frames,
             canonical=bool(hp.vq_data.get("canonicalize", True)),
             per_step=bool(hp.get("per_step_labels")),
+            style_names=self.style_names,
         )
 
     @property
@@ -209,6 +221,13 @@ class PriorStage(Stage):
         if self.hparams.get("per_step_labels") and datamodule.tokens == "cache":
             raise ConfigError(PER_STEP_NEEDS_ONLINE)
         datamodule.require_fps(self.fps, "the VQ (vq_ckpt)")
+        if self.style_names and list(datamodule.style_names) != self.style_names:
+            raise ConfigError(
+                f"this prior is conditioned on the styles {', '.join(self.style_names)}; the "
+                f"data has {', '.join(datamodule.style_names) or 'none'} (data.style_from)"
+            )
+        if datamodule.target != "action":
+            raise ConfigError("stage=prior trains on actions: data.target must be action")
         if datamodule.seq_len > self.gpt.max_frames:
             raise ConfigError(
                 f"data.seq_len={datamodule.seq_len} exceeds model.prior.max_frames={self.gpt.max_frames}"
@@ -267,14 +286,28 @@ class PriorStage(Stage):
                 raise ConfigError(PER_STEP_NEEDS_ONLINE)
             return batch
         indices, mask = self.vq.encode(batch)
-        action = batch.action
+        action, style = batch.action, batch.style
         if self.hparams.get("per_step_labels"):  # the label of each step's first frame
-            action = batch.frame_action[:, :: self.vq.net.downsample][:, : indices.shape[1]]
-        return TokenBatch(indices, mask, action, batch.length, batch.index)
+            steps = slice(None, None, self.vq.net.downsample)
+            action = batch.frame_action[:, steps][:, : indices.shape[1]]
+            if style is not None:
+                style = batch.frame_style[:, steps][:, : indices.shape[1]]
+        return TokenBatch(indices, mask, action, batch.length, batch.index, style)
+
+    def conditions(self, tokens: TokenBatch) -> torch.Tensor:
+        """What the GPT is told of a batch: its actions, with their styles when it is
+        conditioned on one (condition ids)."""
+        if not self.gpt.num_styles:
+            return tokens.action
+        if tokens.style is None:
+            raise ConfigError(
+                "this prior is conditioned on a style, and the batch has none (data.style_from)"
+            )
+        return condition_ids(tokens.action, tokens.style, self.gpt.num_actions)
 
     def forward(self, tokens: TokenBatch) -> torch.Tensor:
         """Teacher-forced logits (B, T, K, V)."""
-        return self.gpt(tokens.indices, tokens.action, tokens.length)
+        return self.gpt(tokens.indices, self.conditions(tokens), tokens.length)
 
     def training_step(self, batch: MotionBatch | TokenBatch, batch_idx: int) -> torch.Tensor:
         tokens = self.tokenize(batch)
@@ -330,7 +363,8 @@ class PriorStage(Stage):
         if not score.real_complete:
             score.update(batch.joints(), batch.length, real=True)
         seed = int(np.random.SeedSequence([self.global_rank, batch_idx]).generate_state(1)[0] >> 1)
-        joints = self.sampler().motion_generator(self.sampling)(batch.action, batch.length, seed)
+        generate = self.sampler().motion_generator(self.sampling)
+        joints = generate(batch.action, batch.length, seed, style=batch.style)
         score.update(joints[:, : batch.num_frames], batch.length, batch.action)
 
     def on_validation_epoch_end(self) -> None:

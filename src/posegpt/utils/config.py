@@ -26,7 +26,10 @@ def register_resolvers() -> None:
     class names of a dataset's class set of that size (so ``data.num_classes=120`` alone
     switches BABEL to BABEL-120; for ``bandai_namco`` the key is the subset, 1 or 2);
     ``${len:${data.class_names}}``: the length of a list (the number of classes of a
-    dataset whose class names are configured). The sweeps' own resolver is registered by
+    dataset whose class names are configured); ``${style_names:bandai_namco,2}``: a
+    dataset's style names; ``${label_names:<target>,<class names>,<style names>}``: the
+    names of the labels ``data.target`` trains on; ``${used_styles:<style_from>,<style
+    names>}``: the styles a prior conditions on. The sweeps' own resolver is registered by
     :func:`posegpt.sweeps.launch.register_slurm_resolver`."""
     if not OmegaConf.has_resolver("run_id"):
         OmegaConf.register_new_resolver("run_id", lambda: RUN_ID, use_cache=True)
@@ -36,6 +39,12 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ensure_dir", _ensure_dir)
     if not OmegaConf.has_resolver("class_names"):
         OmegaConf.register_new_resolver("class_names", dataset_class_names)
+    if not OmegaConf.has_resolver("style_names"):
+        OmegaConf.register_new_resolver("style_names", dataset_style_names)
+    if not OmegaConf.has_resolver("used_styles"):
+        OmegaConf.register_new_resolver("used_styles", used_styles)
+    if not OmegaConf.has_resolver("label_names"):
+        OmegaConf.register_new_resolver("label_names", label_names)
     if not OmegaConf.has_resolver("len"):
         OmegaConf.register_new_resolver("len", len)
 
@@ -56,6 +65,30 @@ def dataset_class_names(dataset: str, num_classes: int) -> list[str]:
         return importlib.import_module(f"posegpt.data.{dataset}").classes_for(int(num_classes))
     except ConfigError:
         return []
+
+
+def dataset_style_names(dataset: str, subset: int) -> list[str]:
+    """The style names of ``posegpt.data.<dataset>`` (its ``styles_for``), or an empty list
+    for a subset it does not have (the datamodule then refuses it, as for class names)."""
+    try:
+        return importlib.import_module(f"posegpt.data.{dataset}").styles_for(int(subset))
+    except ConfigError:
+        return []
+
+
+def used_styles(style_from: str | None, style_names: Any) -> list[str]:
+    """The styles a prior is conditioned on
+    (``${used_styles:${data.style_from},${data.style_names}}``): the data's style names
+    when it takes a style from its clips' tags, else none."""
+    return list(style_names or []) if style_from else []
+
+
+def label_names(target: str, class_names: Any, style_names: Any) -> list[str]:
+    """The names of the labels a batch's ``action`` holds under ``data.target``
+    (``${label_names:${data.target},${data.class_names},${data.style_names}}``, what the
+    classifier stage is built for): the styles for ``style``, else the actions."""
+    names = style_names if target == "style" else class_names
+    return list(names or [])
 
 
 def to_primitive(cfg: DictConfig | dict | None) -> dict[str, Any]:

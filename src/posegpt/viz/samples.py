@@ -25,7 +25,9 @@ log = logging.getLogger(__name__)
 class Motions:
     """Motions to write: rotmat (N, T, 24, 3, 3), trans (N, T, 3), action (N,) or (N, C),
     length (N,) valid frames (later frames repeat the last), fps, the label names, and for
-    a sequence of actions the label of every frame, frame_action (N, T) or (N, T, C)."""
+    a sequence of actions the label of every frame, frame_action (N, T) or (N, T, C); with
+    styles, style (N,) and for a sequence frame_style (N, T) (style ids, -1: any style) and
+    the style names."""
 
     rotmat: torch.Tensor
     trans: torch.Tensor
@@ -34,6 +36,9 @@ class Motions:
     fps: float
     class_names: list[str]
     frame_action: torch.Tensor | None = None
+    style: torch.Tensor | None = None
+    frame_style: torch.Tensor | None = None
+    style_names: list[str] | None = None
 
 
 def label_name(label: torch.Tensor, class_names: list[str]) -> str:
@@ -49,20 +54,36 @@ def sample_stem(index: int, name: str) -> str:
     return f"sample_{index:03d}_{slug(name)}"
 
 
+def styled_name(name: str, style: torch.Tensor | None, style_names: list[str] | None) -> str:
+    """A label name with its style, ``walk, elderly`` (as it is without a style, or for -1:
+    any style)."""
+    if style is None or int(style) < 0 or not style_names:
+        return name
+    return f"{name}, {style_names[int(style)]}"
+
+
 def sample_title(motions: Motions, index: int) -> str | list[str]:
-    """The title of sample ``index``'s rendering: its label name, or for a sequence of
-    actions the name in force at each of its valid frames."""
+    """The title of sample ``index``'s rendering: its label name (and style), or for a
+    sequence of actions the name in force at each of its valid frames."""
     m = motions
     if m.frame_action is None:
-        return label_name(m.action[index], m.class_names)
+        style = None if m.style is None else m.style[index]
+        return styled_name(label_name(m.action[index], m.class_names), style, m.style_names)
     frames = int(m.length[index])
-    return [label_name(label, m.class_names) for label in m.frame_action[index, :frames]]
+    styles = m.frame_style[index] if m.frame_style is not None else [None] * frames
+    return [
+        styled_name(label_name(label, m.class_names), style, m.style_names)
+        for label, style in zip(m.frame_action[index, :frames], styles, strict=False)
+    ]
 
 
 def motion_clip(motions: Motions, index: int) -> Clip:
     """Sample ``index``'s valid frames as a glTF clip named :func:`sample_stem`."""
     m, frames = motions, int(motions.length[index])
-    stem = sample_stem(index, label_name(m.action[index], m.class_names))
+    style = None if m.style is None else m.style[index]
+    stem = sample_stem(
+        index, styled_name(label_name(m.action[index], m.class_names), style, m.style_names)
+    )
     return Clip(stem, m.rotmat[index, :frames], m.trans[index, :frames])
 
 
@@ -100,6 +121,9 @@ def write_motions(
         fps=m.fps,
         class_names=m.class_names,
         frame_action=None if m.frame_action is None else m.frame_action.numpy(),
+        style=None if m.style is None else m.style.numpy(),
+        frame_style=None if m.frame_style is None else m.frame_style.numpy(),
+        style_names=m.style_names,
     )
     clips = [motion_clip(m, i) for i in range(n)]
     for i, clip in enumerate(clips):
