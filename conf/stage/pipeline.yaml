@@ -27,6 +27,10 @@ pipeline:
       seq_len: ${model.prior_optim.seq_len}
   vq: {}
   prior: {}
+  # A classifier of the data's styles, trained after the action classifier and the
+  # evaluation's style evaluator (data with a style: data.style_from), with its own
+  # overrides, e.g. {data: {target: style}} (experiment=real_motion_style); null: none.
+  style_classifier: null
   evaluator:
     ckpt: null  # the classifier stage's best checkpoint (set by the pipeline)
   # Score the prior's generated motions during training with the classifier (val/fid,

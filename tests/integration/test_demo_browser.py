@@ -64,7 +64,8 @@ def set_actions(page, actions: list[tuple[str, float]]) -> None:
     while page.locator(".action-row").count() > len(actions):
         page.locator(".action-row button").last.click()
     for row, (action, seconds) in zip(page.locator(".action-row").all(), actions, strict=True):
-        row.locator("select").select_option(action)
+        row.locator("select.action").select_option(action)
+        assert row.locator("select.style").is_hidden()  # the demo's prior has no styles
         row.locator("input.seconds").fill(str(seconds))
 
 

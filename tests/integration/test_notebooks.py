@@ -107,7 +107,15 @@ def test_every_notebook_is_executed():
         assert name in (ROOT / test_file).read_text(), f"{test_file} does not run {name}"
 
 
-@pytest.mark.parametrize("name", sorted(FEEDS))
+# the codebook notebook (15 s) runs with `make test-all`: the default suite keeps to its
+# 10 minutes on 2 cores
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.slow) if n == "codebook.ipynb" else n
+        for n in sorted(FEEDS)
+    ],
+)
 def test_notebook_runs_top_to_bottom(name, request, tmp_path, monkeypatch):
     feed = FEEDS[name]
     for var in ("POSEGPT_PRIOR_CKPT", "POSEGPT_VQ_CKPT", "POSEGPT_LOG_DIR"):

@@ -181,6 +181,9 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
         "pipeline.evaluation.eval.repetitions=2",
         "pipeline.samples.length=8",
         f"+pipeline.prior.stage.module.token_cache_dir={tmp_path / 'tokens'}",
+        # the style as a second condition (the synthetic clips' tempo), with its classifier
+        "data.style_from=tempo",
+        "pipeline.style_classifier={data:{target:style},trainer:{max_epochs:1},test:true}",
     ]
     proc = subprocess.run(
         [sys.executable, "train.py", "experiment=quickstart", *tiny, f"hydra.run.dir={run}"],
@@ -203,7 +206,7 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     assert "## Novelty" in report and "Nearest training clip, joints (m) →" in report
     for key in ("val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/codebook_usage", "val/fid"):
         assert f"`{key}`" in report, key
-    for name in ("classifier", "vq", "prior"):
+    for name in ("classifier", "style_classifier", "vq", "prior"):
         png = run / "plots" / f"{name}.png"
         assert png.read_bytes()[:8] == PNG and f"]({png.relative_to(run).as_posix()})" in report
     gifs = sorted((run / "samples").glob("sample_*.gif"))
@@ -214,8 +217,10 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     assert len(actions) == 12 and {"walk", "sit_down", "bow"} <= set(actions)
 
     results = json.loads((run / "eval" / "metrics.json").read_text())
+    styles = {"style_accuracy", "style_fid"}
     for section in ("metrics", "real"):  # the test split: novelty against the train split
-        assert set(results[section]) == SCORES | set(NOVELTY_KEYS)
+        assert set(results[section]) == SCORES | set(NOVELTY_KEYS) | styles
+    assert "## Style" in report and "Style accuracy per (action, style) cell" in report
     assert 0 < results["real"]["skating_ratio"]["mean"] < REAL_SKATING_RATIO
     reconstruction = json.loads((run / "reconstruction" / "metrics.json").read_text())
     assert reconstruction["split"] == "test" and reconstruction["ckpt"].endswith(".ckpt")
@@ -226,6 +231,9 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
     ckpts = summary["checkpoints"]
     # each stage fed the next: the classifier scored, the VQ encoded for the prior
     assert ckpts["classifier"] in results["evaluator"]
+    style = checkpoint_config(ckpts["style_classifier"])
+    assert style["stage"]["module"]["class_names"] == ["slow", "fast"]
+    assert checkpoint_config(ckpts["prior"])["stage"]["module"]["style_names"] == ["slow", "fast"]
     prior = checkpoint_config(ckpts["prior"])
     assert prior["stage"]["module"]["vq_ckpt"] == ckpts["vq"]
     assert prior["stage"]["module"]["evaluator"]["ckpt"] == ckpts["classifier"]

@@ -213,6 +213,20 @@ def test_guidance_on_each_condition_runs_and_is_refused_without_styles(styled_ru
         )
 
 
+def test_a_style_prior_trains_on_transition_crops_with_per_step_styles(compose_cfg, tiny_vq_ckpt):
+    overrides = [
+        *prior_overrides(tiny_vq_ckpt),
+        *STYLED,
+        "logger=none",
+        "trainer.max_epochs=1",
+        "data.augment.transition_prob=0.5",
+        "data.augment.transition_frames=4",
+        "data.tokens=online",
+        "stage.module.per_step_labels=true",
+    ]
+    assert train(compose_cfg("train", overrides))["val/loss"] > 0
+
+
 def test_a_style_prior_refuses_data_without_its_styles(styled_runs, compose_cfg, tiny_vq_ckpt):
     overrides = [*prior_overrides(tiny_vq_ckpt), *STYLED, "logger=none", "data.target=style"]
     with pytest.raises(ConfigError, match="data.target must be action"):

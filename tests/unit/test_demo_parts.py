@@ -72,6 +72,29 @@ def test_a_sequence_is_a_list_of_ids_and_frames_after_the_observed_ones():
     assert one["length"] == 30 + 20 and one["observed_frames"] == 30
 
 
+STYLED = Model(["walk", "jump", "wave"], 20.0, guidance=True, style_names=("elderly", "active"),
+               style_guidance=True)  # fmt: skip
+
+
+def test_each_action_may_name_a_style():
+    one = {"actions": [{"action": "walk", "seconds": 1, "style": "active"}], "guidance_style": 2}
+    request = parse_request(one, STYLED, LIMITS, None)
+    assert request["style"] == 1 and request["sampling"].guidance_style == 2
+    items = [
+        {"action": "walk", "seconds": 1, "style": "elderly"},
+        {"action": "wave", "seconds": 0.5, "style": None},
+    ]
+    sequence = parse_request({"actions": items}, STYLED, LIMITS, None)
+    assert sequence["actions"] == ["0/0:20", "2:10"] and sequence["style"] is None
+    for payload, model, message in (
+        ({"actions": [{"action": "walk", "seconds": 1, "style": "tired"}]}, STYLED, "unknown style 'tired'; styles: elderly, active"),
+        ({"actions": [{"action": "walk", "seconds": 1, "style": "active"}]}, MODEL, "this prior has no styles"),
+        (body(("walk", 1), guidance_style=2), MODEL, "guidance_style: this prior has no styles"),
+    ):  # fmt: skip
+        with pytest.raises(RequestError, match=message):
+            parse_request(payload, model, LIMITS, None)
+
+
 @pytest.mark.parametrize(
     ("payload", "message"),
     [

@@ -1,6 +1,7 @@
 """The body of ``python train.py stage=pipeline`` (``make quickstart``): every stage in
 sequence on one dataset, each feeding the next, into one folder: ``classifier/`` (the
-evaluator), ``vq/`` (the prior's ``vq_ckpt``), ``prior/`` (scored during training by the
+evaluator), ``style_classifier/`` (with ``pipeline.style_classifier``: the style
+evaluator, a classifier of the data's styles), ``vq/`` (the prior's ``vq_ckpt``), ``prior/`` (scored during training by the
 classifier), ``eval/`` (eval.py's protocol on the prior), ``reconstruction/`` (eval.py on
 the VQ), ``samples/``, ``plots/``, ``report.md`` and ``summary.json``.
 
@@ -48,6 +49,18 @@ from posegpt.viz.curves import epoch_values, plot_curves, read_metrics_csv
 log = logging.getLogger(__name__)
 
 STAGES = ("classifier", "vq", "prior")
+# pipeline.style_classifier (when set): a classifier stage on the data's styles, the
+# evaluation's style evaluator, trained after the action classifier
+STYLE_STAGE = "style_classifier"
+STAGE_CONFIGS = {STYLE_STAGE: "classifier"}
+
+
+def pipeline_stages(cfg: DictConfig) -> tuple[str, ...]:
+    """The stages the pipeline trains, in order: the style classifier too when
+    ``pipeline.style_classifier`` is set."""
+    if cfg.pipeline.get(STYLE_STAGE) is None:
+        return STAGES
+    return ("classifier", STYLE_STAGE, "vq", "prior")
 
 
 def stage_overrides(cfg: DictConfig, name: str, overrides: Sequence[str]) -> list[str]:
@@ -57,7 +70,7 @@ def stage_overrides(cfg: DictConfig, name: str, overrides: Sequence[str]) -> lis
     shared, inside = split_overrides(overrides, "pipeline", drop=["stage"])
     last = [keys[1:] for keys in inside if keys[0] == name and len(keys) > 1]
     return [
-        f"stage={name}",
+        f"stage={STAGE_CONFIGS.get(name, name)}",
         *(force_override(key, value) for key, value in settings.items()),
         *shared,
         *(force_override(".".join(keys), reduce(getitem, keys, settings)) for keys in last),
@@ -98,9 +111,14 @@ def train_stage(stage: DictConfig, name: str) -> StageRun:
     return StageRun(name, run_dir, checkpoint, epoch, {**at_epoch, **tests}, seconds, rows)
 
 
-def eval_step_config(cfg: DictConfig, out: Path, ckpt: str, evaluator: dict) -> DictConfig:
-    """eval.py's config for the protocol on the prior (``pipeline.evaluation`` merged in)."""
+def eval_step_config(
+    cfg: DictConfig, out: Path, ckpt: str, evaluator: dict, style_ckpt: str | None = None
+) -> DictConfig:
+    """eval.py's config for the protocol on the prior (``pipeline.evaluation`` merged in),
+    with the style classifier ``style_ckpt`` as its style evaluator when given."""
     fixed = {"evaluator": evaluator, "logger": step_loggers(cfg, "eval", out.parent)}
+    if style_ckpt is not None:
+        fixed["style_evaluator"] = {**evaluator, "ckpt": style_ckpt}
     return step_config(cfg, "eval", "evaluation", out, ckpt, {"name": "PoseGPT"}, fixed)
 
 
@@ -152,8 +170,11 @@ def run_pipeline(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dic
     evaluator = to_primitive(cfg.pipeline.evaluator)
     out = Path(cfg.paths.output_dir)
     overrides = run_overrides(overrides)
-    stages = {name: stage_config(cfg, name, out / name, overrides) for name in STAGES}
-    check_eval_config(eval_step_config(cfg, out / "eval", "<prior>", evaluator))
+    stages = {name: stage_config(cfg, name, out / name, overrides) for name in pipeline_stages(cfg)}
+    styled = STYLE_STAGE in stages
+    check_eval_config(
+        eval_step_config(cfg, out / "eval", "<prior>", evaluator, "<style>" if styled else None)
+    )
     check_sample_config(sample_step_config(cfg, out / "samples", "<prior>"))
     out.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, out / "config.yaml", resolve=True)
@@ -161,6 +182,8 @@ def run_pipeline(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dic
 
     runs = {"classifier": train_stage(stages["classifier"], "classifier")}
     evaluator["ckpt"] = evaluator.get("ckpt") or str(runs["classifier"].checkpoint)
+    if styled:
+        runs[STYLE_STAGE] = train_stage(stages[STYLE_STAGE], STYLE_STAGE)
     runs["vq"] = train_stage(stages["vq"], "vq")
     prior = stages["prior"]
     prior.vq_ckpt = str(runs["vq"].checkpoint)
@@ -170,7 +193,8 @@ def run_pipeline(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dic
     timings = {name: run.seconds for name, run in runs.items()}
 
     prior_ckpt, vq_ckpt = str(runs["prior"].checkpoint), str(runs["vq"].checkpoint)
-    eval_cfg = eval_step_config(cfg, out / "eval", prior_ckpt, evaluator)
+    style_ckpt = str(runs[STYLE_STAGE].checkpoint) if styled else None
+    eval_cfg = eval_step_config(cfg, out / "eval", prior_ckpt, evaluator, style_ckpt)
     results, timings["evaluation"] = timed(evaluate, eval_cfg)
     vq_cfg = reconstruction_step_config(cfg, out / "reconstruction", vq_ckpt)
     reconstruction, timings["reconstruction"] = timed(evaluate, vq_cfg)

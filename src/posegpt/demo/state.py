@@ -116,7 +116,14 @@ class Demo:
     ) -> None:
         self.module, self.stored, self.settings = module.eval(), stored, settings
         self.rig = rig
-        self.model = Model(module.class_names, module.fps, bool(module.gpt.cond_dropout > 0))
+        gpt = module.gpt
+        self.model = Model(
+            module.class_names,
+            module.fps,
+            bool(gpt.cond_dropout > 0),
+            tuple(module.style_names),
+            bool(gpt.style_dropout > 0),
+        )
         self.uploads: OrderedDict[str, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()
         self._lock = threading.Lock()
         self._parsing = threading.BoundedSemaphore(PARSING_AT_ONCE)
@@ -131,6 +138,8 @@ class Demo:
             "actions": self.model.class_names,
             "fps": self.model.fps,
             "guidance": self.model.guidance,
+            "styles": list(self.model.style_names),
+            "style_guidance": self.model.style_guidance,
             "trained_seconds": trained / self.model.fps,
             "limits": {
                 "max_frames": limits.max_frames,

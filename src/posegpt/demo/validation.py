@@ -3,10 +3,12 @@ limits, turned into the request mapping of
 :func:`posegpt.stages.generation.generate_motions` and its
 :class:`~posegpt.sampling.settings.SamplingSettings`; the errors the server answers with.
 
-A body: ``{"actions": [{"action": "walk", "seconds": 2}, ...], "seed": 0,
-"num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
-"foot_lock": false, "observed": <upload id or null>, "observed_frames": <frames or null>}``
-(``foot_lock``: pin planted feet after generation, :mod:`posegpt.sampling.foot_lock`). One entry is
+A body: ``{"actions": [{"action": "walk", "seconds": 2, "style": "elderly"}, ...],
+"seed": 0, "num_samples": 2, "temperature": 1, "top_k": null, "top_p": null, "guidance": 1,
+"guidance_style": 1, "foot_lock": false, "observed": <upload id or null>,
+"observed_frames": <frames or null>}`` (``foot_lock``: pin planted feet after generation,
+:mod:`posegpt.sampling.foot_lock`; ``style``, for a prior with styles: absent or null for
+any style; ``guidance_style``: guidance on the style alone). One entry is
 one action for its duration; several make a sequence, one continuous motion whose
 conditioning switches at each boundary. With an upload, the motion continues its first
 ``observed_frames`` frames and the durations count after them.
@@ -73,11 +75,14 @@ def check_positive_number(key: str, value: Any) -> None:
 
 @dataclass(frozen=True)
 class Model:
-    """What the loaded prior can do: its actions, frame rate, and classifier-free guidance."""
+    """What the loaded prior can do: its actions, frame rate, classifier-free guidance,
+    and its styles (none for a prior without) with guidance on them."""
 
     class_names: list[str]
     fps: float
     guidance: bool
+    style_names: tuple[str, ...] = ()
+    style_guidance: bool = False
 
 
 def _number(body: dict, key: str, default: float | None, low: float, high: float) -> Any:
@@ -102,8 +107,8 @@ def _whole(body: dict, key: str, default: int | None, low: int, high: int) -> in
     return None if value is None else int(value)
 
 
-def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int]]:
-    """(class id, frames) of every requested action."""
+def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int, int | None]]:
+    """(class id, frames, style id or None: any) of every requested action."""
     items = body.get("actions")
     if not isinstance(items, list) or not items:
         raise RequestError("actions must be a list of {action, seconds}; it is empty or missing")
@@ -124,7 +129,16 @@ def _segments(body: dict, model: Model, limits: Limits) -> list[tuple[int, int]]
         frames = round(seconds * model.fps)
         if frames < 1:
             raise RequestError(f"action {i} ({name}): {seconds:g} s is under one frame")
-        segments.append((model.class_names.index(name), frames))
+        style = item.get("style")
+        if style is not None and not model.style_names:
+            raise RequestError(f"action {i} ({name}): this prior has no styles; leave style out")
+        if style is not None and style not in model.style_names:
+            raise RequestError(
+                f"action {i} ({name}): unknown style {str(style)[:60]!r}; styles: "
+                f"{', '.join(model.style_names)}"
+            )
+        index = None if style is None else model.style_names.index(style)
+        segments.append((model.class_names.index(name), frames, index))
     return segments
 
 
@@ -151,7 +165,7 @@ def parse_request(
     start = 0
     if observed_frames is not None:
         start = _whole(body, "observed_frames", observed_frames, 1, observed_frames)
-    total = start + sum(frames for _, frames in segments)
+    total = start + sum(frames for _, frames, _ in segments)
     if total > limits.max_frames:
         raise RequestError(
             f"{total} frames in all ({total / model.fps:.1f} s at {model.fps:g} fps) exceed "
@@ -163,9 +177,14 @@ def parse_request(
         top_k=_whole(body, "top_k", default.top_k, 1, 1 << 20),
         top_p=_number(body, "top_p", default.top_p, 1e-6, 1),
         guidance=_number(body, "guidance", default.guidance, 0, 20),
+        guidance_style=_number(body, "guidance_style", default.guidance_style, 0, 20),
     )
     if sampling.guided and not model.guidance:
         raise RequestError("guidance: this prior was trained without cond_dropout; keep it at 1")
+    if sampling.style_guided and not model.style_guidance:
+        raise RequestError(
+            "guidance_style: this prior has no styles trained with style_dropout; keep it at 1"
+        )
     request = {
         "num_samples": _whole(body, "num_samples", 1, 1, limits.max_samples),
         "seed": _whole(body, "seed", 0, 0, 2**31 - 1),
@@ -177,7 +196,9 @@ def parse_request(
         "foot_lock": _flag(body, "foot_lock"),
     }
     if len(segments) == 1:
-        request.update(action=segments[0][0], length=total, actions=None)
+        action, _, style = segments[0]
+        request.update(action=action, length=total, actions=None, style=style)
     else:
-        request.update(action=None, length=None, actions=[f"{a}:{f}" for a, f in segments])
+        actions = [f"{a}:{f}" if s is None else f"{a}/{s}:{f}" for a, f, s in segments]
+        request.update(action=None, length=None, actions=actions, style=None)
     return request

@@ -19,6 +19,7 @@ from posegpt.reports.eval_results import (
     generation_rows,
     json_safe,
     novelty_section,
+    style_section,
 )
 from posegpt.reports.reconstruction import quality_rows
 from posegpt.reports.tables import markdown_table, quality_summary_table, quality_table
@@ -27,6 +28,7 @@ from posegpt.utils.filenames import slug
 # Curves per stage: one panel per group of keys.
 PANELS = {
     "classifier": [["train/loss", "val/loss"], ["train/accuracy", "val/accuracy"]],
+    "style_classifier": [["train/loss", "val/loss"], ["train/accuracy", "val/accuracy"]],
     "vq": [
         ["train/loss", "val/loss"],
         ["val/mpjpe_mm", "val/mpjpe_aligned_mm", "val/root_mm"],
@@ -41,6 +43,7 @@ PANELS = {
 # What the report shows of each stage, at the epoch of the checkpoint passed on.
 REPORTED = {
     "classifier": ["val/accuracy", "val/loss", "test/accuracy"],
+    "style_classifier": ["val/accuracy", "val/loss", "test/accuracy"],
     "vq": [
         "val/mpjpe_mm",
         "val/mpjpe_aligned_mm",
@@ -58,6 +61,7 @@ REPORTED = {
 }
 TITLES = {
     "classifier": "Classifier (the evaluator)",
+    "style_classifier": "Style classifier (the style evaluator)",
     "vq": "VQ auto-encoder",
     "prior": "GPT prior",
 }
@@ -138,6 +142,11 @@ def write_report(
         "",
         f"{QUALITY_DEFINITION} In brackets: the ratio to the real row.",
         *novelty_section({"Real": results["real"], "PoseGPT": results["metrics"]}),
+        *style_section(
+            "PoseGPT",
+            generation_rows("PoseGPT", results["real"], results["metrics"], results.get("extra")),
+            results.get("styles", {}),
+        ),
         "",
         "## Reconstructed vs real",
         "",

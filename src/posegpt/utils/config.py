@@ -8,7 +8,7 @@ import secrets
 from typing import Any
 
 from hydra.utils import get_class, instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from posegpt.errors import ConfigError
 
@@ -76,19 +76,20 @@ def dataset_style_names(dataset: str, subset: int) -> list[str]:
         return []
 
 
-def used_styles(style_from: str | None, style_names: Any) -> list[str]:
+def used_styles(style_from: str | None, style_names: Any) -> ListConfig:
     """The styles a prior is conditioned on
     (``${used_styles:${data.style_from},${data.style_names}}``): the data's style names
-    when it takes a style from its clips' tags, else none."""
-    return list(style_names or []) if style_from else []
+    when it takes a style from its clips' tags, else none. (A ListConfig: a plain list
+    from a resolver cannot be resolved in place, ``OmegaConf.resolve``.)"""
+    return OmegaConf.create(list(style_names or []) if style_from else [])
 
 
-def label_names(target: str, class_names: Any, style_names: Any) -> list[str]:
+def label_names(target: str, class_names: Any, style_names: Any) -> ListConfig:
     """The names of the labels a batch's ``action`` holds under ``data.target``
     (``${label_names:${data.target},${data.class_names},${data.style_names}}``, what the
     classifier stage is built for): the styles for ``style``, else the actions."""
     names = style_names if target == "style" else class_names
-    return list(names or [])
+    return OmegaConf.create(list(names or []))
 
 
 def to_primitive(cfg: DictConfig | dict | None) -> dict[str, Any]:

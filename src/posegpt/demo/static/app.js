@@ -42,6 +42,12 @@ function actionRow(action, seconds) {
   const select = document.createElement("select");
   select.className = "action";
   for (const name of info.actions) select.add(new Option(name, name, false, name === action));
+  const style = document.createElement("select");
+  style.className = "style";
+  style.title = "style";
+  style.add(new Option("any style", ""));
+  for (const name of info.styles) style.add(new Option(name, name));
+  style.hidden = info.styles.length === 0;
   const duration = document.createElement("input");
   duration.className = "seconds";
   duration.type = "number";
@@ -58,7 +64,7 @@ function actionRow(action, seconds) {
   remove.addEventListener("click", () => {
     if ($("actions").children.length > 1) row.remove();
   });
-  row.append(select, duration, unit, remove);
+  row.append(select, style, duration, unit, remove);
   $("actions").append(row);
 }
 
@@ -70,6 +76,7 @@ function optionalNumber(id) {
 function requestBody() {
   const actions = [...document.querySelectorAll(".action-row")].map((row) => ({
     action: row.querySelector(".action").value,
+    style: row.querySelector(".style").value || null,
     seconds: Number(row.querySelector(".seconds").value),
   }));
   return {
@@ -80,6 +87,7 @@ function requestBody() {
     top_k: optionalNumber("top-k"),
     top_p: optionalNumber("top-p"),
     guidance: Number($("guidance").value),
+    guidance_style: Number($("guidance-style").value),
     foot_lock: $("foot-lock").checked,
     observed: upload ? upload.id : null,
     observed_frames: upload ? optionalNumber("observed-frames") : null,
@@ -296,6 +304,12 @@ async function start() {
     `Up to ${info.limits.max_actions} actions, ${info.limits.max_seconds} s in all ` +
     `(longer than ${seconds} s is generated in sliding windows).`;
   $("num-samples").max = info.limits.max_samples;
+  if (!info.style_guidance) {
+    $("guidance-style").disabled = true;
+    $("guidance-style").title = info.styles.length
+      ? "this prior was trained without style_dropout"
+      : "this prior has no styles";
+  }
   if (!info.guidance) {
     $("guidance").disabled = true;
     $("guidance").title = "this prior was trained without cond_dropout";
