@@ -10,7 +10,8 @@ of ``experiment=real_motion``), on the data the style prior's checkpoint stores:
 1. guidance on the style: ``eval.py``'s protocol (``--protocol-samples`` motions x
    ``--repetitions``) at each ``sampling.guidance_style`` of ``--guidance`` (1, 1.5, 2,
    3): style accuracy, action
-   accuracy and FID (the ``--ablation`` prior, without a style condition, beside it);
+   accuracy and FID (the ``--ablation`` prior, without a style condition, beside it), and
+   a plot of the accuracies against the guidance (``--guidance-figure``);
 2. one sequence of three (action, style) segments (``--sequence``, ``sample.py
    actions=[walk/elderly:80,...]``, ``--samples`` motions), each segment scored for its
    action and its style (crops canonicalised, the switches' frames left out:
@@ -233,6 +234,25 @@ def draw(shown: dict[str, torch.Tensor], styles: list[str], action: str, path: P
     plt.close(fig)
 
 
+def plot_guidance(guidance: list[dict[str, Any]], path: Path) -> None:
+    """Style and action accuracy of the generated motions against ``guidance_style``,
+    the real clips' as dashed lines."""
+    plt.switch_backend("Agg")
+    scales = [g["guidance_style"] for g in guidance]
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for i, (key, name) in enumerate((("style_accuracy", "style"), ("accuracy", "action"))):
+        ax.plot(scales, [g["generated"][key] for g in guidance], "o-", color=f"C{i}", label=name)
+        ax.axhline(guidance[0]["real"][key], ls="--", lw=0.8, color=f"C{i}", label=f"real, {name}")
+    ax.set_xlabel("sampling.guidance_style")
+    ax.set_ylabel("accuracy")
+    ax.set_xticks(scales)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -251,6 +271,9 @@ def main() -> None:
         "--sequence", default="walk/elderly:80,wave-right-hand/active:60,run/exhausted:80"
     )
     parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "style_walks.png")
+    parser.add_argument(
+        "--guidance-figure", type=Path, default=ROOT / "docs" / "style_guidance.png"
+    )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--skip-protocol", action="store_true")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/styles.json")
@@ -268,6 +291,7 @@ def main() -> None:
     if not args.skip_protocol:
         scales = [float(g) for g in args.guidance.split(",")]
         result["guidance"] = [protocol(args, args.prior, g) for g in scales]
+        plot_guidance(result["guidance"], args.guidance_figure)
         if args.ablation is not None:
             result["ablation"] = protocol(args, args.ablation, 1.0)
     result["sequence"] = sequence_scores(args, module, stored, evaluators)

@@ -1,7 +1,8 @@
 # @package _global_
 # Ablation: the prior with the style as a second condition, or without it
-# (model.prior.style_cond), on data whose clips have a style (data.style_from=style on
-# Bandai-Namco, tempo on the synthetic set). One stage=prior job per setting over the same
+# (model.prior.style_cond), on Bandai-Namco's styles (data.style_from=style; any data with
+# a style tag too, e.g. data=synthetic data.style_from=tempo). One stage=prior job per
+# setting over the same
 # frozen VQ (vq_ckpt required; the jobs share its token cache):
 #   python train.py -m experiment=ablation_style vq_ckpt=<vq run>/checkpoints/last.ckpt
 # then each job's style accuracy (near chance without the condition):

@@ -142,6 +142,11 @@ def test_bad_style_requests_are_one_line_and_exit_2(
             "not both",
         ),
         ([f"ckpt={styled}", "styles=[fast]"], "styles=[...] gives each segment"),
+        (
+            [f"ckpt={styled}", "style=fast", "actions=[walk:20]", "styles=[slow]"],
+            "give style= (every segment) or styles=[...] (one per segment), not both",
+        ),
+        ([f"ckpt={styled}", "sampling.guidance_style=2"], "guides the motion towards a style"),
         (["style=fast"], "style= and styles= pick a prior's style: give ckpt="),
     ):
         with pytest.raises(SystemExit) as stop:
@@ -185,6 +190,13 @@ def test_eval_py_reports_style_figures(
     ckpt = scored_prior[0] / "checkpoints" / "last.ckpt"
     evaluate(compose_cfg("eval", [*common, f"ckpt={ckpt}", f"out={plain}"]))
     assert "style_accuracy" in json.loads((plain / "metrics.json").read_text())["metrics"]
+    # a style evaluator needs real clips with styles, and a classifier of those styles
+    unstyled = [o for o in common if o not in STYLED]
+    with pytest.raises(ConfigError, match="scores styles against real clips that have them"):
+        evaluate.__wrapped__(compose_cfg("eval", [*unstyled, f"ckpt={ckpt}", f"out={plain}"]))
+    wrong = [*common, f"style_evaluator.ckpt={tiny_classifier_ckpt}"]
+    with pytest.raises(ConfigError, match="the data's styles are slow, fast"):
+        evaluate.__wrapped__(compose_cfg("eval", [*wrong, f"ckpt={ckpt}", f"out={plain}"]))
 
 
 def test_guidance_on_each_condition_runs_and_is_refused_without_styles(styled_runs, scored_prior):

@@ -95,6 +95,27 @@ def test_ablation_expands_into_one_job_per_value_on_any_dataset(tmp_path, cache_
     GlobalHydra.instance().clear()
 
 
+def test_the_style_ablation_builds_a_prior_with_and_without_the_style(tmp_path, cache_dir):
+    argv = ["experiment=ablation_style", "model=tiny", *PRIOR_WITHOUT_CKPT]
+    jobs = expand("train", argv)
+    assert [job[0].lower() for job in jobs] == [
+        "model.prior.style_cond=true",
+        "model.prior.style_cond=false",
+    ]
+    styles = {}
+    for job in jobs:  # on Bandai-Namco by default, and on the synthetic clips' tempo
+        cfg = compose_config(tmp_path, cache_dir, "train", job)
+        assert cfg.data.style_from == "style" and len(cfg.stage.module.style_names) == 7
+        synthetic = [*job, "data=synthetic", "data.style_from=tempo"]
+        module = build_module(compose_config(tmp_path, cache_dir, "train", synthetic).stage.module)
+        styles[job[0].lower()] = (module.gpt.num_styles, module.style_names)
+    assert styles == {
+        "model.prior.style_cond=true": (2, ["slow", "fast"]),
+        "model.prior.style_cond=false": (0, []),
+    }
+    GlobalHydra.instance().clear()
+
+
 def test_swept_values_can_be_replaced_and_f8_fits_every_size(tmp_path, cache_dir):
     jobs = expand(
         "train", ["experiment=ablation_codebooks", "model.vq.quantizer.num_codebooks=1,8"]

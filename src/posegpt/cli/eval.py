@@ -14,7 +14,8 @@
 With ``style_evaluator.ckpt`` (a style classifier: ``train.py stage=classifier
 data.target=style``) and real clips with styles (``data.style_from``), every row also gets
 its style accuracy and FID, the FID per style and the (action, style) cells
-(:mod:`posegpt.evaluation.styles`); a prior with styles is asked for the real draw's.
+(:mod:`posegpt.evaluation.styles`); a prior with styles is asked for the real draw's (on
+data without styles it makes motions in any style).
 
 Results go to ``<out>/metrics.json`` and ``<out>/metrics.md`` and to the loggers."""
 
@@ -28,7 +29,12 @@ from typing import Any
 import lightning as L
 from omegaconf import DictConfig
 
-from posegpt.data.datamodule import MotionDataset, build_datamodule, prepared_datamodule
+from posegpt.data.datamodule import (
+    MotionDataModule,
+    MotionDataset,
+    build_datamodule,
+    prepared_datamodule,
+)
 from posegpt.errors import CheckpointError, ConfigError, report_user_errors
 from posegpt.evaluation.motion_set import RealClips, read_motion_set
 from posegpt.evaluation.protocol import (
@@ -117,7 +123,7 @@ def run_generation(
             novelty = novelty_reference(train, real.fps, evaluator, settings)
         else:
             log.warning("eval.novelty: the data has no train split to compare with; skipped")
-    style_evaluator = _style_evaluator(cfg, evaluator)
+    style_evaluator = _style_evaluator(cfg, evaluator, datamodule)
     result = run_generation_protocol(
         evaluator, real, settings, generated, novelty, extra, style_evaluator
     )
@@ -128,13 +134,27 @@ def run_generation(
     return _finish(cfg, {**results, "config": to_primitive(cfg)}, markdown, scalars)
 
 
-def _style_evaluator(cfg: DictConfig, evaluator: MotionEvaluator) -> MotionEvaluator | None:
+def _style_evaluator(
+    cfg: DictConfig, evaluator: MotionEvaluator, datamodule: MotionDataModule | None
+) -> MotionEvaluator | None:
     """The style evaluator of ``style_evaluator.ckpt`` (a style classifier), on the action
-    evaluator's device; None when no checkpoint is given."""
+    evaluator's device; None when no checkpoint is given. Refused for real clips without
+    styles, and for a classifier of other labels than the data's styles."""
     node = cfg.get("style_evaluator")
     if not node or node.get("ckpt") in (None, ""):
         return None
+    if datamodule is None or not datamodule.style_names:
+        raise ConfigError(
+            "style_evaluator.ckpt scores styles against real clips that have them: give "
+            "data=... with data.style_from (e.g. data.style_from=style on Bandai-Namco)"
+        )
     style = build_evaluator(node, evaluator.rotation.device)
+    if style.class_names is not None and list(style.class_names) != datamodule.style_names:
+        raise ConfigError(
+            f"style_evaluator.ckpt={node['ckpt']} classifies {', '.join(style.class_names)}; "
+            f"the data's styles are {', '.join(datamodule.style_names)} (train it with "
+            "stage=classifier data.target=style)"
+        )
     if (
         style.fps is not None
         and evaluator.fps is not None

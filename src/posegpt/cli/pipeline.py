@@ -31,6 +31,7 @@ from posegpt.cli.eval import evaluate
 from posegpt.cli.sample import check_config as check_sample_config
 from posegpt.cli.sample import sample
 from posegpt.cli.train import train
+from posegpt.errors import ConfigError
 from posegpt.reports.pipeline import PANELS, TITLES, StageRun, write_report, write_summary
 from posegpt.tracking.dashboards import step_loggers
 from posegpt.utils.checkpoint_io import read_checkpoint
@@ -61,6 +62,20 @@ def pipeline_stages(cfg: DictConfig) -> tuple[str, ...]:
     if cfg.pipeline.get(STYLE_STAGE) is None:
         return STAGES
     return ("classifier", STYLE_STAGE, "vq", "prior")
+
+
+def check_style_stage(stage: DictConfig) -> None:
+    """Refuse a style stage that would not train a style classifier, before anything runs."""
+    if not stage.data.get("style_from"):
+        raise ConfigError(
+            "pipeline.style_classifier needs data with a style: data.style_from (e.g. "
+            "data.style_from=style on Bandai-Namco)"
+        )
+    if stage.data.get("target") != "style":
+        raise ConfigError(
+            "pipeline.style_classifier trains the style evaluator: give it "
+            "{data: {target: style}} (experiment=real_motion_style)"
+        )
 
 
 def stage_overrides(cfg: DictConfig, name: str, overrides: Sequence[str]) -> list[str]:
@@ -172,6 +187,8 @@ def run_pipeline(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dic
     overrides = run_overrides(overrides)
     stages = {name: stage_config(cfg, name, out / name, overrides) for name in pipeline_stages(cfg)}
     styled = STYLE_STAGE in stages
+    if styled:
+        check_style_stage(stages[STYLE_STAGE])
     check_eval_config(
         eval_step_config(cfg, out / "eval", "<prior>", evaluator, "<style>" if styled else None)
     )

@@ -524,14 +524,23 @@ class _StyleTally:
                 "a style evaluator (style_evaluator.ckpt) needs real clips with styles: "
                 "data.style_from (e.g. data.style_from=style on Bandai-Namco)"
             )
-        with torch.random.fork_rng(devices=[]):
+        device = self.style_evaluator.rotation.device
+        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(10_000 + repetition)
             reference, _ = evaluate_features(
                 self.style_evaluator, condition, settings.batch_size, settings.pad_short
             )
+            num_styles = self.style_evaluator.num_classes
             for name, motions, action_logits in scored:
-                if motions.style is None:  # a motions= file without styles
+                if motions.style is None or not bool((motions.style >= 0).any()):
+                    if repetition == 0:
+                        log.warning("%s: no motion has a style to score; no style figures", name)
                     continue
+                if int(motions.style.max()) >= num_styles:
+                    raise BadInputError(
+                        f"{name}: style ids up to {int(motions.style.max())}, outside the style "
+                        f"evaluator's 0..{num_styles - 1}"
+                    )
                 features, logits = evaluate_features(
                     self.style_evaluator, motions, settings.batch_size, settings.pad_short
                 )
@@ -629,6 +638,7 @@ def run_forecast_protocol(
                 length=torch.full_like(batch.length, observed_frames),
                 index=batch.index,
                 fps=batch.fps,
+                style=batch.style,
             )
             pred = forecaster(observed, batch.length, samples_per_input, chunk_seed(r, b))
             expected = (batch.batch_size, samples_per_input)

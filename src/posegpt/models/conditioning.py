@@ -16,8 +16,8 @@ replaces the action by it, which classifier-free guidance needs at sampling.
 A prior may also be told a *style* (``num_styles > 0``: "walk, elderly"), a second
 label with its own embedding, which enters as one more condition. Its id travels inside
 the action tensor as a *condition id* (:func:`condition_ids`), so every path that
-carries actions (per-step labels, sliding windows, guidance rows) carries the style
-with them: ``id = action + (num_actions + 1) * (style + 1)``, where a plain action id
+carries actions (per-step labels, sliding windows, guidance rows, forecasting's observed
+clips) carries the style with them: ``id = action + (num_actions + 1) * (style + 1)``, where a plain action id
 (below ``num_actions + 1``) means "any style" (the style table's null row 0). Style
 dropout in training puts the null style in, so that either condition can be left out
 or guided on its own at sampling.
@@ -127,8 +127,9 @@ class Conditioning(nn.Module):
             action, slots = split_condition_ids(action, self.num_actions)
             if self.style_emb is None and bool((slots > 0).any()):
                 raise ValueError(
-                    "this prior has no style condition (trained without data.style_from); "
-                    "leave the style out"
+                    f"action ids must be below {self.num_actions + 1}: larger condition ids "
+                    "carry a style, and this prior has no style condition (trained without "
+                    "data.style_from)"
                 )
             if self.style_emb is not None and bool((slots > self.num_styles).any()):
                 raise ValueError(f"style ids must be below {self.num_styles}")

@@ -144,6 +144,8 @@ def segment_styles(
         return [
             s if s.style is not None else ActionSegment(s.action, s.frames, style) for s in segments
         ]
+    if style is not None:
+        raise ConfigError("give style= (every segment) or styles=[...] (one per segment), not both")
     if isinstance(styles, str) or not isinstance(styles, list | tuple | ListConfig):
         raise ConfigError(f"styles={styles!r}: give a list, one style per segment of actions=")
     if len(styles) != len(segments):

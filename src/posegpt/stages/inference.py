@@ -90,7 +90,27 @@ class PriorSampler:
             )
         if bool(((style < -1) | (style >= len(self.style_names))).any()):
             raise ConfigError(f"style ids must be in -1..{len(self.style_names) - 1}")
-        return condition_ids(action, style.to(action.device), len(self.class_names))
+        return condition_ids(action, style.to(action.device), self.gpt.num_actions)
+
+    def check_styles(self, style: torch.Tensor | None, sampling: SamplingSettings) -> None:
+        """Refuse guidance on the style where no style is asked for (it would guide
+        towards nothing), and warn when a prior trained without style dropout is asked
+        for any style (its null style is untrained)."""
+        anything = style is None or bool((style < 0).all())
+        if sampling.style_guided and self.style_names and anything:
+            raise ConfigError(
+                "sampling.guidance_style guides the motion towards a style: give one (style=...)"
+            )
+        if (
+            self.style_names
+            and self.gpt.style_dropout == 0
+            and (style is None or (style < 0).any())
+        ):
+            warnings.warn(
+                "this prior was trained with model.prior.style_dropout=0: its 'any style' "
+                "(no style given) is untrained; give a style",
+                stacklevel=3,
+            )
 
     def scoring_crop(self, seq_len: int) -> int:
         """The crop length to score this prior on for data cropping ``seq_len`` frames: at
@@ -159,6 +179,7 @@ class PriorSampler:
         (:func:`posegpt.sampling.generate`). Lengths past :attr:`trained_frames` are
         refused."""
         self.check_length(int(length.max()))
+        self.check_styles(style, sampling)
         return generate(
             self.gpt,
             self.vq,
@@ -195,6 +216,7 @@ class PriorSampler:
         reach the end)."""
         window, context = self.windows(window, context, switch_context)
         self.check_length(window)
+        self.check_styles(frame_style, sampling)
         return generate_long(
             self.gpt,
             self.vq,
@@ -250,20 +272,16 @@ class PriorSampler:
     def sequence_generator(
         self, sampling: SamplingSettings = DEFAULT_SAMPLING
     ) -> SequenceGenerator:
-        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed, styles of
-        every frame (N, T) or None) -> joints (N, T, 24, 3) in metres of
-        :meth:`sample_sequence`, on the networks' device (styles as
-        :meth:`motion_generator` takes them)."""
+        """``eval.task=sequence``'s seam: (labels of every frame (N, T), seed) -> joints
+        (N, T, 24, 3) in metres of :meth:`sample_sequence`, on the networks' device. The
+        protocol's sequences have no styles: a prior with styles makes them in any style
+        (its null style)."""
 
-        def generate_joints(
-            frame_action: torch.Tensor, seed: int, frame_style: torch.Tensor | None = None
-        ) -> torch.Tensor:
+        def generate_joints(frame_action: torch.Tensor, seed: int) -> torch.Tensor:
             generator = torch.Generator(device=self.device).manual_seed(int(seed))
-            styled = frame_style is not None and self.style_names
             motion = self.sample_sequence(
                 frame_action.to(self.device),
                 frame_action.shape[1],
-                frame_style=frame_style.to(self.device) if styled else None,
                 sampling=sampling,
                 generator=generator,
             )
