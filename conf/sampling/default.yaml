@@ -14,6 +14,9 @@ guidance: 1.0
 # Classifier-free guidance on the style, on its own (1 = off; a prior trained with a style,
 # data.style_from, and model.prior.style_dropout > 0).
 guidance_style: 1.0
+# With guidance: how far (0 to 1) the guided logits are brought back to the spread of the
+# conditioned ones, which strong guidance inflates (rescaled guidance; 0: off).
+guidance_rescale: 0.0
 # Precision of the KV-cached decoding steps: "32" (the model's own) | bf16 (faster on CPUs
 # with AVX512-BF16; the logits move slightly, so a seed's draws differ).
 precision: "32"

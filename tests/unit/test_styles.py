@@ -24,7 +24,7 @@ from posegpt.sampling.actions import (
     resolve_style,
     segment_styles,
 )
-from posegpt.sampling.logits import Picker
+from posegpt.sampling.logits import Picker, rescaled
 from posegpt.sampling.settings import SamplingSettings
 
 
@@ -191,6 +191,21 @@ def test_guidance_on_both_conditions_composes_them():
     assert style_only.guidance_rows == 2 and not style_only.guided
     with pytest.raises(ConfigError, match="guidance_style must be non-negative"):
         SamplingSettings.from_config({"guidance_style": -1})
+
+
+def test_rescaled_guidance_keeps_the_conditioned_spread():
+    torch.manual_seed(0)
+    cond, null = torch.randn(2, 4, 16).unbind(0)
+    guided = null + 3.0 * (cond - null)
+    full = rescaled(guided, cond, 1.0)
+    assert torch.allclose(full.std(-1), cond.std(-1), atol=1e-5)
+    assert torch.equal(rescaled(guided, cond, 0.0), guided)
+    half = rescaled(guided, cond, 0.5)
+    assert torch.all(half.std(-1) < guided.std(-1)) and torch.all(half.std(-1) > full.std(-1))
+    # the same order of codes: rescaling is a temperature per row
+    assert torch.equal(full.argsort(-1), guided.argsort(-1))
+    with pytest.raises(ConfigError, match="guidance_rescale must be in"):
+        SamplingSettings.from_config({"guidance_rescale": 2})
 
 
 def test_requests_name_styles_per_segment_or_in_a_list():

@@ -40,7 +40,8 @@ class Picker:
     style come last, mixed the same way; with both, each condition is guided on its own
     (compositional guidance, Liu et al. 2022):
     ``conditioned + (guidance - 1) (conditioned - null action) + (guidance_style - 1)
-    (conditioned - null style)``.
+    (conditioned - null style)``; ``guidance_rescale`` then brings the mix back towards the
+    conditioned logits' spread (:func:`rescaled`).
     """
 
     def __init__(
@@ -65,9 +66,20 @@ class Picker:
                 logits = cond + sum(
                     (g - 1) * (cond - null) for g, null in zip(scales, nulls, strict=True)
                 )
+            if s.guidance_rescale > 0:
+                logits = rescaled(logits, cond, s.guidance_rescale)
         logits = filter_logits(logits, s.temperature, s.top_k, s.top_p)
         idx = draw(logits.softmax(-1), self.generator)
         return idx.repeat(rows, *([1] * (idx.ndim - 1))) if rows > 1 else idx
+
+
+def rescaled(guided: torch.Tensor, cond: torch.Tensor, amount: float) -> torch.Tensor:
+    """Guided logits brought ``amount`` of the way back to the spread of the conditioned
+    ones (their standard deviation over the codes; a shift of a row's logits changes
+    nothing, its scale is its temperature): rescaled classifier-free guidance (Lin et al.
+    2024), which keeps strong guidance from sharpening every draw."""
+    ratio = cond.std(-1, keepdim=True) / guided.std(-1, keepdim=True).clamp_min(1e-12)
+    return amount * guided * ratio + (1 - amount) * guided
 
 
 def draw(probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -39,6 +39,10 @@ class SamplingSettings:
         guidance_style: classifier-free guidance on the style, on its own, >= 0 (1: off;
             other values need a prior trained with a style and
             ``model.prior.style_dropout > 0``).
+        guidance_rescale: in [0, 1]: how far guided logits are brought back to the spread
+            (standard deviation over the codes) of the conditioned ones, which strong
+            guidance inflates (rescaled classifier-free guidance, Lin et al. 2024,
+            "Common Diffusion Noise Schedules and Sample Steps are Flawed"); 0: off.
         precision: of the KV-cached decoding steps: "32" (the model's own) or "bf16"
             (faster on CPUs with AVX512-BF16; the logits move slightly, so a seed's draws
             differ). Hydra reads ``precision=32`` as an int: it is taken as "32".
@@ -51,6 +55,7 @@ class SamplingSettings:
     top_p: float | None = None
     guidance: float = 1.0
     guidance_style: float = 1.0
+    guidance_rescale: float = 0.0
     precision: str = "32"
     use_cache: bool = True
 
@@ -69,6 +74,9 @@ class SamplingSettings:
             value = getattr(self, key)
             if not (_is_number(value) and value >= 0):
                 raise ConfigError(f"{key} must be non-negative, got {value!r}")
+        r = self.guidance_rescale
+        if not (_is_number(r) and 0 <= r <= 1):
+            raise ConfigError(f"guidance_rescale must be in [0, 1], got {r!r}")
         if self.precision not in PRECISIONS:
             raise ConfigError(
                 f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
