@@ -122,6 +122,7 @@ def test_runs_started_in_the_same_second_get_their_own_dirs(tmp_path, env):
     assert time.time() - started < 240
 
 
+@pytest.mark.slow  # 8 s; the sweeps' tests run multiruns in the default suite
 def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
     proc = cli("train.py", "-m", "debug=fast_dev_run", *TINY_DATA, "seed=1,2", env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]

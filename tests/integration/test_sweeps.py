@@ -89,6 +89,7 @@ def test_vq_sweep_runs_both_jobs_and_the_summary_lists_them(vq_multirun, capsys)
     assert files.plot.stat().st_size > 5000
 
 
+@pytest.mark.slow  # 8 s; make test-all runs it (the default suite keeps to 10 minutes)
 def test_sweep_analysis_notebook_runs_on_the_sweep(vq_multirun):
     pytest.importorskip("nbclient", reason='the notebook test needs pip install -e ".[dev]"')
     pytest.importorskip("ipykernel", reason='the notebook test needs pip install -e ".[dev]"')
