@@ -15,7 +15,7 @@ from posegpt.cli.sample import sample
 from posegpt.cli.train import train
 from posegpt.errors import ConfigError
 from posegpt.stages.loading import load_stage
-from tests.conftest import TINY_DATA, prior_overrides
+from tests.conftest import TINY_CLASSIFIER, TINY_DATA, prior_overrides
 
 STYLED = ["data.style_from=tempo"]
 
@@ -27,17 +27,7 @@ def styled_runs(tmp_path_factory, cache_dir, tiny_vq_ckpt, tiny_classifier_ckpt)
     from tests.conftest import train_in
 
     root = tmp_path_factory.mktemp("styled")
-    style_classifier = [
-        *TINY_DATA,
-        *STYLED,
-        "data.target=style",
-        "stage=classifier",
-        "logger=none",
-        "trainer=cpu",
-        "trainer.max_epochs=1",
-        "trainer.limit_train_batches=3",
-        "trainer.num_sanity_val_steps=0",
-    ]
+    style_classifier = [*TINY_CLASSIFIER, *STYLED, "data.target=style"]
     train_in(root / "style_classifier", cache_dir, style_classifier)
     prior = [
         *prior_overrides(tiny_vq_ckpt, tiny_classifier_ckpt),

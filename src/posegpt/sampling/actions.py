@@ -10,18 +10,22 @@ from omegaconf import ListConfig
 from posegpt.errors import ConfigError
 
 
+def _lookup(value: str | int, names: list[str], key: str) -> int:
+    """The id of ``value``, a name of ``names`` or an id into them; the error names ``key``
+    (``action``, ``style``) and the choices."""
+    if isinstance(value, int) or (isinstance(value, str) and value.isdigit()):
+        idx = int(value)
+        if not 0 <= idx < len(names):
+            raise ConfigError(f"{key}={value}: ids are 0..{len(names) - 1}")
+        return idx
+    if value not in names:
+        raise ConfigError(f"{key}={value!r}: unknown; {key}s: {', '.join(names)}")
+    return names.index(value)
+
+
 def resolve_action(action: str | int | None, class_names: list[str]) -> int | None:
     """A class id from a name or an id; None stays None. Unknown values name the choices."""
-    if action is None:
-        return None
-    if isinstance(action, int) or (isinstance(action, str) and action.isdigit()):
-        idx = int(action)
-        if not 0 <= idx < len(class_names):
-            raise ConfigError(f"action={action}: ids are 0..{len(class_names) - 1}")
-        return idx
-    if action not in class_names:
-        raise ConfigError(f"action={action!r}: unknown; actions: {', '.join(class_names)}")
-    return class_names.index(action)
+    return None if action is None else _lookup(action, class_names, "action")
 
 
 def resolve_actions(
@@ -54,14 +58,7 @@ def resolve_style(style: str | int | None, style_names: list[str]) -> int | None
             f"style={style}: this prior is not conditioned on a style (trained without "
             "data.style_from); leave style out"
         )
-    if isinstance(style, int) or (isinstance(style, str) and style.isdigit()):
-        idx = int(style)
-        if not 0 <= idx < len(style_names):
-            raise ConfigError(f"style={style}: ids are 0..{len(style_names) - 1}")
-        return idx
-    if style not in style_names:
-        raise ConfigError(f"style={style!r}: unknown; styles: {', '.join(style_names)}")
-    return style_names.index(style)
+    return _lookup(style, style_names, "style")
 
 
 @dataclass(frozen=True)
