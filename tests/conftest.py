@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -75,6 +77,27 @@ def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+@pytest.fixture
+def user_error(capsys: pytest.CaptureFixture) -> Callable:
+    """Run an entry point (``train_main``, ``sample``, ...) in-process on a config that it
+    must refuse: it exits with status 2; returns what it wrote to stderr. The loggers'
+    stream handlers are pointed at this test's stderr first (Lightning binds one to the
+    stderr of the test that first imports it, closed once that test ends, and logging
+    would print its own traceback into the output)."""
+
+    def _run(entry: Callable, cfg) -> str:
+        for logger in logging.Logger.manager.loggerDict.values():
+            for handler in getattr(logger, "handlers", []):
+                if type(handler) is logging.StreamHandler:
+                    handler.stream = sys.stderr  # not setStream: it flushes the closed one
+        with pytest.raises(SystemExit) as stop:
+            entry(cfg)
+        assert stop.value.code == 2
+        return capsys.readouterr().err
+
+    return _run
 
 
 def train_in(root: Path, cache_dir: Path, overrides: list[str]) -> dict[str, float]:

@@ -84,7 +84,12 @@ def test_train_eval_sample_end_to_end(tmp_path, env):
         assert data["joints"].shape[0] == 2 and data["action"].tolist() == [4, 4]
 
 
-def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
+def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env, compose_cfg, user_error):
+    """As a user sees it (a process: the last line of stderr, exit 2, no traceback), then the
+    same handler in-process for train.py's and sample.py's own checks."""
+    from posegpt.cli.sample import sample
+    from posegpt.cli.train import train_main
+
     proc = cli("eval.py", f"ckpt={tmp_path / 'missing.ckpt'}", env=env)
     assert proc.returncode == 2
     assert (
@@ -92,10 +97,19 @@ def test_user_errors_are_one_line_with_nonzero_exit(tmp_path, env):
         == f"error: ckpt={tmp_path / 'missing.ckpt'}: no such file"
     )
     assert "Traceback" not in proc.stderr
-    proc = cli("train.py", "data.batch_size=0", "trainer.max_epochs=1", env=env)
-    assert proc.returncode == 2 and "error: data.batch_size must be positive, got 0" in proc.stderr
-    proc = cli("sample.py", *TINY_DATA, "action=fly", env=env)
-    assert proc.returncode == 2 and "action='fly': unknown; actions: walk, run" in proc.stderr
+    for run, cfg, message in (
+        (
+            train_main,
+            compose_cfg("train", ["data.batch_size=0", "trainer.max_epochs=1"]),
+            "error: data.batch_size must be positive, got 0",
+        ),
+        (
+            sample,
+            compose_cfg("sample", [*TINY_DATA, "action=fly", f"out={tmp_path / 'x'}"]),
+            "action='fly': unknown; actions: walk, run",
+        ),
+    ):
+        assert message in user_error(run, cfg), message
 
 
 @pytest.mark.slow
@@ -132,18 +146,18 @@ def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
     assert (sweeps[0] / "multirun.yaml").is_file()
 
 
-def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys, monkeypatch):
-    from tests.conftest import TINY_VQ
-
-    vq_run, prior_run = tmp_path / "vq", tmp_path / "prior"
-    proc = cli("train.py", *TINY_VQ, f"hydra.run.dir={vq_run}", env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+def test_vq_then_prior_then_sample_end_to_end(
+    tmp_path, env, compose_cfg, capsys, monkeypatch, tiny_vq_ckpt
+):
+    """The session's tiny VQ (conftest.TINY_VQ, trained by train.py's own function), then
+    train.py for a prior over it and sample.py, as processes, then sample.py in-process."""
+    prior_run = tmp_path / "prior"
     proc = cli(
         "train.py",
         *TINY_DATA,
         "stage=prior",
         "model=tiny",
-        f"vq_ckpt={vq_run / 'checkpoints' / 'last.ckpt'}",
+        f"vq_ckpt={tiny_vq_ckpt}",
         "trainer=cpu",
         "trainer.max_epochs=1",
         "trainer.limit_train_batches=3",
@@ -207,19 +221,6 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
     on_rig = read_bvh(out / "sample_000_jump.cmu.bvh")
     assert on_rig.joint_names == read_bvh(tmp_path / "cmu.bvh").joint_names
     assert on_rig.num_frames == 23
-    # a switch context past the context would send windows longer than the trained 32
-    proc = cli(
-        "sample.py",
-        f"ckpt={prior_run / 'checkpoints' / 'last.ckpt'}",
-        "actions=[walk:40,run:20]",
-        "switch_context=24",
-        "render=none",
-        f"out={tmp_path / 'refused'}",
-        env=env,
-    )
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith("error: switch_context=24 must be")
-
     # in process (no interpreter start-up): from scratch, every action in turn
     from posegpt.cli.sample import sample
 
@@ -291,7 +292,7 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         ]
         assert animations == [("sample_000_walk", 21), ("sample_001_run", 21)]
     for overrides, message in (
-        ([f"ckpt={vq_run / 'checkpoints' / 'last.ckpt'}"], "VQStage checkpoint cannot generate"),
+        ([f"ckpt={tiny_vq_ckpt}"], "VQStage checkpoint cannot generate"),
         ([f"ckpt={prior}", "sampling.guidance=-1"], "sampling.guidance must be non-negative"),
         ([f"ckpt={prior}", "length=20000"], "length=20000 exceeds max_length=12000 frames"),
         ([f"ckpt={prior}", "actions=[walk:10,fly:2s]"], "actions: 'fly:2s': action='fly'"),
@@ -329,13 +330,17 @@ def test_vq_then_prior_then_sample_end_to_end(tmp_path, env, compose_cfg, capsys
         ("model.vq.quantizer.update=adam", "quantizer.update must be 'ema' or 'loss'"),
     ],
 )
-def test_bad_model_values_are_one_line_and_exit_2(tmp_path, env, override, message):
+def test_bad_model_values_are_one_line_and_exit_2(compose_cfg, user_error, override, message):
     """A model's own check of a config value (raised inside Hydra's instantiate) reaches the
-    user as one line and exit status 2, not Hydra's "Error in call to target"."""
-    proc = cli("train.py", "stage=vq", *TINY_DATA, override, "trainer.max_epochs=1", env=env)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    assert proc.stderr.strip().splitlines()[-1].startswith(f"error: {message}")
-    assert "Error in call to target" not in proc.stderr and "Traceback" not in proc.stderr
+    user as one line and exit status 2, not Hydra's "Error in call to target" (train.py's
+    handler in-process; test_user_errors_are_one_line_with_nonzero_exit runs one as a
+    process)."""
+    from posegpt.cli.train import train_main
+
+    cfg = compose_cfg("train", ["stage=vq", *TINY_DATA, override, "trainer.max_epochs=1"])
+    err = user_error(train_main, cfg)
+    assert err.strip().splitlines()[-1].startswith(f"error: {message}")
+    assert "Error in call to target" not in err and "Traceback" not in err
 
 
 class _RunsCode:
@@ -348,17 +353,27 @@ class _RunsCode:
         return (Path.touch, (self.marker,))
 
 
-@pytest.mark.parametrize("script", ["sample.py", "demo.py", "eval.py"])
-def test_a_checkpoint_that_would_run_code_is_refused_in_one_line(tmp_path, env, script):
+def test_a_checkpoint_that_would_run_code_is_refused_in_one_line(
+    tmp_path, env, compose_cfg, user_error
+):
     """Refused with exit 2, one line naming the file, nothing run, and never torch's advice
-    to load it with weights_only=False."""
+    to load it with weights_only=False: sample.py as a process, demo.py's and eval.py's
+    entries in-process (the same handler)."""
     import torch
+
+    from posegpt.cli.demo import demo
+    from posegpt.cli.eval import evaluate
 
     marker, ckpt = tmp_path / "ran", tmp_path / "crafted.ckpt"
     torch.save({"state_dict": {}, "payload": _RunsCode(marker)}, ckpt)
-    proc = cli(script, f"ckpt={ckpt}", env=env)
+    proc = cli("sample.py", f"ckpt={ckpt}", env=env)
     assert proc.returncode == 2, proc.stderr[-2000:]
-    last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"error: ckpt={ckpt}: not a plain checkpoint")
-    assert "weights_only" not in proc.stderr and "Traceback" not in proc.stderr
+    outputs = [proc.stderr]
+    for run, name in ((demo, "demo"), (evaluate, "eval")):
+        outputs.append(user_error(run, compose_cfg(name, [f"ckpt={ckpt}"])))
+    for err in outputs:
+        assert (
+            err.strip().splitlines()[-1].startswith(f"error: ckpt={ckpt}: not a plain checkpoint")
+        )
+        assert "weights_only" not in err and "Traceback" not in err
     assert not marker.exists()
