@@ -1,13 +1,17 @@
 # @package _global_
 # The real-motion run: every stage on the full Bandai-Namco Dataset-2 (real motion capture,
-# 2,901 clips after preparation, retargeted to SMPL), into one folder with report.md, within
-# 60 minutes on 2 CPU cores (benchmarks/real_motion.py runs it and writes its figures):
+# 2,901 clips after preparation, retargeted to SMPL), into one folder with report.md, sized
+# for about an hour on 2 CPU cores (benchmarks/real_motion.py runs it and writes its figures
+# and wall time; hosts differ, benchmarks/RESULTS.md):
 #   python train.py experiment=real_motion
 # The same as `python train.py stage=pipeline data=bandai_namco model=tiny` with the epochs
 # and codebook below: model=tiny (its conv decoder and velocity trajectory, the VQ stage's
 # velocity and foot-contact losses: motion with the real clips' jitter and far less foot
 # skating, benchmarks/RESULTS.md), with 256 codes per codebook instead of 64: real motion
-# needs more codes than the synthetic set (usage stays high), at no cost in time.
+# needs more codes than the synthetic set (usage stays high), at no cost in time. The VQ
+# trains 120 epochs (the model size's 52; 60 before 2026-12-25): its reconstructions and
+# the generated feet keep improving over a longer cosine schedule, and it is most of the
+# run's time (benchmarks/RESULTS.md, "the VQ's epochs").
 defaults:
   - override /stage: pipeline
   - override /data: bandai_namco
@@ -25,7 +29,7 @@ pipeline:
       max_epochs: 10
   vq:
     trainer:
-      max_epochs: 60
+      max_epochs: 120
     callbacks:
       reconstruction_videos:
         every_n_epochs: 0
