@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(PYTHON) demo.py
 
 test: $(STAMP)
-	WANDB_MODE=disabled $(PYTHON) -m pytest
+	WANDB_MODE=disabled $(PYTHON) -m pytest --durations=25
 
 test-all: $(STAMP)
 	WANDB_MODE=disabled $(PYTHON) -m pytest -m "slow or not slow"

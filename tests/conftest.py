@@ -79,19 +79,24 @@ def compose_cfg(tmp_path: Path, cache_dir: Path) -> Callable:
     GlobalHydra.instance().clear()
 
 
+@pytest.fixture(autouse=True)
+def _log_streams_open() -> None:
+    """Loggers' stream handlers whose stream was closed write to the process's stderr:
+    Lightning binds one to ``sys.stderr`` when first imported, which is a ``capsys`` stream
+    when a test that captures imports it, closed once that test ends; logging would then
+    print its own traceback into every later test's output."""
+    for logger in logging.Logger.manager.loggerDict.values():
+        for handler in getattr(logger, "handlers", []):
+            if type(handler) is logging.StreamHandler and handler.stream.closed:
+                handler.stream = sys.__stderr__  # not setStream: it flushes the closed one
+
+
 @pytest.fixture
 def user_error(capsys: pytest.CaptureFixture) -> Callable:
     """Run an entry point (``train_main``, ``sample``, ...) in-process on a config that it
-    must refuse: it exits with status 2; returns what it wrote to stderr. The loggers'
-    stream handlers are pointed at this test's stderr first (Lightning binds one to the
-    stderr of the test that first imports it, closed once that test ends, and logging
-    would print its own traceback into the output)."""
+    must refuse: it exits with status 2; returns what it wrote to stderr."""
 
     def _run(entry: Callable, cfg) -> str:
-        for logger in logging.Logger.manager.loggerDict.values():
-            for handler in getattr(logger, "handlers", []):
-                if type(handler) is logging.StreamHandler:
-                    handler.stream = sys.stderr  # not setStream: it flushes the closed one
         with pytest.raises(SystemExit) as stop:
             entry(cfg)
         assert stop.value.code == 2

@@ -38,7 +38,7 @@ def env(tmp_path: Path, cache_dir: Path) -> dict:
     }
 
 
-def test_train_eval_sample_end_to_end(tmp_path, env):
+def test_train_eval_sample_end_to_end(tmp_path, env, compose_cfg):
     run = tmp_path / "run"
     proc = cli(
         "train.py",
@@ -69,18 +69,14 @@ def test_train_eval_sample_end_to_end(tmp_path, env):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads((out / "metrics.json").read_text())["split"] == "test"
 
+    # sample.py in-process (test_vq_then_prior_then_sample_end_to_end runs it as a process)
+    from posegpt.cli.sample import sample
+
     samples = tmp_path / "samples"
-    proc = cli(
-        "sample.py",
-        *TINY_DATA,
-        "num_samples=2",
-        "action=wave",
-        "render=none",
-        f"out={samples}",
-        env=env,
+    cfg = compose_cfg(
+        "sample", [*TINY_DATA, "num_samples=2", "action=wave", "render=none", f"out={samples}"]
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    with np.load(samples / "samples.npz") as data:
+    with np.load(sample(cfg)) as data:
         assert data["joints"].shape[0] == 2 and data["action"].tolist() == [4, 4]
 
 

@@ -125,9 +125,13 @@ def test_cfg_job_prints_the_composed_config():
     assert printed.model.classifier.hidden_dim == 128
 
 
-def test_wrong_key_and_wrong_group_value_fail_clearly():
-    proc = run_cli("train.py", "--cfg", "job", "data.no_such_key=1")
-    assert proc.returncode != 0 and "no_such_key" in proc.stderr
-    proc = run_cli("train.py", "--cfg", "job", "model=huge")
-    assert proc.returncode != 0
-    assert "Could not find 'model/huge'" in proc.stderr and "tiny" in proc.stderr
+def test_wrong_key_and_wrong_group_value_fail_clearly(compose_cfg):
+    """Hydra's composition errors, which train.py prints as they are (composed in-process:
+    test_cfg_job_prints_the_composed_config runs train.py as a process)."""
+    from hydra.errors import HydraException
+
+    with pytest.raises(HydraException, match="no_such_key"):
+        compose_cfg("train", ["data.no_such_key=1"])
+    with pytest.raises(HydraException, match="Could not find 'model/huge'") as err:
+        compose_cfg("train", ["model=huge"])
+    assert "tiny" in str(err.value)

@@ -11,6 +11,7 @@ from posegpt.viz.curves import read_metrics_csv
 from tests.conftest import TINY_DATA
 
 
+@pytest.mark.slow  # 10-14 s; the VQ's DDP test below stays in the default suite
 def test_classifier_trains_under_ddp_cpu(compose_cfg, tmp_path):
     cfg = compose_cfg(
         "train",

@@ -3,10 +3,7 @@ experiment=quickstart` on even tinier settings runs classifier, VQ, prior, evalu
 samples into one folder with report.md, plots, GIFs and metrics.json."""
 
 import json
-import os
 import re
-import subprocess
-import sys
 
 import pytest
 from omegaconf import OmegaConf
@@ -25,7 +22,7 @@ from posegpt.stages.vq import VQStage
 from posegpt.utils.checkpoint_io import checkpoint_config
 from posegpt.utils.config import build_module
 from posegpt.utils.config_checks import PIPELINE_EVALUATOR
-from tests.conftest import ROOT, TINY_DATA
+from tests.conftest import TINY_DATA
 from tests.integration.test_eval_protocol import REAL_SKATING_RATIO, SCORES
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -158,8 +155,8 @@ def test_pipeline_refuses_to_resume(compose_cfg):
         run_pipeline(cfg, overrides)
 
 
-def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
-    run = tmp_path / "run"
+def test_quickstart_pipeline_end_to_end(tmp_path, compose_cfg):
+    run = tmp_path / "run"  # compose_cfg's output_dir
     tiny = [
         *TINY_DATA,
         "trainer.num_sanity_val_steps=0",
@@ -185,20 +182,9 @@ def test_quickstart_pipeline_end_to_end(tmp_path, cache_dir):
         "data.style_from=tempo",
         "pipeline.style_classifier={data:{target:style},trainer:{max_epochs:1},test:true}",
     ]
-    proc = subprocess.run(
-        [sys.executable, "train.py", "experiment=quickstart", *tiny, f"hydra.run.dir={run}"],
-        cwd=ROOT,
-        env={
-            **os.environ,
-            "WANDB_MODE": "disabled",
-            "POSEGPT_CACHE_DIR": str(cache_dir),
-            "POSEGPT_LOG_DIR": str(tmp_path / "logs"),
-        },
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    # in-process (make quickstart runs train.py experiment=quickstart as a process)
+    overrides = ["experiment=quickstart", *tiny]
+    run_pipeline(compose_cfg("train", overrides), overrides)
 
     report = (run / "report.md").read_text()
     assert "| Real |" in report and "| PoseGPT |" in report and "FID ↓" in report
