@@ -5,10 +5,7 @@ labels, and bad or crafted input (a one-line error naming the file, or a counted
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 from collections import Counter
 from pathlib import Path
 
@@ -29,7 +26,7 @@ from posegpt.errors import BadInputError, ConfigError
 from posegpt.export.bvh import write_bvh
 from posegpt.utils.checkpoint_io import stored_calibration
 from posegpt.utils.config import to_primitive
-from tests.conftest import ROOT, SHARED_DATA
+from tests.conftest import SHARED_DATA
 from tests.fixtures.cmu import write_cmu_bvh
 from tests.fixtures.datasets import motion, write_json
 from tests.helpers import raises_user_error
@@ -327,29 +324,17 @@ def test_crafted_labels_and_tags_never_become_paths(compose_cfg, tmp_path, libra
     }
 
 
-def test_prepare_command_stops_on_a_bad_file_with_one_line(tmp_path, library):
+def test_prepare_command_stops_on_a_bad_file_with_one_line(tmp_path, library, user_error):
+    """In-process (test_datasets runs the prepare command as a process)."""
+    from posegpt.cli.prepare import main as prepare_main
+
     path, _ = _truncated(library)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "posegpt.cli.prepare",
-            "data=bvh",
-            f"data.root={library}",
-            CLASS_NAMES,
-            f"paths.cache_dir={tmp_path / 'cache'}",
-        ],
-        cwd=ROOT,
-        env={**os.environ, "POSEGPT_CACHE_DIR": str(tmp_path / "cache")},
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 2, proc.stderr
-    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    argv = ["data=bvh", f"data.root={library}", CLASS_NAMES, f"paths.cache_dir={tmp_path / 'c'}"]
+    err = user_error(prepare_main, argv)
+    errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and errors[0].startswith(f"error: {path}: line ")
-    assert proc.stderr.strip().splitlines()[-1] == errors[0] and "Traceback" not in proc.stderr
-    assert not list((tmp_path / "cache").rglob("*.npz"))
+    assert err.strip().splitlines()[-1] == errors[0] and "Traceback" not in err
+    assert not list((tmp_path / "c").rglob("*.npz"))
 
 
 # --- one calibration per rig ---------------------------------------------------------------
