@@ -24,9 +24,11 @@ model:
     quantizer:
       codebook_size: 256
 pipeline:
+  # the evaluator: 20 epochs (10 before 2026-12-25: a steadier reading of real clips;
+  # benchmarks/RESULTS.md, "the VQ's epochs")
   classifier:
     trainer:
-      max_epochs: 10
+      max_epochs: 20
   vq:
     trainer:
       max_epochs: 120
