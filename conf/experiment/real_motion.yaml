@@ -44,8 +44,16 @@ pipeline:
     callbacks:
       sample_videos:
         every_n_epochs: 0
+  # classifier-free guidance 1.25 (the prior drops its condition with model.prior.cond_dropout):
+  # chosen on the validation split, the largest of 1 / 1.25 / 1.5 / 2 / 3 that kept FID at or
+  # under 0.1 (benchmarks/RESULTS.md, "the VQ's epochs"); sampling.guidance=1 for unguided
   evaluation:
+    sampling:
+      guidance: 1.25
     eval:
       num_samples: 500
       repetitions: 5
+  samples:
+    sampling:
+      guidance: 1.25
   samples_per_action: 2

@@ -21,3 +21,11 @@ pipeline:
       seq_len: ${model.prior_optim.seq_len}
     trainer:
       max_epochs: 20
+  # unguided, as its figures were measured (benchmarks/RESULTS.md, "Action x style"; the
+  # content and style guidance: sampling.guidance, sampling.guidance_style)
+  evaluation:
+    sampling:
+      guidance: 1.0
+  samples:
+    sampling:
+      guidance: 1.0
