@@ -143,7 +143,7 @@ def test_multirun_gives_every_job_its_own_dir(tmp_path, env):
 
 
 def test_vq_then_prior_then_sample_end_to_end(
-    tmp_path, env, compose_cfg, capsys, monkeypatch, tiny_vq_ckpt
+    tmp_path, env, compose_cfg, user_error, monkeypatch, tiny_vq_ckpt
 ):
     """The session's tiny VQ (conftest.TINY_VQ, trained by train.py's own function), then
     train.py for a prior over it and sample.py, as processes, then sample.py in-process."""
@@ -312,10 +312,8 @@ def test_vq_then_prior_then_sample_end_to_end(
         ([f"ckpt={prior}", "format=glb", "glb_layout=zip"], "glb_layout must be per_motion or"),
         ([f"ckpt={prior}", "format=fbx"], "format must be npz, bvh or glb; got 'fbx'"),
     ):
-        with pytest.raises(SystemExit) as stop:
-            sample(compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"]))
-        assert stop.value.code == 2
-        assert message in capsys.readouterr().err, message
+        cfg = compose_cfg("sample", [*overrides, "render=none", f"out={tmp_path / 'x'}"])
+        assert message in user_error(sample, cfg), message
 
 
 @pytest.mark.parametrize(

@@ -209,7 +209,7 @@ def test_the_trained_rig_takes_its_library_calibration(tmp_path, cmu_rig):
         np.testing.assert_array_equal(alone.constants[name], c)
 
 
-def test_sample_refuses_bad_rig_requests_in_one_line(compose_cfg, tmp_path, capsys, cmu):
+def test_sample_refuses_bad_rig_requests_in_one_line(compose_cfg, tmp_path, user_error, cmu):
     from posegpt.cli.sample import sample
 
     broken = tmp_path / "broken.bvh"
@@ -225,16 +225,10 @@ def test_sample_refuses_bad_rig_requests_in_one_line(compose_cfg, tmp_path, caps
     )
     for overrides, message in cases:
         cfg = compose_cfg("sample", ["format=bvh", "render=none", *overrides])
-        with pytest.raises(SystemExit) as exit_info:
-            sample(cfg)
-        assert exit_info.value.code == 2
-        lines = capsys.readouterr().err.strip().splitlines()
+        lines = user_error(sample, cfg).strip().splitlines()
         assert len(lines) == 1 and message in lines[0], lines
     cfg = compose_cfg("sample", ["rig=cmu", "render=none"])
-    with pytest.raises(SystemExit) as exit_info:
-        sample(cfg)
-    assert exit_info.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
+    lines = user_error(sample, cfg).strip().splitlines()
     assert len(lines) == 1 and "rig=cmu writes BVH files of the rig: set format=bvh" in lines[0]
 
 

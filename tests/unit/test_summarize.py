@@ -128,7 +128,7 @@ def test_summarize_writes_markdown_csv_and_plot(multirun, tmp_path, capsys):
     assert not (multirun / "summary.md").exists()  # --out was given
 
 
-def test_metric_choice_and_bad_input(multirun, tmp_path, capsys):
+def test_metric_choice_and_bad_input(multirun, tmp_path, user_error):
     (tmp_path / "empty").mkdir()
     files = main([str(multirun), "--metric", "val/perplexity"])
     assert files.markdown.parent == multirun
@@ -141,9 +141,7 @@ def test_metric_choice_and_bad_input(multirun, tmp_path, capsys):
         ([str(tmp_path / "empty")], "no job folders"),
         ([str(multirun / "0")], "0: this is one job; give its parent multirun folder"),
     ):
-        with pytest.raises(SystemExit) as stop:
-            main(argv)
-        assert stop.value.code == 2 and message in capsys.readouterr().err
+        assert message in user_error(main, argv)
 
 
 def test_jobs_are_ranked_by_their_best_checkpoint_value(tmp_path):
