@@ -43,3 +43,26 @@ def test_the_default_camera_sees_the_left_side_and_a_walk_to_plus_z_right_to_lef
         assert depth([0.0, 1.0, -1.0]) < depth([0.0, 1.0, 1.0])
     finally:
         renderer.close()
+
+
+def test_a_frame_is_the_same_picture_whatever_was_drawn_before_it():
+    """The renderer keeps its floor, camera and artists between frames and only moves the
+    bones, the root's path and the title: frame t drawn after the others is the picture a
+    fresh renderer draws for it."""
+    rest = smpl_skeleton().rest_joints().numpy()
+    steps = np.linspace(0.0, 1.0, 6)
+    joints = rest[None] + steps[:, None, None] * np.array([0.3, 0.0, 1.0])
+    joints[3, 20:] += 0.4  # one frame with a raised arm
+    titles = [f"t{t}" for t in range(6)]
+    walked = SkeletonRenderer(joints, title=titles)
+    try:
+        frames = walked.frames()
+    finally:
+        walked.close()
+    for t in (0, 3, 5):
+        fresh = SkeletonRenderer(joints, title=titles)
+        try:
+            np.testing.assert_array_equal(frames[t], fresh.frame(t))
+        finally:
+            fresh.close()
+    assert not np.array_equal(frames[2], frames[3])

@@ -73,28 +73,37 @@ class SkeletonRenderer:
         half = max(1.0, float(np.abs(ground - centre).max()) + 0.2)
         self.limits = (centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half)
         self.height = max(2.0, float(bounds[:, 1].max()) + 0.1)
+        self._setup_axes()
 
-    def _draw(self, t: int) -> None:
+    def _setup_axes(self) -> None:
+        """The parts of the picture that do not change: the floor grid, the limits and the
+        camera, and the artists each frame updates (bones, root path, title). Drawn once,
+        where clearing and re-plotting them every frame cost most of a GIF's time."""
         ax = self.ax
-        ax.cla()
         x0, x1, y0, y1 = self.limits
-        grid = np.linspace(0, 1, 9)
-        for g in grid:
+        for g in np.linspace(0, 1, 9):
             ax.plot([x0, x1], [y0 + g * (y1 - y0)] * 2, [0, 0], color="#cccccc", lw=0.5)
             ax.plot([x0 + g * (x1 - x0)] * 2, [y0, y1], [0, 0], color="#cccccc", lw=0.5)
-        pose = to_plot(self.joints[t])
-        segs = [[pose[a], pose[b]] for a, b in self.pairs]
-        ax.add_collection3d(Line3DCollection(segs, colors=self.colours, linewidths=2.5))
-        traj = to_plot(self.joints[: t + 1, 0])
-        ax.plot(traj[:, 0], traj[:, 1], np.zeros(len(traj)), color="#999999", lw=1)
+        first = to_plot(self.joints[0])
+        self.bones = Line3DCollection(
+            [[first[a], first[b]] for a, b in self.pairs], colors=self.colours, linewidths=2.5
+        )
+        ax.add_collection3d(self.bones)
+        (self.path,) = ax.plot(first[:1, 0], first[:1, 1], [0.0], color="#999999", lw=1)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         ax.set_zlim(0, self.height)
         ax.set_box_aspect((1, 1, self.height / (x1 - x0)), zoom=1.35)
         ax.view_init(*self.view)
         ax.set_axis_off()
+
+    def _draw(self, t: int) -> None:
+        pose = to_plot(self.joints[t])
+        self.bones.set_segments([[pose[a], pose[b]] for a, b in self.pairs])
+        traj = to_plot(self.joints[: t + 1, 0])
+        self.path.set_data_3d(traj[:, 0], traj[:, 1], np.zeros(len(traj)))
         title = self.title if isinstance(self.title, str) else self.title[t]
-        ax.set_title(f"{title}  {t + 1}/{len(self.joints)}", fontsize=8)
+        self.ax.set_title(f"{title}  {t + 1}/{len(self.joints)}", fontsize=8)
 
     def frame(self, t: int) -> np.ndarray:
         """One rendered frame as an (H, W, 3) uint8 image."""
