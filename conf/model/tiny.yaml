@@ -19,9 +19,10 @@ vq:
   downsample: 2
   causal: false
   causal_decoder: false
-  # velocity (integrated ground-plane displacement) or position; velocity with the conv
-  # decoder: decoded motion with the real clips' jitter (benchmarks/RESULTS.md, "VQ decoder
-  # and contact loss")
+  # velocity (integrated ground-plane displacement), position, or heading (velocity's with
+  # the heading taken out of the codes, HumanML3D's root representation); velocity with the
+  # conv decoder: decoded motion with the real clips' jitter (benchmarks/RESULTS.md, "VQ
+  # decoder and contact loss")
   trajectory: velocity
   # conv (nearest-neighbour upsampling and dilated residual 1D convolutions: T2M-GPT,
   # MoMask) or transformer (PoseGPT's mirrored decoder, a linear read-out per frame;

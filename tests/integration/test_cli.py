@@ -319,7 +319,10 @@ def test_vq_then_prior_then_sample_end_to_end(
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("model.vq.trajectory=sideways", "model.vq.trajectory must be 'velocity' or 'position'"),
+        (
+            "model.vq.trajectory=sideways",
+            "model.vq.trajectory must be one of position, velocity, heading",
+        ),
         ("model.vq.downsample=3", "model.vq.downsample must be 1, 2, 4 or 8, got 3"),
         ("model.vq.quantizer.update=adam", "quantizer.update must be 'ema' or 'loss'"),
     ],

@@ -152,9 +152,14 @@ def test_vertex_loss_with_an_smpl_model_file(compose_cfg, tmp_path):
     assert stage.vertices is None
 
 
-@pytest.mark.parametrize("model", ["paper", "official"])
-def test_paper_and_official_sizes_take_a_training_step(compose_cfg, model):
-    cfg = compose_cfg("train", ["stage=vq", f"model={model}"])
+@pytest.mark.parametrize(
+    "model",
+    ["paper", "official", "tiny model.vq.trajectory=heading"],
+    ids=["paper", "official", "heading"],
+)
+def test_each_model_size_and_the_heading_trajectory_take_a_training_step(compose_cfg, model):
+    name, *extra = model.split()
+    cfg = compose_cfg("train", ["stage=vq", f"model={name}", *extra])
     OmegaConf.resolve(cfg)
     stage = build_module(cfg.stage.module)
     stage.log = stage.log_dict = lambda *a, **k: None
@@ -172,7 +177,11 @@ def test_paper_and_official_sizes_take_a_training_step(compose_cfg, model):
     loss.backward()
     assert torch.isfinite(loss) and stage.net.input.weight.grad is not None
     params = sum(p.numel() for p in stage.parameters())
-    assert params > (10_000_000 if model == "official" else 5_000_000)
+    if name == "tiny":  # the heading read-out: one more output channel, and its gradient
+        assert stage.net.conv_decoder.out[1].weight.shape[0] == 24 * 6 + 4
+        assert stage.net.conv_decoder.out[1].weight.grad[-1].abs().sum() > 0
+    else:
+        assert params > (10_000_000 if name == "official" else 5_000_000)
 
 
 @pytest.mark.slow

@@ -2,8 +2,10 @@ import pytest
 import torch
 
 from posegpt.body import matrix_to_rot6d
+from posegpt.body.rotations import axis_angle_to_matrix, rot6d_to_matrix, yaw_matrix
+from posegpt.body.transforms import rotate_global
 from posegpt.models.transformer import attention_mask
-from posegpt.models.vq import MotionVQ, ground_relative, motion_features
+from posegpt.models.vq import MotionVQ, ground_relative, heading_features, motion_features
 
 
 def tiny(**kwargs):
@@ -121,6 +123,49 @@ def test_velocity_trajectory_integrates_the_ground_displacement():
     assert torch.allclose(direct._trajectory(out), height)
     with pytest.raises(ValueError, match="trajectory"):
         tiny(trajectory="speed")
+
+
+def turning_motion(b=3, t=40, seed=0):
+    """Random poses whose root turns more than a full circle about the vertical, walking."""
+    g = torch.Generator().manual_seed(seed)
+    aa = torch.randn(b, t, 24, 3, generator=g) * 0.3
+    aa[:, :, 0, 1] = torch.linspace(0.0, 7.0, t)
+    trans = (torch.randn(b, t, 3, generator=g) * 0.05).cumsum(1)
+    return axis_angle_to_matrix(aa), trans
+
+
+def test_heading_features_are_read_back_exactly_by_the_heading_read_out():
+    """The decoder's read-out inverts the features: the heading summed from its changes turns
+    the heading-free root and the local displacements back into the world."""
+    rotmat, trans = turning_motion()
+    rot6d = matrix_to_rot6d(rotmat)
+    feats = heading_features(rot6d, trans)
+    for decoder in ("conv", "transformer"):
+        model = tiny(trajectory="heading", decoder=decoder)
+        model.set_feature_stats(feats.reshape(-1, 150))
+        normed = (feats - model.feat_mean) / model.feat_std
+        # the read-out's channels: local x, height, local z, heading change
+        channels = normed[..., [147, 145, 149, 148]]
+        back6d, back_trans = model._headed(feats[..., :144].unflatten(-1, (24, 6)), channels)
+        assert torch.allclose(rot6d_to_matrix(back6d), rotmat, atol=1e-5)
+        assert torch.allclose(back_trans, ground_relative(trans), atol=1e-5)
+        out = model(rot6d, trans, torch.ones(3, 40, dtype=torch.bool))
+        assert out.rotmat.shape == (3, 40, 24, 3, 3) and out.trans.shape == (3, 40, 3)
+
+
+def test_heading_features_do_not_depend_on_the_way_the_motion_faces():
+    """The same motion turned by 1 rad about the vertical: the same features at every frame
+    but the first's heading (which carries the turn), where motion_features all differ."""
+    rotmat, trans = turning_motion(b=1)
+    turned_rotmat, turned_trans = rotate_global(rotmat[0], trans[0], yaw_matrix(torch.tensor(1.0)))
+    a = heading_features(matrix_to_rot6d(rotmat), trans)
+    b = heading_features(matrix_to_rot6d(turned_rotmat)[None], turned_trans[None])
+    assert torch.allclose(a[:, 1:], b[:, 1:], atol=1e-5)
+    assert torch.allclose(a[:, 0, :148], b[:, 0, :148], atol=1e-5)
+    assert torch.allclose(b[0, 0, 148] - a[0, 0, 148], torch.tensor(1.0), atol=1e-5)
+    plain_a = motion_features(matrix_to_rot6d(rotmat), trans)
+    plain_b = motion_features(matrix_to_rot6d(turned_rotmat)[None], turned_trans[None])
+    assert not torch.allclose(plain_a[:, 1:, :6], plain_b[:, 1:, :6], atol=1e-2)
 
 
 def test_bad_structure_is_refused():

@@ -19,6 +19,14 @@ feet); same outputs, same units.
 displacement per frame, summed over time into the trajectory (a code then describes local
 motion rather than a position that grows along the clip, and the first frame sits at the
 origin by construction; on the synthetic data the two end level at 600 steps).
+``trajectory='heading'`` makes the codes independent of the way the body faces, as
+HumanML3D's representation does: the root's rotation with its heading (yaw) taken out, the
+ground-plane displacement in the heading frame of its frame, the height and the heading's
+change per frame (the first frame's the heading itself, 0 for canonicalised data); the
+decoder's heading changes are summed into the heading, which turns the root and the
+displacements back into the world (:func:`heading_features`). A turning walk is then the
+same codes whatever way it set off, and an error in one step's heading no longer swings
+the legs about the pelvis.
 """
 
 from __future__ import annotations
@@ -29,8 +37,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from posegpt.body.rotations import rot6d_to_matrix
+from posegpt.body.rotations import rot6d_to_matrix, yaw_matrix
 from posegpt.body.skeleton import NUM_JOINTS
+from posegpt.body.transforms import heading_angle
 from posegpt.errors import ConfigError
 from posegpt.models.conv_decoder import ConvDecoder
 from posegpt.models.quantizer import ProductQuantizer, QuantizerOutput
@@ -38,6 +47,7 @@ from posegpt.models.transformer import TransformerBlock
 
 FEATURES = NUM_JOINTS * 6 + 3 + 3  # rot6d, translation, root velocity
 OUTPUTS = NUM_JOINTS * 6 + 3
+TRAJECTORIES = ("position", "velocity", "heading")
 DECODERS = ("transformer", "conv")
 
 
@@ -55,6 +65,40 @@ def motion_features(rot6d: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
     rel = ground_relative(trans)
     velocity = torch.cat([torch.zeros_like(rel[:, :1]), rel[:, 1:] - rel[:, :-1]], dim=1)
     return torch.cat([rot6d.flatten(2), rel, velocity], dim=-1)
+
+
+def turned(rot6d: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """6D rotations (..., 6) turned about the vertical by ``angle`` (...) radians: the
+    6D of ``yaw_matrix(angle) @ R`` (its two columns rotated; Gram-Schmidt commutes with a
+    rotation, so an unnormalised 6D turns as its rotation does)."""
+    columns = rot6d.unflatten(-1, (3, 2))
+    return (yaw_matrix(angle).to(rot6d.dtype) @ columns).flatten(-2)
+
+
+def heading_features(rot6d: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
+    """(B, T, 24, 6) and (B, T, 3) -> (B, T, 150) without the heading, in
+    :func:`motion_features`' layout: the rotations with the root's heading psi_t taken out
+    (``yaw_matrix(-psi_t) @ R_root``); in the translation's slot (0, height, 0); in the
+    velocity's slot the ground-plane displacement since the previous frame turned into the
+    frame's heading (x, z; zero at the first frame) and, as its y, the heading's change
+    since the previous frame (radians, wrapped into (-pi, pi]; the first frame's: psi_0)."""
+    root = rot6d[:, :, 0]
+    heading = heading_angle(rot6d_to_matrix(root))
+    change = torch.cat([heading[:, :1], heading.diff(dim=1)], dim=1)
+    change = torch.atan2(change.sin(), change.cos())
+    rel = ground_relative(trans)
+    step = torch.cat([torch.zeros_like(rel[:, :1]), rel.diff(dim=1)], dim=1)
+    local = (yaw_matrix(-heading).to(trans.dtype) @ step.unsqueeze(-1)).squeeze(-1)
+    zero = torch.zeros_like(heading)
+    free = torch.cat([turned(root, -heading)[:, :, None], rot6d[:, :, 1:]], dim=2)
+    return torch.cat(
+        [
+            free.flatten(2),
+            torch.stack([zero, rel[..., 1], zero], dim=-1),
+            torch.stack([local[..., 0], change, local[..., 2]], dim=-1),
+        ],
+        dim=-1,
+    )
 
 
 @dataclass
@@ -100,8 +144,9 @@ class MotionVQ(nn.Module):
         latent_dim: quantized latent width D (split into the quantizer's K chunks).
         quantizer: keyword arguments of :class:`ProductQuantizer`.
         max_frames: longest input; learned position embeddings cover it.
-        trajectory: 'velocity' (height and integrated ground-plane displacement) or
-            'position' (the ground-relative translation itself).
+        trajectory: 'velocity' (height and integrated ground-plane displacement),
+            'position' (the ground-relative translation itself) or 'heading' (velocity's,
+            with the heading taken out of the codes: :func:`heading_features`).
         decoder: 'transformer' (the mirrored encoder and a per-frame head; the default of
             checkpoints that predate the choice) or 'conv' (:class:`ConvDecoder`).
         conv_width, conv_depth, conv_dilation_growth: the conv decoder's channels,
@@ -142,11 +187,14 @@ class MotionVQ(nn.Module):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"model.vq.{key} must be a positive integer, got {value!r}")
         self.decoder = decoder
-        if trajectory not in ("velocity", "position"):
+        if trajectory not in TRAJECTORIES:
             raise ConfigError(
-                f"model.vq.trajectory must be 'velocity' or 'position', got {trajectory!r}"
+                f"model.vq.trajectory must be one of {', '.join(TRAJECTORIES)}, got {trajectory!r}"
             )
         self.trajectory = trajectory
+        # the decoder's outputs per frame: 6D rotations and 3 trajectory channels, and with
+        # the heading its change per frame
+        outputs = OUTPUTS + (trajectory == "heading")
         layers = (
             [layers_per_block] * num_blocks
             if isinstance(layers_per_block, int)
@@ -187,7 +235,7 @@ class MotionVQ(nn.Module):
             self.conv_decoder = ConvDecoder(
                 latent_dim,
                 conv_width,
-                OUTPUTS,
+                outputs,
                 self.num_down,
                 conv_depth,
                 conv_dilation_growth,
@@ -198,7 +246,7 @@ class MotionVQ(nn.Module):
             self.dec_blocks = nn.ModuleList(block(n, causal_decoder) for n in reversed(layers))
             self.ups = nn.ModuleList(Resample(width, down=False) for _ in range(self.num_down))
             self.head = nn.Sequential(
-                nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, OUTPUTS)
+                nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, outputs)
             )
 
     @torch.no_grad()
@@ -207,6 +255,13 @@ class MotionVQ(nn.Module):
         self.feat_mean.copy_(features.mean(0))
         self.feat_std.copy_(features.std(0).clamp(min=min_std))
         self.stats_ready.fill_(True)
+
+    def features(self, rot6d: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
+        """The encoder's input features (B, T, 150) of a motion: :func:`motion_features`,
+        or :func:`heading_features` with ``trajectory='heading'``."""
+        if self.trajectory == "heading":
+            return heading_features(rot6d, trans)
+        return motion_features(rot6d, trans)
 
     def _check_length(self, num_frames: int) -> None:
         if num_frames > self.max_frames:
@@ -245,9 +300,10 @@ class MotionVQ(nn.Module):
         else:
             out = self._transformer_decode(z, latent_valid)[:, :num_frames]
         b, t, _ = out.shape
-        return out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6), self._trajectory(
-            out[..., NUM_JOINTS * 6 :]
-        )
+        rot6d = out[..., : NUM_JOINTS * 6].reshape(b, t, NUM_JOINTS, 6)
+        if self.trajectory == "heading":
+            return self._headed(rot6d, out[..., NUM_JOINTS * 6 :])
+        return rot6d, self._trajectory(out[..., NUM_JOINTS * 6 :])
 
     def _transformer_decode(self, z: torch.Tensor, latent_valid: torch.Tensor) -> torch.Tensor:
         """The mirrored transformer blocks and the per-frame head: (B, T, OUTPUTS)."""
@@ -275,9 +331,29 @@ class MotionVQ(nn.Module):
         ground = step.cumsum(1)
         return torch.stack([ground[..., 0], trans[..., 1], ground[..., 2]], dim=-1)
 
+    def _headed(self, rot6d: torch.Tensor, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``trajectory='heading'``: the heading-free rotations (B, T, 24, 6) and the 4
+        trajectory channels (local x, z displacement, height, heading change; normalised
+        units) -> world rotations and ground-relative trans (B, T, 3): the heading is the
+        sum of its changes, and turns the root and each displacement into the world."""
+        vel = slice(NUM_JOINTS * 6 + 3, FEATURES)
+        height = (
+            out[..., 1] * self.feat_std[NUM_JOINTS * 6 + 1] + self.feat_mean[NUM_JOINTS * 6 + 1]
+        )
+        local = out[..., :3] * self.feat_std[vel] + self.feat_mean[vel]
+        change = out[..., 3] * self.feat_std[vel][1] + self.feat_mean[vel][1]
+        heading = change.cumsum(1)
+        step = torch.stack([local[..., 0], torch.zeros_like(height), local[..., 2]], dim=-1)
+        step = (yaw_matrix(heading).to(step.dtype) @ step.unsqueeze(-1)).squeeze(-1)
+        step = torch.cat([torch.zeros_like(step[:, :1]), step[:, 1:]], dim=1)
+        ground = step.cumsum(1)
+        trans = torch.stack([ground[..., 0], height, ground[..., 2]], dim=-1)
+        root = turned(rot6d[:, :, 0], heading)
+        return torch.cat([root[:, :, None], rot6d[:, :, 1:]], dim=2), trans
+
     def forward(self, rot6d: torch.Tensor, trans: torch.Tensor, valid: torch.Tensor) -> VQOutput:
         """Encode, quantize and decode a motion batch."""
-        z, latent_valid = self.encode_latent(motion_features(rot6d, trans), valid)
+        z, latent_valid = self.encode_latent(self.features(rot6d, trans), valid)
         quant = self.quantizer(z, latent_valid)
         out6d, out_trans = self.decode_latent(quant.quantized, latent_valid, rot6d.shape[1])
         out6d, out_trans = out6d.float(), out_trans.float()  # Gram-Schmidt and FK in fp32
@@ -293,9 +369,7 @@ class MotionVQ(nn.Module):
         validation and ``data.tokens=online`` encode under the trainer's autocast, the
         token cache outside it, and both must give the same tokens."""
         with torch.autocast(rot6d.device.type, enabled=False):
-            z, latent_valid = self.encode_latent(
-                motion_features(rot6d.float(), trans.float()), valid
-            )
+            z, latent_valid = self.encode_latent(self.features(rot6d.float(), trans.float()), valid)
             return self.quantizer.encode(z, latent_valid), latent_valid
 
     def decode(

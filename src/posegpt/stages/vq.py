@@ -42,7 +42,7 @@ from posegpt.errors import ConfigError
 from posegpt.metrics.foot_skating import FOOT_JOINTS, joint_indices
 from posegpt.metrics.reconstruction import ReconstructionScore, reconstruction_scalars
 from posegpt.models.fast_cpu import cheap_dropout
-from posegpt.models.vq import MotionVQ, VQOutput, ground_relative, motion_features
+from posegpt.models.vq import MotionVQ, VQOutput, ground_relative
 from posegpt.reports.reconstruction import reconstruction_report
 from posegpt.stages.base import Stage
 from posegpt.utils.modes import evaluating
@@ -215,7 +215,7 @@ class VQStage(Stage):
             batch = collate_motion(
                 [dataset[i] for i in range(start, min(start + 256, len(dataset)))]
             )
-            feats.append(motion_features(batch.rot6d, batch.trans)[batch.mask])
+            feats.append(self.net.features(batch.rot6d, batch.trans)[batch.mask])
         self.net.set_feature_stats(torch.cat(feats).to(self.device))
 
     def forward(self, batch: MotionBatch) -> VQOutput:
