@@ -14,6 +14,9 @@ guidance: 1.0
 # Classifier-free guidance on the style, on its own (1 = off; a prior trained with a style,
 # data.style_from, and model.prior.style_dropout > 0).
 guidance_style: 1.0
+# Guide the style on the first N latent steps only (the conditioned logits after them; a
+# prefix's steps count); null: every step.
+guidance_style_steps: null
 # With guidance: how far (0 to 1) the guided logits are brought back to the spread of the
 # conditioned ones, which strong guidance inflates (rescaled guidance; 0: off).
 guidance_rescale: 0.0

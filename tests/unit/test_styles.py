@@ -24,6 +24,7 @@ from posegpt.sampling.actions import (
     resolve_style,
     segment_styles,
 )
+from posegpt.sampling.indices import sample_indices
 from posegpt.sampling.logits import Picker, rescaled
 from posegpt.sampling.settings import SamplingSettings
 
@@ -191,6 +192,64 @@ def test_guidance_on_both_conditions_composes_them():
     assert style_only.guidance_rows == 2 and not style_only.guided
     with pytest.raises(ConfigError, match="guidance_style must be non-negative"):
         SamplingSettings.from_config({"guidance_style": -1})
+
+
+def test_style_guidance_stops_after_its_steps():
+    """guidance_style_steps: the style's term on the first steps, the conditioned logits
+    (with the action's guidance) after them."""
+    torch.manual_seed(0)
+    cond, null_action, null_style = torch.randn(3, 2, 8).unbind(0)
+    settings = SamplingSettings(guidance=2.0, guidance_style=3.0, guidance_style_steps=2)
+    seen = []
+
+    def capture(probs, generator=None):
+        seen.append(probs)
+        return probs.argmax(-1)
+
+    import posegpt.sampling.logits as logits_module
+
+    original = logits_module.draw
+    logits_module.draw = capture
+    try:
+        pick = Picker(settings)
+        for step in (0, 1, 2, 5):
+            pick.step = step
+            pick(torch.cat([cond, null_action, null_style]))
+    finally:
+        logits_module.draw = original
+    both = cond + 1.0 * (cond - null_action) + 2.0 * (cond - null_style)
+    action_only = cond + 1.0 * (cond - null_action)
+    for probs, logits in zip(seen, [both, both, action_only, action_only], strict=True):
+        assert torch.allclose(probs, logits.softmax(-1), atol=1e-6)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ConfigError, match="sampling.guidance_style_steps must be at least 1"):
+            SamplingSettings.from_config({"guidance_style_steps": bad})
+
+
+def test_style_guidance_steps_count_from_the_grids_first_step():
+    """Through the sampling loop: a limit at least the grid's steps is no limit, and a
+    prefix as long as the limit leaves nothing guided (the draws of guidance_style=1)."""
+    torch.manual_seed(0)
+    gpt = MotionGPT(2, 8, 3, width=32, num_layers=1, heads=2, head_dim=16, ff_dim=32,
+                    num_styles=2, style_dropout=0.1).eval()  # fmt: skip
+    action = condition_ids(torch.tensor([0, 2]), torch.tensor([0, 1]), 3)
+    length = torch.tensor([24, 24])
+
+    def draw(prefix=None, **settings):
+        generator = torch.Generator().manual_seed(3)
+        sampling = SamplingSettings(**settings)
+        return sample_indices(
+            gpt, 6, action, length, prefix, sampling=sampling, generator=generator
+        )
+
+    with torch.no_grad():
+        gpt.cond.style_emb.weight.mul_(50.0)  # a style that moves the logits
+    styled = {"guidance_style": 4.0}
+    assert torch.equal(draw(**styled, guidance_style_steps=6), draw(**styled))
+    prefix = draw()[:, :2]
+    unguided = draw(prefix, guidance_style=1.0)
+    assert torch.equal(draw(prefix, **styled, guidance_style_steps=2), unguided)
+    assert not torch.equal(draw(prefix, **styled), unguided)
 
 
 def test_rescaled_guidance_keeps_the_conditioned_spread():

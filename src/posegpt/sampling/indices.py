@@ -37,7 +37,8 @@ def sample_indices(
     nothing else gives it. sampling: temperature, top_k, top_p shape each draw; guidance
     != 1 mixes the conditioned and null-action logits (needs a prior trained with
     cond_dropout > 0), guidance_style != 1 the null-style logits (a prior with a style
-    and style_dropout > 0); use_cache=False recomputes every position at every step (the
+    and style_dropout > 0; on the first guidance_style_steps steps when set);
+    use_cache=False recomputes every position at every step (the
     reference cost the KV cache removes; same results); precision 'bf16' runs the cached
     steps' layers and KV cache in bfloat16 (faster on CPUs with AVX512-BF16 at large
     batches, slower at batch 1; figures: benchmarks/RESULTS.md; float32, with a warning,
@@ -92,5 +93,6 @@ def sample_indices(
             grid[:, :known] = prefix.repeat(rows // b, 1, 1)
         cache = gpt.new_cache(steps, dtype) if sampling.use_cache else None
         for t in range(known, steps):
+            pick.step = t
             grid[:, t] = gpt.next_indices(grid[:, :t], cond, cache, pick)
     return grid[:b]

@@ -40,7 +40,9 @@ class Picker:
     style come last, mixed the same way; with both, each condition is guided on its own
     (compositional guidance, Liu et al. 2022):
     ``conditioned + (guidance - 1) (conditioned - null action) + (guidance_style - 1)
-    (conditioned - null style)``; ``guidance_rescale`` then brings the mix back towards the
+    (conditioned - null style)`` (the style's term only on the first
+    ``guidance_style_steps`` latent steps, :attr:`step`, when that is set);
+    ``guidance_rescale`` then brings the mix back towards the
     conditioned logits' spread (:func:`rescaled`).
     """
 
@@ -50,6 +52,9 @@ class Picker:
         generator: torch.Generator | None = None,
     ) -> None:
         self.sampling, self.generator = sampling, generator
+        # the latent step being drawn (set by the sampling loop): style guidance stops
+        # after sampling.guidance_style_steps of them
+        self.step = 0
 
     def __call__(self, logits: torch.Tensor) -> torch.Tensor:
         """Logits (B, ..., V) -> indices (B, ...)."""
@@ -57,9 +62,9 @@ class Picker:
         rows = s.guidance_rows
         if rows > 1:
             cond, *nulls = logits.chunk(rows)
-            scales = [
-                g for g, on in ((s.guidance, s.guided), (s.guidance_style, s.style_guided)) if on
-            ]
+            limit = s.guidance_style_steps
+            style = s.guidance_style if limit is None or self.step < limit else 1.0
+            scales = [g for g, on in ((s.guidance, s.guided), (style, s.style_guided)) if on]
             if len(nulls) == 1:
                 logits = nulls[0] + scales[0] * (cond - nulls[0])
             else:

@@ -39,6 +39,12 @@ class SamplingSettings:
         guidance_style: classifier-free guidance on the style, on its own, >= 0 (1: off;
             other values need a prior trained with a style and
             ``model.prior.style_dropout > 0``).
+        guidance_style_steps: guide the style on the first N latent steps of each grid
+            only (a prefix's steps count), the conditioned logits alone after them: the
+            style is set where the motion starts and the prior carries it on, without the
+            push of strong guidance on every step (guidance in a limited interval,
+            Kynkaenniemi et al. 2024, "Applying Guidance in a Limited Interval Improves
+            Sample and Distribution Quality in Diffusion Models"); None: every step.
         guidance_rescale: in [0, 1]: how far guided logits are brought back to the spread
             (standard deviation over the codes) of the conditioned ones, which strong
             guidance inflates (rescaled classifier-free guidance, Lin et al. 2024,
@@ -55,6 +61,7 @@ class SamplingSettings:
     top_p: float | None = None
     guidance: float = 1.0
     guidance_style: float = 1.0
+    guidance_style_steps: int | None = None
     guidance_rescale: float = 0.0
     precision: str = "32"
     use_cache: bool = True
@@ -74,6 +81,11 @@ class SamplingSettings:
             value = getattr(self, key)
             if not (_is_number(value) and value >= 0):
                 raise ConfigError(f"{key} must be non-negative, got {value!r}")
+        n = self.guidance_style_steps
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise ConfigError(
+                f"guidance_style_steps must be at least 1 (or null for every step), got {n!r}"
+            )
         r = self.guidance_rescale
         if not (_is_number(r) and 0 <= r <= 1):
             raise ConfigError(f"guidance_rescale must be in [0, 1], got {r!r}")
