@@ -21,11 +21,13 @@ pipeline:
       seq_len: ${model.prior_optim.seq_len}
     trainer:
       max_epochs: 20
-  # unguided, as its figures were measured (benchmarks/RESULTS.md, "Action x style"; the
-  # content and style guidance: sampling.guidance, sampling.guidance_style)
+  # the content's guidance of real_motion (1.25); guidance on the style, when asked for
+  # (sampling.guidance_style), on the first 8 latent steps only: chosen on the validation
+  # split at guidance_style 3, where guiding every step degrades the motion
+  # (benchmarks/RESULTS.md, "Action x style")
   evaluation:
     sampling:
-      guidance: 1.0
+      guidance_style_steps: 8
   samples:
     sampling:
-      guidance: 1.0
+      guidance_style_steps: 8

@@ -25,8 +25,8 @@ ground-plane displacement in the heading frame of its frame, the height and the 
 change per frame (the first frame's the heading itself, 0 for canonicalised data); the
 decoder's heading changes are summed into the heading, which turns the root and the
 displacements back into the world (:func:`heading_features`). A turning walk is then the
-same codes whatever way it set off, and an error in one step's heading no longer swings
-the legs about the pelvis.
+same codes whatever way it set off; the heading, being a sum, can drift (the comparison with
+'velocity': benchmarks/RESULTS.md, "where the remaining skating is").
 """
 
 from __future__ import annotations
