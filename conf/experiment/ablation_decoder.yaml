@@ -1,8 +1,8 @@
 # @package _global_
 # Ablation: the VQ decoder (PoseGPT's transformer with a linear read-out per frame, or
 # T2M-GPT's / MoMask's convolutional one), the trajectory it decodes (positions, per-frame
-# displacements summed, or the same with the heading out of the codes) and the foot-contact loss (off, or on at
-# stage.module.loss.contact_weight), the motion-quality work's comparison. One stage=vq
+# displacements summed, or the same with the heading out of the codes) and the foot-contact
+# loss (off, or on at stage.module.loss.contact_weight), the motion-quality work's comparison. One stage=vq
 # job per combination, each scored on the test split (test=true): reconstruction error and the
 # motion quality of the reconstructions against the clips (foot skating ratio, sliding,
 # floating, penetration, acceleration, jerk: reconstruction/metrics.md of each job):

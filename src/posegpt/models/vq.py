@@ -47,6 +47,8 @@ from posegpt.models.transformer import TransformerBlock
 
 FEATURES = NUM_JOINTS * 6 + 3 + 3  # rot6d, translation, root velocity
 OUTPUTS = NUM_JOINTS * 6 + 3
+POS = slice(NUM_JOINTS * 6, NUM_JOINTS * 6 + 3)  # the features' translation
+VEL = slice(NUM_JOINTS * 6 + 3, FEATURES)  # the features' root displacement per frame
 TRAJECTORIES = ("position", "velocity", "heading")
 DECODERS = ("transformer", "conv")
 
@@ -82,19 +84,19 @@ def heading_features(rot6d: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:
     velocity's slot the ground-plane displacement since the previous frame turned into the
     frame's heading (x, z; zero at the first frame) and, as its y, the heading's change
     since the previous frame (radians, wrapped into (-pi, pi]; the first frame's: psi_0)."""
+    plain = motion_features(rot6d, trans)
     root = rot6d[:, :, 0]
     heading = heading_angle(rot6d_to_matrix(root))
     change = torch.cat([heading[:, :1], heading.diff(dim=1)], dim=1)
     change = torch.atan2(change.sin(), change.cos())
-    rel = ground_relative(trans)
-    step = torch.cat([torch.zeros_like(rel[:, :1]), rel.diff(dim=1)], dim=1)
+    step = plain[..., VEL]
     local = (yaw_matrix(-heading).to(trans.dtype) @ step.unsqueeze(-1)).squeeze(-1)
     zero = torch.zeros_like(heading)
     free = torch.cat([turned(root, -heading)[:, :, None], rot6d[:, :, 1:]], dim=2)
     return torch.cat(
         [
             free.flatten(2),
-            torch.stack([zero, rel[..., 1], zero], dim=-1),
+            torch.stack([zero, plain[..., POS][..., 1], zero], dim=-1),
             torch.stack([local[..., 0], change, local[..., 2]], dim=-1),
         ],
         dim=-1,
@@ -318,15 +320,17 @@ class MotionVQ(nn.Module):
             x = blk(x, valid)
         return self.head(x)
 
-    def _trajectory(self, out: torch.Tensor) -> torch.Tensor:
-        """The head's 3 trajectory channels (normalised units) -> ground-relative trans (B, T, 3)."""
-        pos = slice(NUM_JOINTS * 6, NUM_JOINTS * 6 + 3)
-        trans = out * self.feat_std[pos] + self.feat_mean[pos]
+    def _trajectory(self, out: torch.Tensor, heading: torch.Tensor | None = None) -> torch.Tensor:
+        """The head's 3 trajectory channels (normalised units) -> ground-relative trans (B, T, 3);
+        with ``heading`` (B, T) radians, the displacements are in each frame's heading and
+        are turned into the world before they are summed."""
+        trans = out * self.feat_std[POS] + self.feat_mean[POS]
         if self.trajectory == "position":
             return trans
-        vel = slice(NUM_JOINTS * 6 + 3, FEATURES)
         # metres per frame; the first frame's displacement is zero (it is the origin)
-        step = out * self.feat_std[vel] + self.feat_mean[vel]
+        step = out * self.feat_std[VEL] + self.feat_mean[VEL]
+        if heading is not None:
+            step = (yaw_matrix(heading).to(step.dtype) @ step.unsqueeze(-1)).squeeze(-1)
         step = torch.cat([torch.zeros_like(step[:, :1]), step[:, 1:]], dim=1)
         ground = step.cumsum(1)
         return torch.stack([ground[..., 0], trans[..., 1], ground[..., 2]], dim=-1)
@@ -336,18 +340,9 @@ class MotionVQ(nn.Module):
         trajectory channels (local x, z displacement, height, heading change; normalised
         units) -> world rotations and ground-relative trans (B, T, 3): the heading is the
         sum of its changes, and turns the root and each displacement into the world."""
-        vel = slice(NUM_JOINTS * 6 + 3, FEATURES)
-        height = (
-            out[..., 1] * self.feat_std[NUM_JOINTS * 6 + 1] + self.feat_mean[NUM_JOINTS * 6 + 1]
-        )
-        local = out[..., :3] * self.feat_std[vel] + self.feat_mean[vel]
-        change = out[..., 3] * self.feat_std[vel][1] + self.feat_mean[vel][1]
+        change = out[..., 3] * self.feat_std[VEL][1] + self.feat_mean[VEL][1]
         heading = change.cumsum(1)
-        step = torch.stack([local[..., 0], torch.zeros_like(height), local[..., 2]], dim=-1)
-        step = (yaw_matrix(heading).to(step.dtype) @ step.unsqueeze(-1)).squeeze(-1)
-        step = torch.cat([torch.zeros_like(step[:, :1]), step[:, 1:]], dim=1)
-        ground = step.cumsum(1)
-        trans = torch.stack([ground[..., 0], height, ground[..., 2]], dim=-1)
+        trans = self._trajectory(out[..., :3], heading)
         root = turned(rot6d[:, :, 0], heading)
         return torch.cat([root[:, :, None], rot6d[:, :, 1:]], dim=2), trans
 

@@ -84,12 +84,10 @@ class SkeletonRenderer:
         for g in np.linspace(0, 1, 9):
             ax.plot([x0, x1], [y0 + g * (y1 - y0)] * 2, [0, 0], color="#cccccc", lw=0.5)
             ax.plot([x0 + g * (x1 - x0)] * 2, [y0, y1], [0, 0], color="#cccccc", lw=0.5)
-        first = to_plot(self.joints[0])
-        self.bones = Line3DCollection(
-            [[first[a], first[b]] for a, b in self.pairs], colors=self.colours, linewidths=2.5
-        )
+        self.bones = Line3DCollection(self._segments(0), colors=self.colours, linewidths=2.5)
         ax.add_collection3d(self.bones)
-        (self.path,) = ax.plot(first[:1, 0], first[:1, 1], [0.0], color="#999999", lw=1)
+        root = to_plot(self.joints[0, 0])
+        (self.path,) = ax.plot([root[0]], [root[1]], [0.0], color="#999999", lw=1)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         ax.set_zlim(0, self.height)
@@ -97,9 +95,13 @@ class SkeletonRenderer:
         ax.view_init(*self.view)
         ax.set_axis_off()
 
-    def _draw(self, t: int) -> None:
+    def _segments(self, t: int) -> list[list[np.ndarray]]:
+        """The bones of frame t, as plotted line segments."""
         pose = to_plot(self.joints[t])
-        self.bones.set_segments([[pose[a], pose[b]] for a, b in self.pairs])
+        return [[pose[a], pose[b]] for a, b in self.pairs]
+
+    def _draw(self, t: int) -> None:
+        self.bones.set_segments(self._segments(t))
         traj = to_plot(self.joints[: t + 1, 0])
         self.path.set_data_3d(traj[:, 0], traj[:, 1], np.zeros(len(traj)))
         title = self.title if isinstance(self.title, str) else self.title[t]
